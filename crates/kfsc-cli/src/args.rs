@@ -1,0 +1,174 @@
+//! Command-line arguments (clap derive), one struct per verb.
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+
+/// Learn a Kalman filter for an unknown linear system from data.
+#[derive(Debug, Parser)]
+#[command(name = "kfsc", version, about, long_about = None)]
+pub struct Cli {
+    /// The verb.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The verbs.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Print a system spec's innovations-form model with rho(A), rho(A-KC) and observability.
+    Inspect(InspectArgs),
+    /// Simulate a system spec; writes one CSV row per time step, one column per output.
+    Simulate(SimulateArgs),
+    /// Identify (A, C, K, R) from one or more output trajectories (Algorithm 1).
+    Identify(IdentifyArgs),
+    /// Design a filter (CE, robust, or both) from an identified model.
+    Design(DesignArgs),
+    /// Exact J_state and J_output of a filter against a true system spec.
+    Evaluate(EvaluateArgs),
+    /// Run a filter over data; writes the one-step output predictions.
+    Filter(FilterArgs),
+}
+
+/// `kfsc inspect`.
+#[derive(Debug, Args)]
+pub struct InspectArgs {
+    /// System spec (TOML with a [system] table).
+    pub spec: PathBuf,
+    /// Write the JSON here instead of stdout.
+    #[arg(short, long)]
+    pub output: Option<PathBuf>,
+}
+
+/// `kfsc simulate`.
+#[derive(Debug, Args)]
+pub struct SimulateArgs {
+    /// System spec (TOML with a [system] table).
+    pub spec: PathBuf,
+    /// Number of time steps T.
+    #[arg(long)]
+    pub samples: usize,
+    /// Seed of the noise generator.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output CSV (stdout when absent).
+    #[arg(short, long)]
+    pub output: Option<PathBuf>,
+}
+
+/// The weighting of the SVD step.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum WeightingArg {
+    /// W = Sigma^{1/2}, the normalised past covariance's root (default).
+    Moesp,
+    /// W = I.
+    Identity,
+}
+
+/// `kfsc identify`.
+#[derive(Debug, Args)]
+pub struct IdentifyArgs {
+    /// Output trajectories (CSV, one row per time step); several files are several
+    /// trajectories of one system.
+    #[arg(required = true)]
+    pub data: Vec<PathBuf>,
+    /// Model order n, or `auto` (Bauer's singular value criterion).
+    #[arg(long)]
+    pub order: String,
+    /// Past horizon p.
+    #[arg(long, default_value_t = 5)]
+    pub past: usize,
+    /// Future horizon f.
+    #[arg(long, default_value_t = 5)]
+    pub future: usize,
+    /// Weighting of the SVD step.
+    #[arg(long, value_enum, default_value_t = WeightingArg::Moesp)]
+    pub weighting: WeightingArg,
+    /// Write the model JSON here instead of stdout.
+    #[arg(short, long)]
+    pub output: Option<PathBuf>,
+}
+
+/// Which filter to design.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Method {
+    /// Certainty-equivalent Kalman filter.
+    Ce,
+    /// Robust filter of problem (7) (System Level Synthesis).
+    Robust,
+    /// Both, in one file.
+    Both,
+}
+
+/// What to do when the robust bound is infeasible.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum PolicyArg {
+    /// Fail, reporting C_min.
+    Error,
+    /// Solve at relax_factor * C_min (default).
+    Relax,
+    /// Fall back to the CE filter.
+    Ce,
+}
+
+/// `kfsc design`.
+#[derive(Debug, Args)]
+pub struct DesignArgs {
+    /// Identified model (JSON written by `kfsc identify`).
+    pub model: PathBuf,
+    /// Which filter.
+    #[arg(long, value_enum, default_value_t = Method::Ce)]
+    pub method: Method,
+    /// Bound C on ||[Phi_w Phi_v]||_H2 (robust).
+    #[arg(long, default_value_t = 10.0)]
+    pub regularization: f64,
+    /// FIR horizon T_h (robust).
+    #[arg(long, default_value_t = 30)]
+    pub horizon: usize,
+    /// Policy when C < C_min (robust).
+    #[arg(long, value_enum, default_value_t = PolicyArg::Relax)]
+    pub on_infeasible: PolicyArg,
+    /// Factor applied to C_min by the relax policy.
+    #[arg(long, default_value_t = 2.0)]
+    pub relax_factor: f64,
+    /// Write the filter JSON here instead of stdout.
+    #[arg(short, long)]
+    pub output: Option<PathBuf>,
+}
+
+/// `kfsc evaluate`.
+#[derive(Debug, Args)]
+pub struct EvaluateArgs {
+    /// The true system (TOML spec with a [system] table).
+    pub spec: PathBuf,
+    /// Filter JSON written by `kfsc design`.
+    pub filter: PathBuf,
+    /// Write the JSON here instead of stdout.
+    #[arg(short, long)]
+    pub output: Option<PathBuf>,
+}
+
+/// `kfsc filter`.
+#[derive(Debug, Args)]
+pub struct FilterArgs {
+    /// Filter JSON written by `kfsc design` (with `--method both`, the first filter is used
+    /// unless --kind says otherwise).
+    pub filter: PathBuf,
+    /// Data CSV, one row per time step.
+    pub data: PathBuf,
+    /// With a file of several filters: which one.
+    #[arg(long, value_enum)]
+    pub kind: Option<KindArg>,
+    /// Output CSV of the predictions y^_k (stdout when absent).
+    #[arg(short, long)]
+    pub output: Option<PathBuf>,
+}
+
+/// A filter's kind in a filter file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum KindArg {
+    /// The CE filter.
+    Ce,
+    /// The robust filter.
+    Robust,
+}

@@ -1,0 +1,76 @@
+//! `kfsc design MODEL --method ce|robust|both`: the CE filter, the robust filter of
+//! problem (7), or both, each embedding the model it was designed on.
+
+use kfsc_core::filter::{design_ce, design_robust, CeFilter, RobustFilter};
+use kfsc_core::linalg::mat_to_rows;
+use kfsc_core::sls::{InfeasiblePolicy, PolicyApplied, RobustOptions, SolveStatus};
+
+use crate::args::{DesignArgs, Method, PolicyArg};
+use crate::error::{CliError, CliResult};
+use crate::files::{json_text, read_model, write_output, CeDoc, FilterDoc, FilterFile, ModelDoc, RobustDoc};
+
+pub fn run(args: &DesignArgs) -> CliResult<()> {
+    let origin = args.model.display().to_string();
+    let doc = read_model(&args.model)?;
+    let model = doc.to_model(&origin)?;
+    let options = RobustOptions {
+        regularization: args.regularization,
+        horizon: args.horizon,
+        on_infeasible: match args.on_infeasible {
+            PolicyArg::Error => InfeasiblePolicy::Error,
+            PolicyArg::Relax => InfeasiblePolicy::Relax,
+            PolicyArg::Ce => InfeasiblePolicy::Ce,
+        },
+        relax_factor: args.relax_factor,
+    };
+    options.validate().map_err(|e| CliError::core("options", e))?;
+    let ce = || design_ce(&model).map_err(|e| CliError::core(format!("{origin}: CE filter"), e));
+    let robust = || design_robust(&model, &options).map_err(|e| CliError::core(format!("{origin}: robust filter"), e));
+    let file = match args.method {
+        Method::Ce => FilterFile::One(Box::new(ce_doc(&ce()?, &doc))),
+        Method::Robust => FilterFile::One(Box::new(robust_doc(&robust()?, &doc))),
+        Method::Both => FilterFile::Many { filters: vec![ce_doc(&ce()?, &doc), robust_doc(&robust()?, &doc)] },
+    };
+    write_output(args.output.as_ref(), &json_text(&file))
+}
+
+/// The file form of a CE filter.
+pub fn ce_doc(f: &CeFilter, model: &ModelDoc) -> FilterDoc {
+    FilterDoc::Ce(CeDoc {
+        gain: mat_to_rows(f.predictor.gain.as_ref()),
+        used_riccati: f.used_riccati,
+        rho_closed_loop: f.rho_closed_loop,
+        model: model.clone(),
+    })
+}
+
+/// The file form of a robust filter.
+pub fn robust_doc(f: &RobustFilter, model: &ModelDoc) -> FilterDoc {
+    let sol = f.solution.as_ref();
+    let rows = |v: &[faer::Mat<f64>]| v.iter().map(|m| mat_to_rows(m.as_ref())).collect::<Vec<_>>();
+    FilterDoc::Robust(RobustDoc {
+        phi_v: sol.map(|s| rows(&s.responses.phi_v)).unwrap_or_default(),
+        phi_w: sol.map(|s| rows(&s.responses.phi_w)).unwrap_or_default(),
+        objective: sol.map(|s| s.objective),
+        response_norm: sol.map(|s| s.response_norm),
+        c_min: f.c_min,
+        regularization: f.options.regularization,
+        bound_used: sol.map(|s| s.regularization),
+        horizon: f.options.horizon,
+        status: match sol.map(|s| s.status) {
+            Some(SolveStatus::Solved) => "solved",
+            Some(SolveStatus::AlmostSolved) => "almost_solved",
+            None => "not_run",
+        }
+        .into(),
+        iterations: sol.map(|s| s.iterations),
+        policy_applied: match f.policy_applied {
+            PolicyApplied::None => "none",
+            PolicyApplied::Relaxed { .. } => "relax",
+            PolicyApplied::FellBackToCe => "ce",
+        }
+        .into(),
+        gain: f.fallback.as_ref().map(|ce| mat_to_rows(ce.predictor.gain.as_ref())),
+        model: model.clone(),
+    })
+}

@@ -1,0 +1,399 @@
+//! Reading and writing the CLI's files: TOML specs, CSV data, model and filter JSON.
+//! Every error names the file, and the line, key or value where it can.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use faer::{Mat, MatRef};
+use kfsc_core::filter::{FirPredictor, Predictor, StaticPredictor};
+use kfsc_core::identify::IdentifiedModel;
+use kfsc_core::linalg::{mat_from_rows, mat_to_rows};
+use kfsc_core::spec::{Rows, Spec};
+use kfsc_core::InnovationsModel;
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+use crate::error::{CliError, CliResult};
+
+fn read_text(path: &Path) -> CliResult<String> {
+    std::fs::read_to_string(path).map_err(|e| CliError::input(format!("{}: cannot read: {e}", path.display())))
+}
+
+/// Reads and parses a TOML spec; unknown keys and type errors name the key and line.
+pub fn read_spec(path: &Path) -> CliResult<Spec> {
+    let text = read_text(path)?;
+    toml::from_str(&text).map_err(|e| CliError::input(format!("{}: invalid spec: {e}", path.display())))
+}
+
+/// The true system of a spec, in innovations form (converted from noise form if needed).
+pub fn read_system(path: &Path) -> CliResult<(Spec, kfsc_core::SystemModel, InnovationsModel)> {
+    let spec = read_spec(path)?;
+    let sys = spec.system.as_ref().ok_or_else(|| {
+        CliError::input(format!("{}: missing [system] table (A, C, K, R or A, C, Q, R, S)", path.display()))
+    })?;
+    let model = sys.to_model().map_err(|e| CliError::core(path.display(), e))?;
+    let inn = model
+        .to_innovations()
+        .map_err(|e| CliError::core(format!("{}: [system] to innovations form", path.display()), e))?;
+    Ok((spec, model, inn))
+}
+
+/// Reads comma-separated data, one row per time step, with one optional header row.
+pub fn read_csv(path: &Path) -> CliResult<Mat<f64>> {
+    let text = read_text(path)?;
+    let mut rows: Vec<Vec<f64>> = Vec::new();
+    let mut width = None;
+    for (i, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() {
+            continue;
+        }
+        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+        let parsed: Result<Vec<f64>, usize> =
+            fields.iter().enumerate().map(|(j, f)| f.parse::<f64>().map_err(|_| j)).collect();
+        let values = match parsed {
+            Ok(v) => v,
+            // A header is allowed as the first non-empty line only.
+            Err(_) if rows.is_empty() && width.is_none() => {
+                width = Some(fields.len());
+                continue;
+            }
+            Err(j) => {
+                return Err(CliError::input(format!(
+                    "{}: line {}, column {}: {:?} is not a number (expected comma-separated numbers, one row per time step)",
+                    path.display(),
+                    i + 1,
+                    j + 1,
+                    fields[j]
+                )))
+            }
+        };
+        if let Some((j, v)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(CliError::input(format!(
+                "{}: line {}, column {}: {v} is not finite; data must be finite numbers",
+                path.display(),
+                i + 1,
+                j + 1
+            )));
+        }
+        let w = *width.get_or_insert(values.len());
+        if values.len() != w {
+            return Err(CliError::input(format!(
+                "{}: line {} has {} columns, expected {w} like the first row",
+                path.display(),
+                i + 1,
+                values.len()
+            )));
+        }
+        rows.push(values);
+    }
+    if rows.is_empty() {
+        return Err(CliError::input(format!("{}: no data rows", path.display())));
+    }
+    mat_from_rows("data", &rows).map_err(|e| CliError::core(path.display(), e))
+}
+
+/// CSV text of a matrix, one row per line, in shortest round-trip form.
+pub fn csv_text(m: MatRef<'_, f64>) -> String {
+    let mut s = String::with_capacity(m.nrows() * m.ncols() * 20);
+    for i in 0..m.nrows() {
+        for j in 0..m.ncols() {
+            if j > 0 {
+                s.push(',');
+            }
+            let _ = write!(s, "{}", m[(i, j)]);
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// Writes `text` to `path`, or to stdout when `path` is `None`.
+pub fn write_output(path: Option<&PathBuf>, text: &str) -> CliResult<()> {
+    match path {
+        Some(p) => std::fs::write(p, text).map_err(|e| CliError::input(format!("{}: cannot write: {e}", p.display()))),
+        None => {
+            print!("{text}");
+            Ok(())
+        }
+    }
+}
+
+/// Pretty JSON with a final newline.
+pub fn json_text(v: &impl Serialize) -> String {
+    let mut s = serde_json::to_string_pretty(v).unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"));
+    s.push('\n');
+    s
+}
+
+/// A number for JSON: infinite values become the string `"inf"` (JSON has no infinity).
+pub fn number(x: f64) -> Value {
+    if x.is_infinite() {
+        Value::String(if x > 0.0 { "inf" } else { "-inf" }.into())
+    } else {
+        serde_json::Number::from_f64(x).map_or(Value::String("nan".into()), Value::Number)
+    }
+}
+
+/// An identified (or hand-written) model as stored in `model.json`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelDoc {
+    /// `A^`.
+    #[serde(rename = "A")]
+    pub a: Rows,
+    /// `C^`.
+    #[serde(rename = "C")]
+    pub c: Rows,
+    /// `K^`.
+    #[serde(rename = "K")]
+    pub k: Rows,
+    /// `R^`.
+    #[serde(rename = "R")]
+    pub r: Rows,
+    /// All singular values of `G^ W`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub singular_values: Option<Vec<f64>>,
+    /// `O^_f`, which aligns the model with a true system in evaluation.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub observability: Option<Rows>,
+    /// Past horizon.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub past: Option<usize>,
+    /// Future horizon.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub future: Option<usize>,
+    /// Weighting.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weighting: Option<String>,
+    /// Outputs used.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub samples: Option<usize>,
+    /// Regression columns.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub columns: Option<usize>,
+    /// `"true"` for a model in the true state basis (S = I in evaluation).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub basis: Option<String>,
+    /// Canonical correlations and criterion, when the order was `auto`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub order_selection: Option<OrderSelectionDoc>,
+}
+
+/// How `--order auto` chose.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OrderSelectionDoc {
+    /// The rule.
+    pub rule: String,
+    /// Canonical correlations between future and past.
+    pub canonical_correlations: Vec<f64>,
+    /// Criterion for n = 1, 2, ...
+    pub criterion: Vec<f64>,
+    /// The chosen order.
+    pub order: usize,
+}
+
+impl ModelDoc {
+    /// The document of an identification result.
+    pub fn from_identified(id: &IdentifiedModel) -> Self {
+        let m = &id.model;
+        ModelDoc {
+            a: mat_to_rows(m.a()),
+            c: mat_to_rows(m.c()),
+            k: mat_to_rows(m.k()),
+            r: mat_to_rows(m.r()),
+            singular_values: Some(id.singular_values.clone()),
+            observability: Some(mat_to_rows(id.observability.as_ref())),
+            past: Some(id.past),
+            future: Some(id.future),
+            weighting: Some(id.weighting.to_string()),
+            samples: Some(id.samples),
+            columns: Some(id.columns),
+            basis: None,
+            order_selection: id.order_selection.as_ref().map(|s| OrderSelectionDoc {
+                rule: "Bauer's singular value criterion: argmin_n c_{n+1}^2 + 2 n m log(N)/N".into(),
+                canonical_correlations: s.canonical_correlations.clone(),
+                criterion: s.criterion.clone(),
+                order: s.order,
+            }),
+        }
+    }
+
+    /// The validated model; `origin` names the file in errors.
+    pub fn to_model(&self, origin: &str) -> CliResult<InnovationsModel> {
+        let m = |name: &str, rows: &Rows| mat_from_rows(name, rows).map_err(|e| CliError::core(origin, e));
+        InnovationsModel::new(m("A", &self.a)?, m("C", &self.c)?, m("K", &self.k)?, m("R", &self.r)?)
+            .map_err(|e| CliError::core(origin, e))
+    }
+
+    /// `O^_f`, if the model carries it.
+    pub fn observability(&self, origin: &str) -> CliResult<Option<Mat<f64>>> {
+        self.observability
+            .as_ref()
+            .map(|o| mat_from_rows("observability", o).map_err(|e| CliError::core(origin, e)))
+            .transpose()
+    }
+}
+
+/// Reads `model.json`.
+pub fn read_model(path: &Path) -> CliResult<ModelDoc> {
+    let text = read_text(path)?;
+    serde_json::from_str(&text).map_err(|e| CliError::input(format!("{}: invalid model file: {e}", path.display())))
+}
+
+/// One filter as stored in `filter.json`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase")]
+pub enum FilterDoc {
+    /// The certainty-equivalent filter.
+    Ce(CeDoc),
+    /// The robust (FIR) filter.
+    Robust(RobustDoc),
+}
+
+/// The CE filter's file form.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct CeDoc {
+    /// `L_CE` (`n x m`).
+    pub gain: Rows,
+    /// Whether the Riccati equation was solved (`rho(A^ - K^ C^) >= 1`).
+    pub used_riccati: bool,
+    /// `rho(A^ - L C^)`.
+    pub rho_closed_loop: f64,
+    /// The model the filter was designed on.
+    pub model: ModelDoc,
+}
+
+/// The robust filter's file form.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RobustDoc {
+    /// `Phi_v,t`, t = 1 .. T_h (empty after a CE fallback).
+    pub phi_v: Vec<Rows>,
+    /// `Phi_w,t`, t = 1 .. T_h (empty after a CE fallback).
+    pub phi_w: Vec<Rows>,
+    /// `||Phi_w K^ + Phi_v||_H2` (null after a CE fallback).
+    pub objective: Option<f64>,
+    /// `||[Phi_w Phi_v]||_H2` (null after a CE fallback).
+    pub response_norm: Option<f64>,
+    /// Least achievable bound.
+    pub c_min: f64,
+    /// The requested bound C.
+    pub regularization: f64,
+    /// The bound the SOCP was solved at (differs from C when relaxed).
+    pub bound_used: Option<f64>,
+    /// FIR horizon.
+    pub horizon: usize,
+    /// Solver status: `solved`, `almost_solved` (a warning), or `not_run` after a fallback.
+    pub status: String,
+    /// Solver iterations.
+    pub iterations: Option<u32>,
+    /// `none`, `relax` or `ce`.
+    pub policy_applied: String,
+    /// The static gain used after a CE fallback.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gain: Option<Rows>,
+    /// The model the filter was designed on.
+    pub model: ModelDoc,
+}
+
+impl FilterDoc {
+    /// The kind as written in files.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            FilterDoc::Ce(_) => "ce",
+            FilterDoc::Robust(_) => "robust",
+        }
+    }
+
+    /// The embedded model document.
+    pub fn model(&self) -> &ModelDoc {
+        match self {
+            FilterDoc::Ce(d) => &d.model,
+            FilterDoc::Robust(d) => &d.model,
+        }
+    }
+
+    /// The predictor the filter defines; `origin` names the file in errors.
+    pub fn predictor(&self, origin: &str) -> CliResult<Predictor> {
+        let model = self.model().to_model(origin)?;
+        let mat = |name: &str, rows: &Rows| mat_from_rows(name, rows).map_err(|e| CliError::core(origin, e));
+        let shape_err = |what: &str, got: &Mat<f64>| {
+            CliError::input(format!(
+                "{origin}: `{what}` has shape {} x {}, expected {} x {} (n x m of the embedded model)",
+                got.nrows(),
+                got.ncols(),
+                model.n(),
+                model.m()
+            ))
+        };
+        let static_pred = |rows: &Rows| -> CliResult<Predictor> {
+            let gain = mat("gain", rows)?;
+            if gain.nrows() != model.n() || gain.ncols() != model.m() {
+                return Err(shape_err("gain", &gain));
+            }
+            Ok(Predictor::Static(StaticPredictor { a: model.a().to_owned(), c: model.c().to_owned(), gain }))
+        };
+        match self {
+            FilterDoc::Ce(d) => static_pred(&d.gain),
+            FilterDoc::Robust(d) => match (&d.gain, d.phi_v.is_empty()) {
+                (Some(g), true) => static_pred(g),
+                (None, false) => {
+                    let phi_v = d
+                        .phi_v
+                        .iter()
+                        .map(|rows| {
+                            let p = mat("phi_v", rows)?;
+                            if p.nrows() != model.n() || p.ncols() != model.m() {
+                                return Err(shape_err("phi_v", &p));
+                            }
+                            Ok(p)
+                        })
+                        .collect::<CliResult<Vec<_>>>()?;
+                    Ok(Predictor::Fir(FirPredictor { c: model.c().to_owned(), phi_v }))
+                }
+                _ => Err(CliError::input(format!(
+                    "{origin}: a robust filter needs either `phi_v` (FIR) or, after a CE fallback, `gain` with empty `phi_v`"
+                ))),
+            },
+        }
+    }
+}
+
+/// A filter file: one filter, or `{"filters": [...]}` from `--method both`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum FilterFile {
+    /// Several filters.
+    Many {
+        /// The filters.
+        filters: Vec<FilterDoc>,
+    },
+    /// One filter.
+    One(Box<FilterDoc>),
+}
+
+impl FilterFile {
+    /// The filters in the file, in order.
+    pub fn filters(&self) -> Vec<&FilterDoc> {
+        match self {
+            FilterFile::Many { filters } => filters.iter().collect(),
+            FilterFile::One(f) => vec![f.as_ref()],
+        }
+    }
+}
+
+/// Reads `filter.json`.
+pub fn read_filters(path: &Path) -> CliResult<FilterFile> {
+    let text = read_text(path)?;
+    let file: FilterFile = serde_json::from_str(&text).map_err(|e| {
+        CliError::input(format!(
+            "{}: invalid filter file ({e}); expected the output of `kfsc design`: an object with `kind` = \"ce\" | \"robust\", or {{\"filters\": [...]}}",
+            path.display()
+        ))
+    })?;
+    if file.filters().is_empty() {
+        return Err(CliError::input(format!("{}: `filters` is empty", path.display())));
+    }
+    Ok(file)
+}

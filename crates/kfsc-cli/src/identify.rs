@@ -1,0 +1,38 @@
+//! `kfsc identify DATA... --order n|auto --past p --future f`: Algorithm 1 on one or more
+//! trajectories; writes the model JSON (and prints the singular values to stderr for
+//! `--order auto`, so that the user can judge the choice).
+
+use faer::MatRef;
+use kfsc_core::{identify, IdentifyOptions, Order, Weighting};
+
+use crate::args::{IdentifyArgs, WeightingArg};
+use crate::error::{CliError, CliResult};
+use crate::files::{json_text, read_csv, write_output, ModelDoc};
+
+pub fn run(args: &IdentifyArgs) -> CliResult<()> {
+    let order: Order = args.order.parse().map_err(|e| CliError::core("--order", e))?;
+    let data = args.data.iter().map(|p| read_csv(p)).collect::<CliResult<Vec<_>>>()?;
+    let views: Vec<MatRef<'_, f64>> = data.iter().map(|m| m.as_ref()).collect();
+    let opts = IdentifyOptions {
+        order,
+        past: args.past,
+        future: args.future,
+        weighting: match args.weighting {
+            WeightingArg::Moesp => Weighting::Moesp,
+            WeightingArg::Identity => Weighting::Identity,
+        },
+    };
+    let names: Vec<String> = args.data.iter().map(|p| p.display().to_string()).collect();
+    let id = identify(&views, &opts).map_err(|e| CliError::core(names.join(", "), e))?;
+    if let Some(sel) = &id.order_selection {
+        eprintln!("kfsc: --order auto chose n = {} (Bauer's singular value criterion)", sel.order);
+        eprintln!("  singular values of G^ W:  {}", fmt_list(&id.singular_values));
+        eprintln!("  canonical correlations:   {}", fmt_list(&sel.canonical_correlations));
+        eprintln!("  criterion for n = 1, ...: {}", fmt_list(&sel.criterion));
+    }
+    write_output(args.output.as_ref(), &json_text(&ModelDoc::from_identified(&id)))
+}
+
+fn fmt_list(v: &[f64]) -> String {
+    v.iter().map(|x| format!("{x:.4e}")).collect::<Vec<_>>().join(" ")
+}

@@ -1,0 +1,343 @@
+//! Exact evaluation of a filter's mean-square prediction error (the error J of (3), Sec. 6).
+//!
+//! The filter lives in the identified basis; `S = O_f^+ O^_f` (28) maps it to the true one.
+//! With `x_k` the true innovations-form state (the optimal one-step prediction) and `x~_k`
+//! the filter's state,
+//!
+//! ```text
+//! J_state  = sqrt( lim (1/T) sum ||x_k - S x~_k||^2 )
+//! J_output = sqrt( lim (1/T) sum ||C x_k - C^ x~_k||^2 )
+//! ```
+//!
+//! Static filters: the stationary covariance of the joint (system, filter) state from one
+//! discrete Lyapunov equation `Sigma = F Sigma F' + G R G'`, in the error coordinates
+//! `[x; x - S x~]` when `S` is square and invertible, so that the small error covariance is
+//! computed directly rather than as a difference of large ones. FIR filters: the
+//! cancellation-free closed form of method.md section 5, which sums the error's impulse
+//! response on the innovations (`M_0 = I`, `M_i = C A^{i-1} K`):
+//!
+//! ```text
+//! E_j = A^{j-1} K + S sum_{t<=j} Phi_v,t M_{j-t}   (j <= T_h)
+//! X   = A^{T_h} + S sum_t Phi_v,t C A^{T_h - t}
+//! J_state^2 = sum_j ||E_j R^{1/2}||_F^2 + tr(X Gamma X'),   Gamma = A Gamma A' + K R K'
+//! ```
+//!
+//! An unstable joint system gives `J = +inf` and `stable = false`, never a huge number.
+
+use faer::{Mat, MatRef};
+
+use crate::error::{Error, Result};
+use crate::filter::{FirPredictor, Predictor, StaticPredictor};
+use crate::linalg::{observability_matrix, pseudo_inverse, solve_left, spectral_radius};
+use crate::lyapunov::discrete_lyapunov;
+use crate::model::InnovationsModel;
+use crate::simulate::simulate_innovations;
+
+/// A filter's prediction error against the true system.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Evaluation {
+    /// `J_state`, in the true state basis (`+inf` when unstable).
+    pub j_state: f64,
+    /// `J_output`, basis-free: the excess one-step output prediction error over the
+    /// optimal Kalman filter (`+inf` when unstable).
+    pub j_output: f64,
+    /// Whether the joint system is stable (both J finite).
+    pub stable: bool,
+}
+
+impl Evaluation {
+    const UNSTABLE: Evaluation = Evaluation { j_state: f64::INFINITY, j_output: f64::INFINITY, stable: false };
+}
+
+/// `S = O_f^+ O^_f` (28): maps the identified basis to the true one, from the
+/// identification's factor `O^_f` (`mf x n^`, `f` read off its height).
+pub fn alignment_from_observability(truth: &InnovationsModel, o_hat: MatRef<'_, f64>) -> Result<Mat<f64>> {
+    let m = truth.m();
+    if o_hat.nrows() == 0 || o_hat.nrows() % m != 0 {
+        return Err(Error::Shape {
+            name: "observability".into(),
+            expected: format!("a multiple of m = {m} rows (m f x n^)"),
+            got: format!("{} x {}", o_hat.nrows(), o_hat.ncols()),
+        });
+    }
+    let o_f = observability_matrix(truth.a(), truth.c(), o_hat.nrows() / m);
+    Ok(pseudo_inverse(o_f.as_ref())? * o_hat)
+}
+
+/// `S = O_f^+ O_f(A^, C^)` for a model that carries no `O^_f`: the alignment built from
+/// the model's own `A^, C^` on `future` block rows.
+pub fn alignment_from_model(
+    truth: &InnovationsModel,
+    a_hat: MatRef<'_, f64>,
+    c_hat: MatRef<'_, f64>,
+    future: usize,
+) -> Result<Mat<f64>> {
+    alignment_from_observability(truth, observability_matrix(a_hat, c_hat, future).as_ref())
+}
+
+/// Exact `J_state` and `J_output` of a predictor against the true system; `s` is the
+/// alignment `S` (`n x n^`, identity for a model in the true basis).
+pub fn evaluate(truth: &InnovationsModel, predictor: &Predictor, s: MatRef<'_, f64>) -> Result<Evaluation> {
+    crate::linalg::check_shape("S", s, truth.n(), predictor.order(), "n (true) x n^ (model)")?;
+    if predictor.outputs() != truth.m() {
+        return Err(Error::Shape {
+            name: "filter".into(),
+            expected: format!("{} outputs (the true system's)", truth.m()),
+            got: format!("{} outputs", predictor.outputs()),
+        });
+    }
+    if truth.rho_a()? >= 1.0 {
+        return Ok(Evaluation::UNSTABLE);
+    }
+    match predictor {
+        Predictor::Static(p) => evaluate_static(truth, p, s),
+        Predictor::Fir(p) => evaluate_fir(truth, p, s),
+    }
+}
+
+fn evaluate_static(truth: &InnovationsModel, p: &StaticPredictor, s: MatRef<'_, f64>) -> Result<Evaluation> {
+    let (n, nh) = (truth.n(), p.a.nrows());
+    let f_hat = &p.a - &p.gain * &p.c;
+    if spectral_radius(f_hat.as_ref())? >= 1.0 {
+        return Ok(Evaluation::UNSTABLE);
+    }
+    let s_inv = (n == nh).then(|| invert_if_well_conditioned(s)).flatten();
+    static_joint_error(truth, p, s, &f_hat, s_inv)
+}
+
+/// The Lyapunov solve of [`evaluate_static`], in error coordinates when `s_inv` is given
+/// and in direct coordinates otherwise.
+fn static_joint_error(
+    truth: &InnovationsModel,
+    p: &StaticPredictor,
+    s: MatRef<'_, f64>,
+    f_hat: &Mat<f64>,
+    s_inv: Option<Mat<f64>>,
+) -> Result<Evaluation> {
+    let (a, c, k, r) = (truth.a(), truth.c(), truth.k(), truth.r());
+    let (n, nh) = (truth.n(), p.a.nrows());
+    let (f, g, e_state, e_output) = match s_inv {
+        // Error coordinates [x; xi], xi = x - S x~:
+        // xi+ = (A - S L C - S F^ S^-1) x + S F^ S^-1 xi + (K - S L) e.
+        Some(s_inv) => {
+            let sfs = s * f_hat * &s_inv;
+            let sl = s * &p.gain;
+            let coupling = a - &sl * c - &sfs;
+            let f = block2x2(a, Mat::zeros(n, n).as_ref(), coupling.as_ref(), sfs.as_ref());
+            let g = stack(k, (k - &sl).as_ref());
+            let c_s_inv = &p.c * &s_inv;
+            let e_state = hcat(Mat::zeros(n, n).as_ref(), Mat::identity(n, n).as_ref());
+            let e_output = hcat((c - &c_s_inv).as_ref(), c_s_inv.as_ref());
+            (f, g, e_state, e_output)
+        }
+        // Direct coordinates [x; x~]: x~+ = L C x + F^ x~ + L e.
+        None => {
+            let lc = &p.gain * c;
+            let f = block2x2(a, Mat::zeros(n, nh).as_ref(), lc.as_ref(), f_hat.as_ref());
+            let g = stack(k, p.gain.as_ref());
+            let e_state = hcat(Mat::identity(n, n).as_ref(), (-1.0 * s.to_owned()).as_ref());
+            let e_output = hcat(c, (-1.0 * p.c.clone()).as_ref());
+            (f, g, e_state, e_output)
+        }
+    };
+    let w = &g * r * g.transpose();
+    let Some(sigma) = discrete_lyapunov(f.as_ref(), w.as_ref())? else {
+        return Ok(Evaluation::UNSTABLE);
+    };
+    let j = |e: &Mat<f64>| trace_quadratic(e.as_ref(), sigma.as_ref()).max(0.0).sqrt();
+    Ok(Evaluation { j_state: j(&e_state), j_output: j(&e_output), stable: true })
+}
+
+fn evaluate_fir(truth: &InnovationsModel, p: &FirPredictor, s: MatRef<'_, f64>) -> Result<Evaluation> {
+    let (a, c, k, r) = (truth.a(), truth.c(), truth.k(), truth.r());
+    let (n, m) = (truth.n(), truth.m());
+    let th = p.phi_v.len();
+    let kr = k * r;
+    let Some(gamma) = discrete_lyapunov(a, (&kr * k.transpose()).as_ref())? else {
+        return Ok(Evaluation::UNSTABLE);
+    };
+    // Powers A^i, i = 0 .. T_h, and M_i = C A^{i-1} K.
+    let mut powers = Vec::with_capacity(th + 1);
+    powers.push(Mat::<f64>::identity(n, n));
+    for i in 0..th {
+        powers.push(a * &powers[i]);
+    }
+    let markov: Vec<Mat<f64>> =
+        (0..th).map(|i| if i == 0 { Mat::identity(m, m) } else { c * &powers[i - 1] * k }).collect();
+    let s_phi: Vec<Mat<f64>> = p.phi_v.iter().map(|ph| s * ph).collect();
+    let c_phi: Vec<Mat<f64>> = p.phi_v.iter().map(|ph| &p.c * ph).collect();
+
+    let mut j_state2 = 0.0;
+    let mut j_output2 = 0.0;
+    let mut e_state = Mat::<f64>::zeros(n, m);
+    let mut e_output = Mat::<f64>::zeros(m, m);
+    for j in 1..=th {
+        e_state.copy_from(&powers[j - 1] * k);
+        e_output.copy_from(c * &powers[j - 1] * k);
+        for t in 1..=j {
+            e_state += &s_phi[t - 1] * &markov[j - t];
+            e_output += &c_phi[t - 1] * &markov[j - t];
+        }
+        j_state2 += trace_quadratic(e_state.as_ref(), r);
+        j_output2 += trace_quadratic(e_output.as_ref(), r);
+    }
+    let mut x_state = powers[th].clone();
+    let mut x_output = c * &powers[th];
+    for t in 1..=th {
+        let tail = c * &powers[th - t];
+        x_state += &s_phi[t - 1] * &tail;
+        x_output += &c_phi[t - 1] * &tail;
+    }
+    j_state2 += trace_quadratic(x_state.as_ref(), gamma.as_ref());
+    j_output2 += trace_quadratic(x_output.as_ref(), gamma.as_ref());
+    Ok(Evaluation { j_state: j_state2.max(0.0).sqrt(), j_output: j_output2.max(0.0).sqrt(), stable: true })
+}
+
+/// Empirical `J` from one simulated validation run of the true system: the mean of
+/// `||x_k - S x~_k||^2` (and of the output error) over `k >= burn_in`. Tests hold it
+/// against [`evaluate`]; reports use the exact value.
+pub fn evaluate_empirical(
+    truth: &InnovationsModel,
+    predictor: &Predictor,
+    s: MatRef<'_, f64>,
+    samples: usize,
+    burn_in: usize,
+    seed: u64,
+) -> Result<Evaluation> {
+    crate::linalg::check_shape("S", s, truth.n(), predictor.order(), "n (true) x n^ (model)")?;
+    if burn_in >= samples {
+        return Err(Error::invalid("burn_in", burn_in, format!("fewer than samples = {samples}")));
+    }
+    let traj = simulate_innovations(truth, samples, seed, true)?;
+    let x = traj.states.unwrap_or_else(|| Mat::zeros(samples, truth.n()));
+    let x_hat = predictor.predict_states(traj.outputs.as_ref())?;
+    let aligned = &x_hat * s.transpose();
+    let y_true = &x * truth.c().transpose();
+    let y_hat = &x_hat * predictor.c().transpose();
+    let count = (samples - burn_in) as f64;
+    let mse = |p: MatRef<'_, f64>, q: MatRef<'_, f64>| {
+        let mut acc = 0.0;
+        for j in 0..p.ncols() {
+            for i in burn_in..samples {
+                acc += (p[(i, j)] - q[(i, j)]).powi(2);
+            }
+        }
+        acc / count
+    };
+    let j_state = mse(x.as_ref(), aligned.as_ref()).sqrt();
+    let j_output = mse(y_true.as_ref(), y_hat.as_ref()).sqrt();
+    let stable = j_state.is_finite() && j_output.is_finite();
+    Ok(Evaluation { j_state, j_output, stable })
+}
+
+/// `tr(E M E')`.
+fn trace_quadratic(e: MatRef<'_, f64>, m: MatRef<'_, f64>) -> f64 {
+    let em = e * m;
+    let mut acc = 0.0;
+    for i in 0..e.nrows() {
+        for j in 0..e.ncols() {
+            acc += em[(i, j)] * e[(i, j)];
+        }
+    }
+    acc
+}
+
+/// `S^{-1}` when `S` is square with reciprocal condition number above `1e-10`.
+fn invert_if_well_conditioned(s: MatRef<'_, f64>) -> Option<Mat<f64>> {
+    let sv = s.singular_values().ok()?;
+    let max = sv.iter().copied().fold(0.0, f64::max);
+    let min = sv.iter().copied().fold(f64::INFINITY, f64::min);
+    (min > 1e-10 * max).then(|| solve_left(s, Mat::<f64>::identity(s.nrows(), s.nrows()).as_ref()))
+}
+
+fn block2x2(a: MatRef<'_, f64>, b: MatRef<'_, f64>, c: MatRef<'_, f64>, d: MatRef<'_, f64>) -> Mat<f64> {
+    let (r0, c0) = (a.nrows(), a.ncols());
+    Mat::from_fn(r0 + c.nrows(), c0 + b.ncols(), |i, j| match (i < r0, j < c0) {
+        (true, true) => a[(i, j)],
+        (true, false) => b[(i, j - c0)],
+        (false, true) => c[(i - r0, j)],
+        (false, false) => d[(i - r0, j - c0)],
+    })
+}
+
+fn stack(top: MatRef<'_, f64>, bottom: MatRef<'_, f64>) -> Mat<f64> {
+    let r0 = top.nrows();
+    Mat::from_fn(r0 + bottom.nrows(), top.ncols(), |i, j| if i < r0 { top[(i, j)] } else { bottom[(i - r0, j)] })
+}
+
+fn hcat(left: MatRef<'_, f64>, right: MatRef<'_, f64>) -> Mat<f64> {
+    let c0 = left.ncols();
+    Mat::from_fn(left.nrows(), c0 + right.ncols(), |i, j| if j < c0 { left[(i, j)] } else { right[(i, j - c0)] })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::filter::design_ce;
+    use faer::mat;
+
+    fn paper() -> InnovationsModel {
+        InnovationsModel::new(
+            mat![[0.8, 1.0, 0.0], [0.0, 0.9, 1.0], [0.0, 0.0, 0.9]],
+            mat![[1.0, 0.0, 0.0]],
+            mat![[1.5320], [0.9401], [0.1923]],
+            mat![[10.6414]],
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn true_model_has_zero_error() {
+        let truth = paper();
+        let ce = design_ce(&truth).unwrap();
+        let e = evaluate(&truth, &Predictor::Static(ce.predictor), Mat::identity(3, 3).as_ref()).unwrap();
+        assert!(e.stable);
+        assert!(e.j_state < 1e-12 && e.j_output < 1e-12, "{e:?}");
+    }
+
+    #[test]
+    fn true_model_in_another_basis_has_zero_error() {
+        let truth = paper();
+        let t = mat![[2.0, 0.3, 0.0], [0.1, 1.0, -0.4], [0.0, 0.5, 0.7]];
+        let t_inv = solve_left(t.as_ref(), Mat::<f64>::identity(3, 3).as_ref());
+        let moved =
+            InnovationsModel::new(&t * truth.a() * &t_inv, truth.c() * &t_inv, &t * truth.k(), truth.r().to_owned())
+                .unwrap();
+        let s = alignment_from_model(&truth, moved.a(), moved.c(), 5).unwrap();
+        assert!((&s - &t_inv).norm_l2() < 1e-10);
+        let ce = design_ce(&moved).unwrap();
+        let e = evaluate(&truth, &Predictor::Static(ce.predictor), s.as_ref()).unwrap();
+        assert!(e.j_state < 1e-9 && e.j_output < 1e-9, "{e:?}");
+    }
+
+    #[test]
+    fn exact_error_matches_a_long_simulation() {
+        let truth = paper();
+        // A deliberately mistuned static gain.
+        let wrong =
+            StaticPredictor { a: truth.a().to_owned(), c: truth.c().to_owned(), gain: mat![[1.2], [0.7], [0.25]] };
+        let p = Predictor::Static(wrong);
+        let id = Mat::<f64>::identity(3, 3);
+        let exact = evaluate(&truth, &p, id.as_ref()).unwrap();
+        let emp = evaluate_empirical(&truth, &p, id.as_ref(), 400_000, 2_000, 11).unwrap();
+        assert!(exact.j_state > 0.1);
+        // Relative standard error of a mean square over ~4e5 correlated samples: < 1%.
+        for (x, y) in [(exact.j_state, emp.j_state), (exact.j_output, emp.j_output)] {
+            assert!((x - y).abs() < 0.02 * x, "exact {x} vs empirical {y}");
+        }
+        // The direct coordinates [x; x~] agree with the error coordinates.
+        let Predictor::Static(sp) = &p else { unreachable!() };
+        let f_hat = &sp.a - &sp.gain * &sp.c;
+        let direct = static_joint_error(&truth, sp, id.as_ref(), &f_hat, None).unwrap();
+        assert!((direct.j_state - exact.j_state).abs() < 1e-8 * exact.j_state);
+        assert!((direct.j_output - exact.j_output).abs() < 1e-8 * exact.j_output);
+    }
+
+    #[test]
+    fn unstable_truth_is_infinite_not_nan() {
+        let truth = InnovationsModel::new(mat![[1.0]], mat![[1.0]], mat![[0.5]], mat![[1.0]]).unwrap();
+        let ce = design_ce(&truth).unwrap();
+        let e = evaluate(&truth, &Predictor::Static(ce.predictor), Mat::identity(1, 1).as_ref()).unwrap();
+        assert!(!e.stable && e.j_state == f64::INFINITY && e.j_output == f64::INFINITY);
+    }
+}

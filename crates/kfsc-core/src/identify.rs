@@ -1,0 +1,641 @@
+//! Stochastic subspace identification: Algorithm 1 of the paper (App. D), MOESP weighting.
+//!
+//! From outputs `y_0 .. y_{T-1}`, past and future stacks for `k = p .. p+N-1`
+//! (`N = T - p - f + 1`):
+//!
+//! ```text
+//! Y-_k = [y_{k-p}; ...; y_{k-1}],   Y+_k = [y_k; ...; y_{k+f-1}]
+//! G^   = (sum Y+_k Y-_k') (sum Y-_k Y-_k')^{-1}                       (19)
+//! G^ W = U diag(s) V'                                                   (25)
+//! O^_f = U1 S1^{1/2},   K^_p = S1^{1/2} V1' W^{-1}                      (26)
+//! C^ = O^_f(1:m, :),   K^ = last m columns of K^_p,   A^ = O^_up^+ O^_down
+//! R^ = (1/N) sum eps_k eps_k',   eps_k = y_k - G^(1:m, :) Y-_k
+//! ```
+//!
+//! `W = I` (`identity`) or `W = Sigma^{1/2}` (`moesp`, default) with the *normalised* past
+//! covariance `Sigma = (1/N) sum Y-_k Y-_k'`.
+//!
+//! The stacks are never formed. Every block of the joint Gram matrix
+//! `sum_j w_j w_j'` of the windows `w_j = [y_j; ...; y_{j+p+f-1}]` is a lagged sum of
+//! outer products `sum_j y_{j+a} y_{j+b}'`: the first block row is computed in one pass
+//! over the data, and block `(a, b)` follows from block `(a-1, b-1)` by adding the term
+//! that enters the window and removing the one that leaves, so the cost is
+//! `O(T m^2 (p+f))` instead of `O(T m^2 (p+f)^2)`, and memory does not grow with `T`.
+
+use std::fmt;
+use std::str::FromStr;
+
+use faer::{Mat, MatRef};
+
+use crate::error::{Error, Result};
+use crate::linalg::{check_finite, pseudo_inverse, symmetric_function, symmetrize};
+use crate::model::InnovationsModel;
+
+/// The weighting `W` of the SVD step (D.2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Weighting {
+    /// `W = Sigma^{1/2}`, the symmetric root of the normalised past covariance (default).
+    #[default]
+    Moesp,
+    /// `W = I`, the variant the paper analyses.
+    Identity,
+}
+
+impl fmt::Display for Weighting {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Weighting::Moesp => "moesp",
+            Weighting::Identity => "identity",
+        })
+    }
+}
+
+impl FromStr for Weighting {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "moesp" => Ok(Weighting::Moesp),
+            "identity" => Ok(Weighting::Identity),
+            other => Err(Error::invalid("weighting", format!("{other:?}"), "\"moesp\" or \"identity\"")),
+        }
+    }
+}
+
+/// The model order: fixed, or chosen from the data.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Order {
+    /// A fixed order `n >= 1`.
+    Fixed(usize),
+    /// Bauer's singular value criterion (Automatica 2001) on the canonical correlations
+    /// `c_i` between future and past (the singular values of
+    /// `Sigma_ff^{-1/2} Sigma_fp Sigma_pp^{-1/2}`):
+    /// `n = argmin_{1 <= n <= n_max} c_{n+1}^2 + 2 n m log(N) / N`, with `c_{n+1} = 0` past the
+    /// last correlation and `n_max = min(m p, m f, m (f - 1))`.
+    Auto,
+}
+
+impl fmt::Display for Order {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Order::Fixed(n) => write!(f, "{n}"),
+            Order::Auto => f.write_str("auto"),
+        }
+    }
+}
+
+impl FromStr for Order {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        if s == "auto" {
+            return Ok(Order::Auto);
+        }
+        match s.parse::<usize>() {
+            Ok(n) if n >= 1 => Ok(Order::Fixed(n)),
+            _ => Err(Error::invalid("order", format!("{s:?}"), "a whole number >= 1 or \"auto\"")),
+        }
+    }
+}
+
+/// Options of [`identify`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IdentifyOptions {
+    /// Model order `n`; no default, since it is the user's first decision.
+    pub order: Order,
+    /// Past horizon `p` (default 5, the paper's experiment setting).
+    pub past: usize,
+    /// Future horizon `f` (default 5).
+    pub future: usize,
+    /// Weighting of the SVD step (default MOESP).
+    pub weighting: Weighting,
+}
+
+impl IdentifyOptions {
+    /// Options with the given order and the defaults `p = f = 5`, MOESP.
+    pub fn with_order(order: Order) -> Self {
+        Self { order, past: 5, future: 5, weighting: Weighting::Moesp }
+    }
+}
+
+/// How the order was chosen when it was [`Order::Auto`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct OrderSelection {
+    /// Canonical correlations between future and past, descending.
+    pub canonical_correlations: Vec<f64>,
+    /// The criterion `c_{n+1}^2 + 2 n m log(N)/N` for `n = 1 ..= n_max` (index 0 is `n = 1`).
+    pub criterion: Vec<f64>,
+    /// The order chosen.
+    pub order: usize,
+}
+
+/// The result of Algorithm 1: the model with everything needed to judge and evaluate it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct IdentifiedModel {
+    /// `A^, C^, K^, R^` in the identified state basis.
+    pub model: InnovationsModel,
+    /// All singular values of `G^ W`, descending.
+    pub singular_values: Vec<f64>,
+    /// `O^_f = U1 S1^{1/2}` (`mf x n`), which maps the identified basis to the true one in
+    /// evaluation (28).
+    pub observability: Mat<f64>,
+    /// Past horizon `p`.
+    pub past: usize,
+    /// Future horizon `f`.
+    pub future: usize,
+    /// Weighting used.
+    pub weighting: Weighting,
+    /// Number of outputs used, summed over trajectories.
+    pub samples: usize,
+    /// Regression columns `N`, summed over trajectories.
+    pub columns: usize,
+    /// The order selection, when the order was automatic.
+    pub order_selection: Option<OrderSelection>,
+}
+
+/// Sums over one trajectory's windows: the joint Gram matrix of `[Y-; Y+]`.
+///
+/// Block `(a, b)` (`m x m`, `0 <= a, b < s = p + f`) is `sum_{j=0}^{N-1} y_{j+a} y_{j+b}'`.
+fn accumulate_gram(y: MatRef<'_, f64>, s: usize, gram: &mut Mat<f64>) {
+    let (t, m) = (y.nrows(), y.ncols());
+    let cols = t + 1 - s;
+    // Contiguous columns let the lagged dot products run over slices; strided input is
+    // copied once.
+    let owned;
+    let y = if y.row_stride() == 1 {
+        y
+    } else {
+        owned = y.to_owned();
+        owned.as_ref()
+    };
+    let columns: Vec<&[f64]> = (0..m).map(|i| y.col(i).try_as_col_major().map_or(&[][..], |c| c.as_slice())).collect();
+    let col = |i: usize| columns[i];
+    let mut blocks = vec![0.0; s * m * m];
+    // First block row: lag b, entries (i, l) = sum_{j<N} y_j[i] y_{j+b}[l].
+    for b in 0..s {
+        for i in 0..m {
+            let yi = &col(i)[..cols];
+            for l in 0..m {
+                let yl = &col(l)[b..b + cols];
+                blocks[(b * m + i) * m + l] = dot(yi, yl);
+            }
+        }
+    }
+    for b in 0..s {
+        for i in 0..m {
+            for l in 0..m {
+                gram[(i, b * m + l)] += blocks[(b * m + i) * m + l];
+            }
+        }
+    }
+    // Block (a, b) = block (a-1, b-1) + y_{a-1+N} y_{b-1+N}' - y_{a-1} y_{b-1}', for b >= a.
+    let mut prev = blocks;
+    let mut next = vec![0.0; s * m * m];
+    for a in 1..s {
+        for d in 0..s - a {
+            let b = a + d;
+            for i in 0..m {
+                for l in 0..m {
+                    let v = prev[(d * m + i) * m + l] + y[(a - 1 + cols, i)] * y[(b - 1 + cols, l)]
+                        - y[(a - 1, i)] * y[(b - 1, l)];
+                    next[(d * m + i) * m + l] = v;
+                    gram[(a * m + i, b * m + l)] += v;
+                }
+            }
+        }
+        std::mem::swap(&mut prev, &mut next);
+    }
+}
+
+/// Dot product with eight independent accumulators, so that it vectorises; the order of
+/// summation is fixed, so results are reproducible.
+fn dot(x: &[f64], y: &[f64]) -> f64 {
+    let mut acc = [0.0; 8];
+    let xc = x.chunks_exact(8);
+    let yc = y.chunks_exact(8);
+    let (xr, yr) = (xc.remainder(), yc.remainder());
+    for (a, b) in xc.zip(yc) {
+        for k in 0..8 {
+            acc[k] += a[k] * b[k];
+        }
+    }
+    let mut tail = 0.0;
+    for (a, b) in xr.iter().zip(yr) {
+        tail += a * b;
+    }
+    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7])) + tail
+}
+
+fn validate(trajectories: &[MatRef<'_, f64>], opts: &IdentifyOptions) -> Result<(usize, usize, usize)> {
+    let (p, f) = (opts.past, opts.future);
+    if p == 0 {
+        return Err(Error::invalid("past", p, "a whole number >= 1"));
+    }
+    if f == 0 {
+        return Err(Error::invalid("future", f, "a whole number >= 1"));
+    }
+    let first = trajectories
+        .first()
+        .ok_or_else(|| Error::invalid("trajectories", "an empty list", "at least one trajectory"))?;
+    let m = first.ncols();
+    if m == 0 {
+        return Err(Error::Shape { name: "y".into(), expected: "T x m with m >= 1".into(), got: "no columns".into() });
+    }
+    let mut samples = 0;
+    let mut columns = 0;
+    for (i, y) in trajectories.iter().enumerate() {
+        let name = if trajectories.len() == 1 { "y".to_string() } else { format!("y[{i}]") };
+        if y.ncols() != m {
+            return Err(Error::Shape {
+                name,
+                expected: format!("T x {m} (the first trajectory's output count)"),
+                got: format!("{} x {}", y.nrows(), y.ncols()),
+            });
+        }
+        check_finite(&name, *y)?;
+        if y.nrows() < p + f {
+            return Err(Error::TooFewSamples {
+                samples: y.nrows(),
+                columns: 0,
+                past: p,
+                future: f,
+                needed: m * p,
+                min_samples: m * p + p + f - 1,
+            });
+        }
+        samples += y.nrows();
+        columns += y.nrows() + 1 - p - f;
+    }
+    if columns < m * p {
+        return Err(Error::TooFewSamples {
+            samples,
+            columns,
+            past: p,
+            future: f,
+            needed: m * p,
+            min_samples: m * p + p + f - 1,
+        });
+    }
+    check_order(opts.order, m, p, f)?;
+    Ok((m, samples, columns))
+}
+
+/// Checks `1 <= n <= min(m p, m f)` and `(f - 1) m >= n` (or that some order fits, for
+/// [`Order::Auto`]).
+fn check_order(order: Order, m: usize, p: usize, f: usize) -> Result<()> {
+    let n = match order {
+        Order::Fixed(n) => n,
+        Order::Auto => 1,
+    };
+    let reason = if n == 0 {
+        Some("the order must be at least 1".to_string())
+    } else if n > m * p {
+        Some(format!("n must not exceed m * past = {}", m * p))
+    } else if n > m * f {
+        Some(format!("n must not exceed m * future = {}", m * f))
+    } else if n > m * (f.max(1) - 1) {
+        Some(format!("(future - 1) * m = {} must be at least n, so that A^ is determined", m * (f.max(1) - 1)))
+    } else {
+        None
+    };
+    match reason {
+        Some(reason) => Err(Error::OrderTooLarge { order: n, outputs: m, past: p, future: f, reason }),
+        None => Ok(()),
+    }
+}
+
+/// Bauer's singular value criterion on the canonical correlations.
+fn select_order(
+    sigma_pp: MatRef<'_, f64>,
+    sigma_fp: MatRef<'_, f64>,
+    sigma_ff: MatRef<'_, f64>,
+    m: usize,
+    columns: usize,
+    n_max: usize,
+) -> Result<OrderSelection> {
+    let pp = symmetric_function(sigma_pp, "past covariance", |x| 1.0 / x.sqrt())?;
+    let ff = symmetric_function(sigma_ff, "future covariance", |x| 1.0 / x.sqrt())?;
+    let normalised = &ff * sigma_fp * &pp;
+    let mut corr = normalised
+        .singular_values()
+        .map_err(|_| Error::Decomposition { what: "singular value decomposition".into() })?;
+    corr.sort_by(|a, b| b.total_cmp(a));
+    let big_n = columns as f64;
+    let penalty = 2.0 * m as f64 * big_n.ln() / big_n;
+    let criterion: Vec<f64> = (1..=n_max)
+        .map(|n| {
+            let next = corr.get(n).copied().unwrap_or(0.0);
+            next * next + penalty * n as f64
+        })
+        .collect();
+    let order = criterion.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1)).map_or(1, |(i, _)| i + 1);
+    Ok(OrderSelection { canonical_correlations: corr, criterion, order })
+}
+
+/// Algorithm 1: identifies `(A^, C^, K^, R^)` from one or several output trajectories of
+/// one system (each `T_i x m`, one row per time step).
+///
+/// Several trajectories: each one's stacks are built within itself, the Gram matrices of
+/// (19) are summed, and `Sigma` and `R^` are normalised by the total column count `N`.
+pub fn identify(trajectories: &[MatRef<'_, f64>], opts: &IdentifyOptions) -> Result<IdentifiedModel> {
+    let (m, samples, columns) = validate(trajectories, opts)?;
+    let s = opts.past + opts.future;
+    let mut gram = Mat::zeros(m * s, m * s);
+    for y in trajectories {
+        accumulate_gram(*y, s, &mut gram);
+    }
+    // Only the upper block triangle was accumulated; mirror it and normalise.
+    let big_n = columns as f64;
+    let covariance = Mat::from_fn(m * s, m * s, |i, j| if i <= j { gram[(i, j)] } else { gram[(j, i)] } / big_n);
+    realize(covariance.as_ref(), m, opts, samples, columns)
+}
+
+/// The realisation steps (19), (25), (26) of Algorithm 1 from the normalised joint
+/// covariance `(1/N) sum [Y-_k; Y+_k] [Y-_k; Y+_k]'` (`m(p+f)` square, past blocks first).
+///
+/// [`identify`] calls it with the sample covariance; called with the *population*
+/// covariance `E[y_{k+a} y_{k+b}'] = Lambda(a - b)` it gives the exact-data limit of the
+/// algorithm. `samples` and `columns` are recorded in the result (`columns` also sets the
+/// penalty of [`Order::Auto`]).
+pub fn realize(
+    covariance: MatRef<'_, f64>,
+    m: usize,
+    opts: &IdentifyOptions,
+    samples: usize,
+    columns: usize,
+) -> Result<IdentifiedModel> {
+    let (p, f) = (opts.past, opts.future);
+    if p == 0 || f == 0 {
+        return Err(Error::invalid(if p == 0 { "past" } else { "future" }, 0, "a whole number >= 1"));
+    }
+    check_order(opts.order, m, p, f)?;
+    let (mp, mf) = (m * p, m * f);
+    crate::linalg::check_shape("covariance", covariance, mp + mf, mp + mf, "m (past + future) square")?;
+    let sigma_pp = covariance.submatrix(0, 0, mp, mp).to_owned();
+    let sigma_fp = covariance.submatrix(mp, 0, mf, mp);
+    // Sigma_pp^{-1}, W and W^{-1} all come from eigendecompositions of Sigma_pp.
+    let inv = symmetric_function(sigma_pp.as_ref(), "past covariance (1/N) sum Y-_k Y-_k'", |x| 1.0 / x)?;
+    let g_hat = sigma_fp * &inv;
+    let (gw, w_inv) = match opts.weighting {
+        Weighting::Identity => (g_hat.clone(), Mat::identity(mp, mp)),
+        Weighting::Moesp => {
+            let w_inv = symmetric_function(sigma_pp.as_ref(), "past covariance", |x| 1.0 / x.sqrt())?;
+            (sigma_fp * &w_inv, w_inv)
+        }
+    };
+
+    let n_max = mp.min(mf).min(m * (f - 1));
+    let (n, order_selection) = match opts.order {
+        Order::Fixed(n) => (n, None),
+        Order::Auto => {
+            let sigma_ff = covariance.submatrix(mp, mp, mf, mf);
+            let sel = select_order(sigma_pp.as_ref(), sigma_fp, sigma_ff, m, columns, n_max)?;
+            (sel.order, Some(sel))
+        }
+    };
+
+    let svd =
+        gw.thin_svd().map_err(|_| Error::Decomposition { what: "singular value decomposition of G^ W".into() })?;
+    let sv: Vec<f64> = svd.S().column_vector().iter().copied().collect();
+    let sqrt_s: Vec<f64> = sv[..n].iter().map(|v| v.sqrt()).collect();
+    let u = svd.U();
+    let v = svd.V();
+    let o_f = Mat::from_fn(mf, n, |i, j| u[(i, j)] * sqrt_s[j]);
+    // K^_p = S1^{1/2} V1' W^{-1}; only its last m columns are needed.
+    let v1t_winv = v.subcols(0, n).transpose() * w_inv.as_ref().subcols(mp - m, m);
+    let k = Mat::from_fn(n, m, |i, j| sqrt_s[i] * v1t_winv[(i, j)]);
+    let c = o_f.as_ref().subrows(0, m).to_owned();
+    let upper = o_f.as_ref().subrows(0, mf - m);
+    let lower = o_f.as_ref().subrows(m, mf - m);
+    let a = pseudo_inverse(upper)? * lower;
+
+    // R^ = (1/N) sum eps eps' is the Schur complement of Sigma_pp in the covariance of
+    // [Y-_k; y_k], its leading m(p+1) block. Through the trailing block of its Cholesky
+    // factor it is computed without the cancellation of Sigma_00 - G1 Sigma_p0.
+    let r = {
+        let lead = covariance.submatrix(0, 0, mp + m, mp + m);
+        let llt = lead
+            .llt(faer::Side::Lower)
+            .map_err(|_| Error::SingularCovariance { what: "covariance of [Y-_k; y_k]".into(), rcond: 0.0 })?;
+        let l22 = llt.L().submatrix(mp, mp, m, m);
+        symmetrize((l22 * l22.transpose()).as_ref())
+    };
+    let model = InnovationsModel::new(a, c, k, r)?;
+    Ok(IdentifiedModel {
+        model,
+        singular_values: sv,
+        observability: o_f,
+        past: p,
+        future: f,
+        weighting: opts.weighting,
+        samples,
+        columns,
+        order_selection,
+    })
+}
+
+/// Markov parameters `C A^k K`, `k = 0 .. count-1`: basis-free, so identified and true
+/// models can be compared through them.
+pub fn markov_parameters(a: MatRef<'_, f64>, c: MatRef<'_, f64>, k: MatRef<'_, f64>, count: usize) -> Vec<Mat<f64>> {
+    let mut out = Vec::with_capacity(count);
+    let mut ak = k.to_owned();
+    for _ in 0..count {
+        out.push(c * &ak);
+        ak = a * &ak;
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The explicit stacked products, for checking the lagged-sum Gram matrix.
+    fn gram_by_stacks(y: MatRef<'_, f64>, s: usize) -> Mat<f64> {
+        let m = y.ncols();
+        let cols = y.nrows() + 1 - s;
+        let w = Mat::from_fn(m * s, cols, |r, j| y[(j + r / m, r % m)]);
+        &w * w.transpose()
+    }
+
+    #[test]
+    fn lagged_sum_gram_equals_the_stacked_product() {
+        let y = Mat::from_fn(50, 2, |k, i| ((k * 7 + i * 3) as f64 * 0.37).sin() + 0.1 * k as f64);
+        let mut g = Mat::zeros(2 * 7, 2 * 7);
+        accumulate_gram(y.as_ref(), 7, &mut g);
+        let reference = gram_by_stacks(y.as_ref(), 7);
+        for j in 0..14 {
+            for i in 0..=j {
+                assert!((g[(i, j)] - reference[(i, j)]).abs() < 1e-11 * reference.norm_max());
+            }
+        }
+    }
+
+    #[test]
+    fn strided_input_gives_the_same_gram() {
+        let y = Mat::from_fn(40, 1, |k, _| (k as f64 * 0.9).cos());
+        let wide = Mat::from_fn(1, 40, |_, k| y[(k, 0)]);
+        let mut g1 = Mat::zeros(4, 4);
+        let mut g2 = Mat::zeros(4, 4);
+        accumulate_gram(y.as_ref(), 4, &mut g1);
+        accumulate_gram(wide.transpose(), 4, &mut g2);
+        assert_eq!(g1, g2);
+    }
+
+    /// The population covariance of `[Y-; Y+]`: block `(a, b)` is `Lambda(a - b)`, with
+    /// `Lambda(0) = C Gamma C' + R` and `Lambda(t) = C A^{t-1} (A Gamma C' + K R)`.
+    fn population_covariance(model: &InnovationsModel, p: usize, f: usize) -> Mat<f64> {
+        let (a, c, k, r) = (model.a(), model.c(), model.k(), model.r());
+        let m = model.m();
+        let gamma = crate::lyapunov::discrete_lyapunov(a, (k * r * k.transpose()).as_ref()).unwrap().unwrap();
+        let g = a * &gamma * c.transpose() + k * r;
+        let mut lambda = vec![c * &gamma * c.transpose() + r];
+        let mut ap = Mat::<f64>::identity(model.n(), model.n());
+        for _ in 1..p + f {
+            lambda.push(c * &ap * &g);
+            ap = a * &ap;
+        }
+        let s = p + f;
+        Mat::from_fn(m * s, m * s, |i, j| {
+            let (a_blk, b_blk) = (i / m, j / m);
+            if a_blk >= b_blk {
+                lambda[a_blk - b_blk][(i % m, j % m)]
+            } else {
+                lambda[b_blk - a_blk][(j % m, i % m)]
+            }
+        })
+    }
+
+    fn markov_error(truth: &InnovationsModel, id: &IdentifiedModel) -> f64 {
+        let t = markov_parameters(truth.a(), truth.c(), truth.k(), 10);
+        let e = markov_parameters(id.model.a(), id.model.c(), id.model.k(), 10);
+        let scale = t.iter().map(|m| m.norm_max()).fold(0.0, f64::max);
+        t.iter().zip(&e).map(|(x, y)| (x - y).norm_max()).fold(0.0, f64::max) / scale
+    }
+
+    fn paper() -> InnovationsModel {
+        InnovationsModel::new(
+            faer::mat![[0.8, 1.0, 0.0], [0.0, 0.9, 1.0], [0.0, 0.0, 0.9]],
+            faer::mat![[1.0, 0.0, 0.0]],
+            faer::mat![[1.5320], [0.9401], [0.1923]],
+            faer::mat![[10.6414]],
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn exact_covariances_recover_the_truth_up_to_truncation() {
+        // With population covariances the only error is the truncation of the past,
+        // which decays like rho(A - K C)^p.
+        let truth = paper();
+        let mut errors = Vec::new();
+        for h in [5, 10, 20] {
+            for weighting in [Weighting::Moesp, Weighting::Identity] {
+                let opts = IdentifyOptions { order: Order::Fixed(3), past: h, future: h, weighting };
+                let id = realize(population_covariance(&truth, h, h).as_ref(), 1, &opts, 0, 1).unwrap();
+                let e = markov_error(&truth, &id);
+                if weighting == Weighting::Moesp {
+                    errors.push(e);
+                }
+                // R^ is the one-step prediction error of the truncated regression.
+                let r_err = (id.model.r()[(0, 0)] - truth.r()[(0, 0)]).abs() / truth.r()[(0, 0)];
+                assert!(r_err < 10.0 * e.max(1e-13), "h = {h}: R^ error {r_err:e}, Markov error {e:e}");
+            }
+        }
+        assert!(errors[0] > 1e-3 && errors[0] < 1e-1, "p = f = 5: {:e}", errors[0]);
+        assert!(errors[1] < 1e-5, "p = f = 10: {:e}", errors[1]);
+        assert!(errors[2] < 1e-11, "p = f = 20: {:e}", errors[2]);
+    }
+
+    #[test]
+    fn exact_covariances_recover_distinct_eigenvalues() {
+        // Eigenvalues of a defective A move like the square root of a perturbation, so this
+        // check uses a system with distinct ones (2 outputs, 3 states).
+        let truth = InnovationsModel::new(
+            faer::mat![[0.7, 0.2, 0.0], [0.0, -0.5, 0.3], [0.0, 0.0, 0.3]],
+            faer::mat![[1.0, 0.0, 1.0], [0.0, 1.0, 0.5]],
+            faer::mat![[0.4, 0.1], [0.0, 0.3], [0.2, 0.0]],
+            faer::mat![[1.0, 0.2], [0.2, 0.5]],
+        )
+        .unwrap();
+        let opts = IdentifyOptions { order: Order::Fixed(3), past: 20, future: 20, weighting: Weighting::Moesp };
+        let id = realize(population_covariance(&truth, 20, 20).as_ref(), 2, &opts, 0, 1).unwrap();
+        let mut want: Vec<f64> = [0.7, -0.5, 0.3].into();
+        let mut got: Vec<f64> = crate::linalg::eigenvalues(id.model.a()).unwrap().iter().map(|z| z.re).collect();
+        want.sort_by(f64::total_cmp);
+        got.sort_by(f64::total_cmp);
+        for (g, w) in got.iter().zip(&want) {
+            assert!((g - w).abs() < 1e-10, "eigenvalue {g} vs {w}");
+        }
+        // The column space of G^ is range(O_f) exactly, so A^ and C^ are exact; K^ and R^
+        // carry the truncation bias rho(A - K C)^p (about 0.6^p here), gone at p = 40.
+        let opts = IdentifyOptions { past: 40, future: 40, ..opts };
+        let id = realize(population_covariance(&truth, 40, 40).as_ref(), 2, &opts, 0, 1).unwrap();
+        let e = markov_error(&truth, &id);
+        assert!(e < 1e-8, "Markov error {e:e}");
+        assert!((id.model.r() - truth.r()).norm_max() < 1e-8);
+    }
+
+    #[test]
+    fn auto_order_finds_the_true_order() {
+        use crate::simulate::simulate_innovations;
+        let paper = paper();
+        let two_out = InnovationsModel::new(
+            faer::mat![[0.9, 0.3, 0.0, 0.0], [-0.3, 0.9, 0.0, 0.0], [0.0, 0.0, 0.6, 0.0], [0.0, 0.0, 0.0, -0.7]],
+            faer::mat![[1.0, 0.0, 1.0, 0.5], [0.0, 1.0, 0.5, 1.0]],
+            faer::mat![[0.5, 0.1], [0.0, 0.4], [0.3, 0.0], [0.2, 0.3]],
+            faer::mat![[1.0, 0.1], [0.1, 0.8]],
+        )
+        .unwrap();
+        for (truth, n, p) in [(&paper, 3, 10), (&two_out, 4, 6)] {
+            let y = simulate_innovations(truth, 20_000, 5, false).unwrap().outputs;
+            let opts = IdentifyOptions { order: Order::Auto, past: p, future: p, weighting: Weighting::Moesp };
+            let id = identify(&[y.as_ref()], &opts).unwrap();
+            let sel = id.order_selection.as_ref().unwrap();
+            assert_eq!(sel.order, n, "criterion {:?}", sel.criterion);
+            assert_eq!(id.model.n(), n);
+        }
+    }
+
+    #[test]
+    fn two_trajectories_sum_their_gram_matrices() {
+        use crate::simulate::simulate_innovations;
+        let truth = paper();
+        let y1 = simulate_innovations(&truth, 700, 1, false).unwrap().outputs;
+        let y2 = simulate_innovations(&truth, 900, 2, false).unwrap().outputs;
+        let opts = IdentifyOptions::with_order(Order::Fixed(3));
+        let both = identify(&[y1.as_ref(), y2.as_ref()], &opts).unwrap();
+        assert_eq!(both.samples, 1600);
+        assert_eq!(both.columns, 1600 - 2 * 9);
+        let mut g = Mat::zeros(10, 10);
+        accumulate_gram(y1.as_ref(), 10, &mut g);
+        accumulate_gram(y2.as_ref(), 10, &mut g);
+        let cov = Mat::from_fn(10, 10, |i, j| if i <= j { g[(i, j)] } else { g[(j, i)] } / both.columns as f64);
+        let direct = realize(cov.as_ref(), 1, &opts, 1600, both.columns).unwrap();
+        assert_eq!(direct.singular_values, both.singular_values);
+        // Not the same as concatenating: the stacks must not straddle the seam.
+        let cat = Mat::from_fn(1600, 1, |k, _| if k < 700 { y1[(k, 0)] } else { y2[(k - 700, 0)] });
+        let joined = identify(&[cat.as_ref()], &opts).unwrap();
+        assert_ne!(joined.singular_values, both.singular_values);
+    }
+
+    #[test]
+    fn invalid_inputs_are_named() {
+        let y = Mat::from_fn(100, 1, |k, _| (k as f64).sin());
+        let opts = IdentifyOptions::with_order(Order::Fixed(3));
+        let bad = |o: IdentifyOptions| identify(&[y.as_ref()], &o).unwrap_err();
+        assert!(matches!(bad(IdentifyOptions { past: 0, ..opts }), Error::InvalidOption { .. }));
+        assert!(matches!(bad(IdentifyOptions { order: Order::Fixed(6), ..opts }), Error::OrderTooLarge { .. }));
+        assert!(matches!(
+            bad(IdentifyOptions { order: Order::Fixed(5), ..opts }),
+            Error::OrderTooLarge { .. } // (f - 1) m = 4 < 5
+        ));
+        let short = Mat::from_fn(12, 1, |k, _| (k as f64).sin());
+        assert!(matches!(identify(&[short.as_ref()], &opts).unwrap_err(), Error::TooFewSamples { .. }));
+        let zero = Mat::<f64>::zeros(100, 1);
+        assert!(matches!(identify(&[zero.as_ref()], &opts).unwrap_err(), Error::SingularCovariance { .. }));
+        let mut nan = y.clone();
+        nan[(10, 0)] = f64::NAN;
+        assert!(matches!(identify(&[nan.as_ref()], &opts).unwrap_err(), Error::NonFinite { .. }));
+        assert!("3x".parse::<Order>().is_err());
+        assert!("pca".parse::<Weighting>().is_err());
+    }
+}

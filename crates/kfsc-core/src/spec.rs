@@ -1,0 +1,257 @@
+//! The run specification: serde types of the TOML spec file (and of the dict the Python
+//! API takes), with unknown keys rejected and every default written beside its field.
+//!
+//! ```toml
+//! [system]                 # innovations form: A, C, K, R; or noise form: A, C, Q, R, S?
+//! A = [[0.8, 1.0, 0.0], [0.0, 0.9, 1.0], [0.0, 0.0, 0.9]]
+//! C = [[1.0, 0.0, 0.0]]
+//! K = [[1.5320], [0.9401], [0.1923]]
+//! R = [[10.6414]]
+//!
+//! [identification]         # all optional
+//! order = 3                # or "auto"; default: the true order when [system] is given
+//! past = 5
+//! future = 5
+//! weighting = "moesp"      # or "identity"
+//!
+//! [robust]
+//! regularization = 10.0
+//! horizon = 30
+//! on_infeasible = "relax"  # "error" | "relax" | "ce"
+//! relax_factor = 2.0
+//! ```
+//!
+//! Parsing (TOML or JSON) happens in the front ends; this module only defines the types
+//! and turns them into validated core objects, naming the key of any problem.
+
+use serde::Deserialize;
+
+use crate::error::{Error, Result};
+use crate::identify::{IdentifyOptions, Order, Weighting};
+use crate::linalg::mat_from_rows;
+use crate::model::{InnovationsModel, NoiseModel, SystemModel};
+use crate::sls::{InfeasiblePolicy, RobustOptions};
+
+/// Row-major nested rows, as matrices appear in spec and JSON files.
+pub type Rows = Vec<Vec<f64>>;
+
+/// A whole spec file.
+#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Spec {
+    /// The true system (needed for simulation and exact evaluation).
+    pub system: Option<SystemSpec>,
+    /// Identification settings.
+    #[serde(default)]
+    pub identification: IdentificationSpec,
+    /// Robust filter settings.
+    #[serde(default)]
+    pub robust: RobustSpec,
+}
+
+/// `[system]`: innovations form (`A, C, K, R`) or noise form (`A, C, Q, R`, optional `S`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SystemSpec {
+    /// State matrix.
+    #[serde(rename = "A")]
+    pub a: Rows,
+    /// Output matrix.
+    #[serde(rename = "C")]
+    pub c: Rows,
+    /// Kalman gain (innovations form).
+    #[serde(rename = "K")]
+    pub k: Option<Rows>,
+    /// Innovation covariance (innovations form) or measurement noise covariance (noise form).
+    #[serde(rename = "R")]
+    pub r: Rows,
+    /// Process noise covariance (noise form).
+    #[serde(rename = "Q")]
+    pub q: Option<Rows>,
+    /// Cross covariance `E[w v']` (noise form; default 0).
+    #[serde(rename = "S")]
+    pub s: Option<Rows>,
+}
+
+/// The order key: a number or `"auto"`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(untagged)]
+pub enum OrderSpec {
+    /// A fixed order.
+    Fixed(usize),
+    /// `"auto"`.
+    Named(String),
+}
+
+/// `[identification]`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct IdentificationSpec {
+    /// Model order; `None` means the true system's order (an error without `[system]`).
+    pub order: Option<OrderSpec>,
+    /// Past horizon `p` (default 5, the paper's experiment).
+    pub past: usize,
+    /// Future horizon `f` (default 5).
+    pub future: usize,
+    /// `"moesp"` (default) or `"identity"`.
+    pub weighting: String,
+}
+
+impl Default for IdentificationSpec {
+    fn default() -> Self {
+        Self { order: None, past: 5, future: 5, weighting: "moesp".into() }
+    }
+}
+
+/// `[robust]`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RobustSpec {
+    /// Bound `C` on `||[Phi_w Phi_v]||_H2` (default 10, the paper's).
+    pub regularization: f64,
+    /// FIR horizon `T_h` (default 30).
+    pub horizon: usize,
+    /// `"error"`, `"relax"` (default) or `"ce"`.
+    pub on_infeasible: String,
+    /// Factor on `C_min` for the relax policy (default 2).
+    pub relax_factor: f64,
+}
+
+impl Default for RobustSpec {
+    fn default() -> Self {
+        let d = RobustOptions::default();
+        Self {
+            regularization: d.regularization,
+            horizon: d.horizon,
+            on_infeasible: d.on_infeasible.to_string(),
+            relax_factor: d.relax_factor,
+        }
+    }
+}
+
+/// Prefixes the key named in an error (`A` becomes `system.A`).
+fn in_table(table: &str, e: Error) -> Error {
+    let key = |name: String| format!("{table}.{name}");
+    match e {
+        Error::Shape { name, expected, got } => Error::Shape { name: key(name), expected, got },
+        Error::NonFinite { name, value, location } => Error::NonFinite { name: key(name), value, location },
+        Error::NotSymmetric { name, i, j, difference } => Error::NotSymmetric { name: key(name), i, j, difference },
+        Error::NotPositiveDefinite { name, min_eigenvalue } => {
+            Error::NotPositiveDefinite { name: key(name), min_eigenvalue }
+        }
+        Error::NotPositiveSemidefinite { name, min_eigenvalue } => {
+            Error::NotPositiveSemidefinite { name: key(name), min_eigenvalue }
+        }
+        Error::InvalidOption { name, value, expected } => Error::InvalidOption { name: key(name), value, expected },
+        other => other,
+    }
+}
+
+impl SystemSpec {
+    /// The validated model; errors name the key (`system.K`, ...).
+    pub fn to_model(&self) -> Result<SystemModel> {
+        let m = |name: &str, rows: &Rows| mat_from_rows(name, rows);
+        let build = || -> Result<SystemModel> {
+            let (a, c, r) = (m("A", &self.a)?, m("C", &self.c)?, m("R", &self.r)?);
+            match (&self.k, &self.q) {
+                (Some(k), None) => {
+                    if self.s.is_some() {
+                        return Err(Error::invalid("S", "given with K", "S only in noise form (A, C, Q, R, S)"));
+                    }
+                    Ok(SystemModel::Innovations(InnovationsModel::new(a, c, m("K", k)?, r)?))
+                }
+                (None, Some(q)) => {
+                    let s = self.s.as_ref().map(|s| m("S", s)).transpose()?;
+                    Ok(SystemModel::Noise(NoiseModel::new(a, c, m("Q", q)?, r, s)?))
+                }
+                (Some(_), Some(_)) => Err(Error::invalid(
+                    "K",
+                    "given with Q",
+                    "either K (innovations form: A, C, K, R) or Q (noise form: A, C, Q, R, S), not both",
+                )),
+                (None, None) => Err(Error::invalid(
+                    "K",
+                    "missing",
+                    "K (innovations form: A, C, K, R) or Q (noise form: A, C, Q, R, optional S)",
+                )),
+            }
+        };
+        build().map_err(|e| in_table("system", e))
+    }
+}
+
+impl IdentificationSpec {
+    /// The identification options; `default_order` fills a missing `order`.
+    pub fn to_options(&self, default_order: Option<usize>) -> Result<IdentifyOptions> {
+        let order = match &self.order {
+            Some(OrderSpec::Fixed(n)) => format!("{n}").parse::<Order>(),
+            Some(OrderSpec::Named(s)) => s.parse::<Order>(),
+            None => default_order.map(Order::Fixed).ok_or_else(|| {
+                Error::invalid("order", "missing", "a number or \"auto\" (there is no [system] to take it from)")
+            }),
+        };
+        let build = || -> Result<IdentifyOptions> {
+            let weighting: Weighting = self.weighting.parse()?;
+            for (name, v) in [("past", self.past), ("future", self.future)] {
+                if v == 0 {
+                    return Err(Error::invalid(name, v, "a whole number >= 1"));
+                }
+            }
+            Ok(IdentifyOptions { order: order.clone()?, past: self.past, future: self.future, weighting })
+        };
+        build().map_err(|e| in_table("identification", e))
+    }
+}
+
+impl RobustSpec {
+    /// The robust design options, validated.
+    pub fn to_options(&self) -> Result<RobustOptions> {
+        let build = || -> Result<RobustOptions> {
+            let on_infeasible: InfeasiblePolicy = self.on_infeasible.parse()?;
+            let o = RobustOptions {
+                regularization: self.regularization,
+                horizon: self.horizon,
+                on_infeasible,
+                relax_factor: self.relax_factor,
+            };
+            o.validate()?;
+            Ok(o)
+        };
+        build().map_err(|e| in_table("robust", e))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sys(k: Option<Rows>, q: Option<Rows>) -> SystemSpec {
+        SystemSpec { a: vec![vec![0.5]], c: vec![vec![1.0]], k, r: vec![vec![1.0]], q, s: None }
+    }
+
+    #[test]
+    fn forms_are_told_apart_and_mixed_forms_rejected() {
+        assert!(matches!(sys(Some(vec![vec![0.1]]), None).to_model(), Ok(SystemModel::Innovations(_))));
+        assert!(matches!(sys(None, Some(vec![vec![0.1]])).to_model(), Ok(SystemModel::Noise(_))));
+        let e = sys(Some(vec![vec![0.1]]), Some(vec![vec![0.1]])).to_model().unwrap_err();
+        assert!(e.to_string().contains("system.K"), "{e}");
+        let e = sys(None, None).to_model().unwrap_err();
+        assert!(e.to_string().contains("system.K"), "{e}");
+    }
+
+    #[test]
+    fn errors_name_the_key() {
+        let mut s = sys(Some(vec![vec![0.1, 0.2]]), None);
+        let e = s.to_model().unwrap_err();
+        assert!(e.to_string().contains("system.K"), "{e}");
+        s.k = Some(vec![vec![0.1]]);
+        s.r = vec![vec![-1.0]];
+        let e = s.to_model().unwrap_err();
+        assert!(e.to_string().contains("system.R"), "{e}");
+        let id = IdentificationSpec { weighting: "pca".into(), ..Default::default() };
+        let e = id.to_options(Some(3)).unwrap_err();
+        assert!(e.to_string().contains("identification.weighting"), "{e}");
+        let rb = RobustSpec { on_infeasible: "ignore".into(), ..Default::default() };
+        assert!(rb.to_options().unwrap_err().to_string().contains("robust.on_infeasible"));
+    }
+}

@@ -1,0 +1,44 @@
+#!/usr/bin/env bash
+# Runs every test of the project from a fresh checkout: toolchain checks, formatting and
+# lints, the Rust tests (release profile, shared with `cargo run --release` and the
+# benches), the benches' compilation, then the Python extension in its own virtual
+# environment and its pytest suite.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+root=$PWD
+export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$root/target}"
+export CARGO_TERM_COLOR="${CARGO_TERM_COLOR:-never}"
+
+step() { printf '\n== %s\n' "$*"; }
+
+step "toolchain"
+command -v cargo >/dev/null || { echo "cargo not found: install Rust with rustup (https://rustup.rs)"; exit 1; }
+command -v python3 >/dev/null || { echo "python3 not found: install Python 3.9 or newer"; exit 1; }
+cargo --version
+rustc --version
+python3 --version
+python3 -c 'import sys; sys.exit(0 if sys.version_info >= (3, 9) else "Python >= 3.9 is needed")'
+
+step "format and lints"
+cargo fmt --all -- --check
+cargo clippy --workspace --all-targets --release -- -D warnings
+
+step "Rust tests"
+cargo test --workspace --release
+
+if [ -d benches ] && ls benches/*.rs >/dev/null 2>&1; then
+  step "benches compile"
+  cargo bench --workspace --no-run
+fi
+
+if [ -f crates/kfsc-py/pyproject.toml ]; then
+  step "Python extension"
+  venv="$root/.venv"
+  [ -x "$venv/bin/python" ] || python3 -m venv "$venv"
+  "$venv/bin/python" -m pip install --quiet --upgrade pip
+  "$venv/bin/python" -m pip install --quiet -r crates/kfsc-py/requirements-test.txt
+  (cd crates/kfsc-py && "$venv/bin/maturin" develop --release --quiet)
+  step "pytest"
+  "$venv/bin/python" -m pytest -q crates/kfsc-py/tests
+fi
+step "all tests passed"
