@@ -28,6 +28,57 @@ pub enum Command {
     Evaluate(EvaluateArgs),
     /// Run a filter over data; writes the one-step output predictions.
     Filter(FilterArgs),
+    /// The paper's guarantees for a system: constants, conditions and bounds over eps.
+    Bounds(crate::bounds::BoundsArgs),
+    /// The whole pipeline: simulate, identify, design both filters, evaluate and report;
+    /// with several sample lengths and trials, the paper's Monte Carlo experiment.
+    Run(RunArgs),
+    /// Validate a spec without running it.
+    Check(CheckArgs),
+    /// Redraw a run's figures from its trials.jsonl.
+    Plot(PlotArgs),
+}
+
+/// `kfsc run`.
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// Spec (TOML); without one, the paper's example (examples/paper.toml) runs.
+    pub spec: Option<PathBuf>,
+    /// Sample lengths T, comma-separated (overrides [experiment] samples).
+    #[arg(long)]
+    pub samples: Option<String>,
+    /// Monte Carlo trials per sample length.
+    #[arg(long)]
+    pub trials: Option<usize>,
+    /// Base seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Worker threads (0: all cores); results do not depend on it.
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Output folder (default ./kfsc-out/<spec name>/).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Continue a killed run in --out, skipping the trials already in trials.jsonl.
+    #[arg(long)]
+    pub resume: bool,
+    /// A recorded trajectory (CSV) in place of the spec's [system].
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+}
+
+/// `kfsc check`.
+#[derive(Debug, Args)]
+pub struct CheckArgs {
+    /// Spec (TOML).
+    pub spec: PathBuf,
+}
+
+/// `kfsc plot`.
+#[derive(Debug, Args)]
+pub struct PlotArgs {
+    /// A run's output folder (with trials.jsonl and report.json).
+    pub run_dir: PathBuf,
 }
 
 /// `kfsc inspect`.

@@ -4,6 +4,8 @@
 //! (exit 2 for bad input, 1 for an algorithmic failure).
 
 mod args;
+mod bounds;
+mod data_run;
 mod design;
 mod error;
 mod evaluate;
@@ -11,7 +13,10 @@ mod files;
 mod filter;
 mod identify;
 mod inspect;
+mod plot;
+mod run;
 mod simulate;
+mod summary;
 
 use std::process::ExitCode;
 
@@ -28,6 +33,10 @@ fn run(cli: Cli) -> CliResult<()> {
         Command::Design(a) => design::run(&a),
         Command::Evaluate(a) => evaluate::run(&a),
         Command::Filter(a) => filter::run(&a),
+        Command::Bounds(a) => bounds::run(&a),
+        Command::Run(a) => run::run(&a),
+        Command::Check(a) => run::check(&a),
+        Command::Plot(a) => plot::redraw(&a),
     }
 }
 

@@ -274,17 +274,8 @@ fn hcat(left: MatRef<'_, f64>, right: MatRef<'_, f64>) -> Mat<f64> {
 mod tests {
     use super::*;
     use crate::filter::design_ce;
+    use crate::test_systems::paper;
     use faer::mat;
-
-    fn paper() -> InnovationsModel {
-        InnovationsModel::new(
-            mat![[0.8, 1.0, 0.0], [0.0, 0.9, 1.0], [0.0, 0.0, 0.9]],
-            mat![[1.0, 0.0, 0.0]],
-            mat![[1.5320], [0.9401], [0.1923]],
-            mat![[10.6414]],
-        )
-        .unwrap()
-    }
 
     #[test]
     fn true_model_has_zero_error() {

@@ -447,6 +447,7 @@ pub fn markov_parameters(a: MatRef<'_, f64>, c: MatRef<'_, f64>, k: MatRef<'_, f
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::test_systems::paper;
 
     /// The explicit stacked products, for checking the lagged-sum Gram matrix.
     fn gram_by_stacks(y: MatRef<'_, f64>, s: usize) -> Mat<f64> {
@@ -509,16 +510,6 @@ mod tests {
         let e = markov_parameters(id.model.a(), id.model.c(), id.model.k(), 10);
         let scale = t.iter().map(|m| m.norm_max()).fold(0.0, f64::max);
         t.iter().zip(&e).map(|(x, y)| (x - y).norm_max()).fold(0.0, f64::max) / scale
-    }
-
-    fn paper() -> InnovationsModel {
-        InnovationsModel::new(
-            faer::mat![[0.8, 1.0, 0.0], [0.0, 0.9, 1.0], [0.0, 0.0, 0.9]],
-            faer::mat![[1.0, 0.0, 0.0]],
-            faer::mat![[1.5320], [0.9401], [0.1923]],
-            faer::mat![[10.6414]],
-        )
-        .unwrap()
     }
 
     #[test]

@@ -47,8 +47,10 @@
 //! # Ok::<(), kfsc_core::Error>(())
 //! ```
 
+pub mod bounds;
 pub mod error;
 pub mod evaluate;
+pub mod experiment;
 pub mod filter;
 pub mod identify;
 #[cfg(feature = "nalgebra")]
@@ -56,10 +58,13 @@ pub mod interop;
 pub mod linalg;
 pub mod lyapunov;
 pub mod model;
+pub mod norms;
 pub mod riccati;
 pub mod simulate;
 pub mod sls;
 pub mod spec;
+#[cfg(test)]
+mod test_systems;
 
 pub use error::{Error, Result};
 pub use evaluate::{evaluate, Evaluation};

@@ -202,17 +202,8 @@ impl SystemModel {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::test_systems::paper;
     use faer::mat;
-
-    fn paper() -> InnovationsModel {
-        InnovationsModel::new(
-            mat![[0.8, 1.0, 0.0], [0.0, 0.9, 1.0], [0.0, 0.0, 0.9]],
-            mat![[1.0, 0.0, 0.0]],
-            mat![[1.5320], [0.9401], [0.1923]],
-            mat![[10.6414]],
-        )
-        .unwrap()
-    }
 
     #[test]
     fn paper_system_meets_assumption_1() {

@@ -24,7 +24,7 @@
 //! Parsing (TOML or JSON) happens in the front ends; this module only defines the types
 //! and turns them into validated core objects, naming the key of any problem.
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::identify::{IdentifyOptions, Order, Weighting};
@@ -36,7 +36,7 @@ use crate::sls::{InfeasiblePolicy, RobustOptions};
 pub type Rows = Vec<Vec<f64>>;
 
 /// A whole spec file.
-#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Spec {
     /// The true system (needed for simulation and exact evaluation).
@@ -47,10 +47,135 @@ pub struct Spec {
     /// Robust filter settings.
     #[serde(default)]
     pub robust: RobustSpec,
+    /// Monte Carlo settings.
+    #[serde(default)]
+    pub experiment: ExperimentSpec,
+    /// A recorded trajectory, in place of `[system]`.
+    pub data: Option<DataSpec>,
+}
+
+/// `samples`: one sample length or a list.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum SamplesSpec {
+    /// One length.
+    One(usize),
+    /// Several.
+    Many(Vec<usize>),
+}
+
+impl SamplesSpec {
+    /// The lengths, as given.
+    pub fn lengths(&self) -> Vec<usize> {
+        match self {
+            SamplesSpec::One(t) => vec![*t],
+            SamplesSpec::Many(v) => v.clone(),
+        }
+    }
+}
+
+/// `[experiment]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ExperimentSpec {
+    /// Sample length(s) T (default 5000).
+    pub samples: SamplesSpec,
+    /// Monte Carlo trials per sample length (default 1).
+    pub trials: usize,
+    /// Base seed (default 0); trial seeds derive from it, T and the trial index.
+    pub seed: u64,
+    /// Threshold of the conditioning event `rho(A^ - L_CE C^) > condition_rho` (default 0.97).
+    pub condition_rho: f64,
+    /// Worker threads; 0 (default) uses every core. Results do not depend on it.
+    pub threads: usize,
+}
+
+impl Default for ExperimentSpec {
+    fn default() -> Self {
+        Self { samples: SamplesSpec::One(5000), trials: 1, seed: 0, condition_rho: 0.97, threads: 0 }
+    }
+}
+
+impl ExperimentSpec {
+    /// Checks the values, naming the key.
+    pub fn validate(&self) -> Result<()> {
+        let lengths = self.samples.lengths();
+        if lengths.is_empty() {
+            return Err(Error::invalid("experiment.samples", "[]", "a sample length or a non-empty list of them"));
+        }
+        if let Some(t) = lengths.iter().find(|&&t| t == 0) {
+            return Err(Error::invalid("experiment.samples", t, "sample lengths >= 1"));
+        }
+        if self.trials == 0 {
+            return Err(Error::invalid("experiment.trials", 0, "a whole number >= 1"));
+        }
+        if !(self.condition_rho.is_finite() && self.condition_rho > 0.0) {
+            return Err(Error::invalid("experiment.condition_rho", self.condition_rho, "a positive number (0.97)"));
+        }
+        Ok(())
+    }
+}
+
+/// `[data]`: a recorded trajectory instead of a true system.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DataSpec {
+    /// CSV file, relative to the spec file's folder.
+    pub path: String,
+    /// Share of the record used for identification (default 0.7); the rest is held out.
+    #[serde(default = "default_train_fraction")]
+    pub train_fraction: f64,
+}
+
+fn default_train_fraction() -> f64 {
+    0.7
+}
+
+impl DataSpec {
+    /// Checks `train_fraction` is in `(0, 1)`.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.train_fraction > 0.0 && self.train_fraction < 1.0) {
+            return Err(Error::invalid(
+                "data.train_fraction",
+                self.train_fraction,
+                "a number strictly between 0 and 1",
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl Spec {
+    /// Checks the whole spec: exactly one of `[system]` and `[data]`, and every table.
+    pub fn validate(&self) -> Result<()> {
+        match (&self.system, &self.data) {
+            (Some(_), Some(_)) => {
+                return Err(Error::invalid(
+                    "data",
+                    "given with [system]",
+                    "either [system] (simulate) or [data] (a recording)",
+                ))
+            }
+            (None, None) => {
+                return Err(Error::invalid("system", "missing", "a [system] table, or a [data] table with a recording"))
+            }
+            (Some(sys), None) => {
+                let model = sys.to_model()?;
+                let n = model.to_innovations().map(|m| m.n()).map_err(|e| in_table("system", e))?;
+                self.identification.to_options(Some(n))?;
+            }
+            (None, Some(d)) => {
+                d.validate()?;
+                self.identification.to_options(None)?;
+            }
+        }
+        self.robust.to_options()?;
+        self.experiment.validate()
+    }
 }
 
 /// `[system]`: innovations form (`A, C, K, R`) or noise form (`A, C, Q, R`, optional `S`).
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SystemSpec {
     /// State matrix.
@@ -74,7 +199,7 @@ pub struct SystemSpec {
 }
 
 /// The order key: a number or `"auto"`.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]
 pub enum OrderSpec {
     /// A fixed order.
@@ -84,7 +209,7 @@ pub enum OrderSpec {
 }
 
 /// `[identification]`.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct IdentificationSpec {
     /// Model order; `None` means the true system's order (an error without `[system]`).
@@ -104,7 +229,7 @@ impl Default for IdentificationSpec {
 }
 
 /// `[robust]`.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RobustSpec {
     /// Bound `C` on `||[Phi_w Phi_v]||_H2` (default 10, the paper's).

@@ -1,0 +1,272 @@
+//! The figures of a run, as SVG (plotters, no system libraries): `fig2.svg`, J against the
+//! sample length with mean and percentile bands for both filters (the paper's Figure 2),
+//! and `fig3.svg`, both filters' error distributions on the conditioning event (Figure 3).
+
+use std::path::Path;
+
+use kfsc_core::experiment::{report, Report, Summary, TrialRow};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use crate::args::PlotArgs;
+use crate::error::{CliError, CliResult};
+use crate::run::read_rows;
+
+const CE: RGBColor = RGBColor(200, 60, 40);
+const ROBUST: RGBColor = RGBColor(30, 90, 180);
+
+fn draw_err<E: std::fmt::Debug>(path: &Path) -> impl Fn(E) -> CliError + '_ {
+    move |e| CliError::Failure(format!("{}: cannot draw: {e:?}", path.display()))
+}
+
+/// `kfsc plot RUN_DIR`: recomputes the statistics from `trials.jsonl` and redraws.
+pub fn redraw(args: &PlotArgs) -> CliResult<()> {
+    let rows = read_rows(&args.run_dir.join("trials.jsonl"))?;
+    if rows.is_empty() {
+        return Err(CliError::input(format!("{}: trials.jsonl has no rows", args.run_dir.display())));
+    }
+    let condition_rho = std::fs::read_to_string(args.run_dir.join("report.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|v| v["condition_rho"].as_f64())
+        .unwrap_or(0.97);
+    let rep = report(&rows, condition_rho);
+    figures(&args.run_dir, &rows, &rep)?;
+    println!("wrote {}/fig2.svg and fig3.svg", args.run_dir.display());
+    Ok(())
+}
+
+/// Draws both figures into `out`.
+pub fn figures(out: &Path, rows: &[TrialRow], rep: &Report) -> CliResult<()> {
+    fig2(&out.join("fig2.svg"), rep)?;
+    fig3(&out.join("fig3.svg"), rows, rep)
+}
+
+/// A log-axis tick label with two significant digits.
+fn tick(v: f64) -> String {
+    if v >= 10.0 {
+        format!("{v:.0}")
+    } else if v >= 1.0 {
+        format!("{v:.1}")
+    } else {
+        format!("{v:.2}")
+    }
+}
+
+/// Whether `v` is 1, 2 or 5 times a power of ten: the x ticks kept on a log axis.
+fn is_round(v: f64) -> bool {
+    let p = 10f64.powf(v.log10().floor());
+    [1.0, 2.0, 5.0].iter().any(|m| (v - m * p).abs() < 1e-9 * v)
+}
+
+fn finite_positive(x: f64) -> Option<f64> {
+    (x.is_finite() && x > 0.0).then_some(x)
+}
+
+/// The y range of a log axis covering `values` (finite, positive), with some margin.
+fn log_range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
+    let (lo, hi) = values.filter_map(finite_positive).fold((f64::INFINITY, 0.0f64), |(l, h), v| (l.min(v), h.max(v)));
+    if hi == 0.0 {
+        0.01..10.0
+    } else if lo == hi {
+        lo / 2.0..hi * 2.0
+    } else {
+        lo / 1.5..hi * 1.5
+    }
+}
+
+fn fig2(path: &Path, rep: &Report) -> CliResult<()> {
+    let e = draw_err(path);
+    let root = SVGBackend::new(path, (1200, 520)).into_drawing_area();
+    root.fill(&WHITE).map_err(&e)?;
+    let root = root
+        .titled(
+            "Fig. 2: J_state against the sample length T (mean, median, 95% and 97.5% percentiles)",
+            ("sans-serif", 20),
+        )
+        .map_err(&e)?;
+    let ts: Vec<f64> = rep.per_samples.iter().map(|s| s.samples as f64).collect();
+    let (tmin, tmax) = ts.iter().fold((f64::INFINITY, 0.0f64), |(l, h), &t| (l.min(t), h.max(t)));
+    let x = if tmin < tmax { tmin / 1.2..tmax * 1.2 } else { tmin / 2.0..tmin * 2.0 };
+    let y = log_range(rep.per_samples.iter().flat_map(|s| {
+        [s.all.ce_j_state, s.all.robust_j_state].into_iter().flatten().flat_map(|v| [v.median, v.mean, v.p97_5])
+    }));
+    let panels = root.split_evenly((1, 2));
+    let pick: [(&str, RGBColor, fn(&kfsc_core::experiment::PairSummary) -> Option<Summary>, Option<f64>); 2] = [
+        ("(a) certainty-equivalent filter", CE, |p| p.ce_j_state, rep.slope.ce_j_state),
+        ("(b) robust filter (SLS)", ROBUST, |p| p.robust_j_state, rep.slope.robust_j_state),
+    ];
+    for (area, (title, color, get, slope)) in panels.iter().zip(pick) {
+        let stats: Vec<(f64, Summary)> =
+            rep.per_samples.iter().filter_map(|s| get(&s.all).map(|v| (s.samples as f64, v))).collect();
+        panel(area, title, color, &stats, slope, x.clone(), y.clone()).map_err(&e)?;
+    }
+    root.present().map_err(&e)
+}
+
+fn panel<'a>(
+    area: &DrawingArea<SVGBackend<'a>, Shift>,
+    title: &str,
+    color: RGBColor,
+    stats: &[(f64, Summary)],
+    slope: Option<f64>,
+    x: std::ops::Range<f64>,
+    y: std::ops::Range<f64>,
+) -> Result<(), DrawingAreaErrorKind<<SVGBackend<'a> as DrawingBackend>::ErrorType>> {
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, ("sans-serif", 18))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(x.clone().log_scale(), y.log_scale())?;
+    chart
+        .configure_mesh()
+        .x_labels(12)
+        .y_labels(12)
+        .max_light_lines(3)
+        .x_label_formatter(&|v| if is_round(*v) { format!("{v:.0}") } else { String::new() })
+        .y_label_formatter(&|v| tick(*v))
+        .x_desc("samples T")
+        .y_desc("J_state")
+        .draw()?;
+    let band = |lo: fn(&Summary) -> f64, hi: fn(&Summary) -> f64| -> Vec<(f64, f64)> {
+        let upper = stats.iter().filter_map(|(t, s)| finite_positive(hi(s)).map(|v| (*t, v)));
+        let lower: Vec<(f64, f64)> =
+            stats.iter().filter_map(|(t, s)| finite_positive(lo(s)).map(|v| (*t, v))).collect();
+        upper.chain(lower.into_iter().rev()).collect()
+    };
+    chart
+        .draw_series(std::iter::once(Polygon::new(band(|s| s.median, |s| s.p95), color.mix(0.25).filled())))?
+        .label("median to 95th percentile")
+        .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], color.mix(0.25).filled()));
+    chart
+        .draw_series(std::iter::once(Polygon::new(band(|s| s.p95, |s| s.p97_5), color.mix(0.12).filled())))?
+        .label("95th to 97.5th percentile")
+        .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], color.mix(0.12).filled()));
+    let line = |f: fn(&Summary) -> f64| stats.iter().filter_map(move |(t, s)| finite_positive(f(s)).map(|v| (*t, v)));
+    chart
+        .draw_series(LineSeries::new(line(|s| s.mean), color.stroke_width(2)))?
+        .label("mean")
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+    chart.draw_series(line(|s| s.mean).map(|p| Circle::new(p, 3, color.filled())))?;
+    chart
+        .draw_series(LineSeries::new(line(|s| s.median), BLACK.stroke_width(1)))?
+        .label("median")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(1)));
+    if let Some(b) = slope {
+        // The least-squares fit through the medians, drawn over the sampled range.
+        let pts: Vec<(f64, f64)> =
+            stats.iter().filter_map(|(t, s)| finite_positive(s.median).map(|m| (t.ln(), m.ln()))).collect();
+        let n = pts.len() as f64;
+        let a = pts.iter().map(|p| p.1 - b * p.0).sum::<f64>() / n;
+        let ends = [stats[0].0, stats[stats.len() - 1].0].map(|t| (t, (a + b * t.ln()).exp()));
+        chart
+            .draw_series(DashedLineSeries::new(ends, 6, 4, BLACK.stroke_width(1)))?
+            .label(format!("median fit, slope {b:.3} (theory -0.5)"))
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.6).stroke_width(1)));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()?;
+    Ok(())
+}
+
+fn fig3(path: &Path, rows: &[TrialRow], rep: &Report) -> CliResult<()> {
+    let e = draw_err(path);
+    let root = SVGBackend::new(path, (1000, 560)).into_drawing_area();
+    root.fill(&WHITE).map_err(&e)?;
+    let lengths: Vec<usize> = rep.per_samples.iter().map(|s| s.samples).collect();
+    let on_event = |t: usize, ce: bool| -> Vec<f64> {
+        let mut v: Vec<f64> = rows
+            .iter()
+            .filter(|r| r.samples == t && r.rho_ce.is_some_and(|x| x > rep.condition_rho))
+            .filter_map(|r| if ce { r.ce } else { r.robust }.map(|f| f.j_state))
+            .collect();
+        v.sort_by(f64::total_cmp);
+        v
+    };
+    let all: Vec<f64> = lengths.iter().flat_map(|&t| [on_event(t, true), on_event(t, false)].concat()).collect();
+    let y = log_range(all.iter().copied());
+    let count: usize = rep.per_samples.iter().map(|s| s.conditioned_count).sum();
+    let total: usize = rep.per_samples.iter().map(|s| s.trials - s.failed).sum();
+    let title =
+        format!("Fig. 3: J_state on the event rho(A^ - L_CE C^) > {} ({count} of {total} trials)", rep.condition_rho);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 20))
+        .margin(14)
+        .x_label_area_size(45)
+        .y_label_area_size(60)
+        .build_cartesian_2d(-0.5f64..(lengths.len() as f64 - 0.5), y.log_scale())
+        .map_err(&e)?;
+    let labels = lengths.clone();
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_labels(lengths.len().max(1) * 2 + 1)
+        .x_label_formatter(&move |v: &f64| {
+            let i = v.round();
+            if (v - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < labels.len() {
+                format!("T = {}", labels[i as usize])
+            } else {
+                String::new()
+            }
+        })
+        .y_labels(12)
+        .max_light_lines(3)
+        .y_label_formatter(&|v| tick(*v))
+        .x_desc("sample length (box: quartiles, whiskers: min to 97.5th percentile, cross: worst trial)")
+        .y_desc("J_state")
+        .draw()
+        .map_err(&e)?;
+    for (who, color, offset, ce) in [("CE filter", CE, -0.18, true), ("robust filter", ROBUST, 0.18, false)] {
+        let mut first = true;
+        for (i, &t) in lengths.iter().enumerate() {
+            let v: Vec<f64> = on_event(t, ce).into_iter().filter_map(finite_positive).collect();
+            if v.is_empty() {
+                continue;
+            }
+            let q = |p: f64| kfsc_core::experiment::percentile(&v, p);
+            let xc = i as f64 + offset;
+            let (x0, x1) = (xc - 0.12, xc + 0.12);
+            let series = chart
+                .draw_series(std::iter::once(Rectangle::new([(x0, q(25.0)), (x1, q(75.0))], color.mix(0.35).filled())))
+                .map_err(&e)?;
+            if first {
+                series
+                    .label(who)
+                    .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], color.mix(0.35).filled()));
+                first = false;
+            }
+            chart
+                .draw_series([
+                    PathElement::new(vec![(x0, q(50.0)), (x1, q(50.0))], color.stroke_width(2)),
+                    PathElement::new(vec![(xc, v[0]), (xc, q(25.0))], color.stroke_width(1)),
+                    PathElement::new(vec![(xc, q(75.0)), (xc, q(97.5))], color.stroke_width(1)),
+                ])
+                .map_err(&e)?;
+            chart
+                .draw_series(std::iter::once(Cross::new((xc, v[v.len() - 1]), 5, color.stroke_width(2))))
+                .map_err(&e)?;
+        }
+    }
+    if count == 0 {
+        root.draw_text(
+            "no trial fell in the conditioning event",
+            &("sans-serif", 18).into_text_style(&root),
+            (330, 280),
+        )
+        .map_err(&e)?;
+    } else {
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(&e)?;
+    }
+    root.present().map_err(&e)
+}

@@ -1,0 +1,104 @@
+//! The human summary `kfsc run` prints: one trial in detail, or a table of the statistics.
+
+use std::path::Path;
+
+use kfsc_core::experiment::{Report, Summary, TrialRow};
+use kfsc_core::InnovationsModel;
+
+fn num(x: f64) -> String {
+    if x.is_infinite() {
+        "inf".into()
+    } else if x.is_nan() {
+        "-".into()
+    } else {
+        format!("{x:.4}")
+    }
+}
+
+fn opt(x: Option<f64>) -> String {
+    x.map_or("-".into(), num)
+}
+
+/// Prints the summary of a finished run to stdout.
+pub fn print(rows: &[TrialRow], rep: &Report, truth: &InnovationsModel, out: &Path, wall: f64) {
+    let trace_r: f64 = (0..truth.m()).map(|i| truth.r()[(i, i)]).sum();
+    if let [row] = rows {
+        println!("kfsc run: one trial, T = {} samples (seed {})", row.samples, row.seed);
+        if let Some(f) = &row.failure {
+            println!("  the trial failed: {f}");
+        }
+        println!("  identified model:  rho(A^ - K^ C^) = {}", opt(row.rho_a_minus_kc));
+        println!(
+            "  CE filter:         rho(A^ - L C^) = {}{}",
+            opt(row.rho_ce),
+            if row.ce_used_riccati == Some(true) { " (Riccati path)" } else { " (L = K^)" }
+        );
+        println!(
+            "  robust filter:     C_min = {}, solved at C = {}, status {}, policy {}",
+            opt(row.c_min),
+            opt(row.robust_bound),
+            row.robust_status.as_deref().unwrap_or("-"),
+            row.robust_policy.as_deref().unwrap_or("-")
+        );
+        println!("  {:<28}{:>12}{:>12}", "", "J_state", "J_output");
+        if let (Some(ce), Some(rb)) = (&row.ce, &row.robust) {
+            println!("  {:<28}{:>12}{:>12}", "CE filter", num(ce.j_state), num(ce.j_output));
+            println!("  {:<28}{:>12}{:>12}", "robust filter", num(rb.j_state), num(rb.j_output));
+        }
+        println!("  {:<28}{:>12}{:>12}", "optimal Kalman filter", num(0.0), num(0.0));
+        println!(
+            "  (J is the excess over the optimal filter, whose one-step output error is tr(R) = {})",
+            num(trace_r)
+        );
+    } else {
+        println!("kfsc run: {} trials in {:.1} s; J_state (excess over the optimal filter)", rows.len(), wall);
+        println!(
+            "  {:>7} {:>6} {:>5} | {:>8} {:>8} {:>8} {:>8} | {:>8} {:>8} {:>8} {:>8} | {:>6} {:>8}",
+            "T",
+            "trials",
+            "fail",
+            "CE med",
+            "mean",
+            "p97.5",
+            "max",
+            "rob med",
+            "mean",
+            "p97.5",
+            "max",
+            "event",
+            "worst x"
+        );
+        let cols = |s: Option<Summary>| {
+            s.map_or(["-".to_string(), "-".into(), "-".into(), "-".into()], |v| {
+                [num(v.median), num(v.mean), num(v.p97_5), num(v.max)]
+            })
+        };
+        for s in &rep.per_samples {
+            let c = cols(s.all.ce_j_state);
+            let r = cols(s.all.robust_j_state);
+            println!(
+                "  {:>7} {:>6} {:>5} | {:>8} {:>8} {:>8} {:>8} | {:>8} {:>8} {:>8} {:>8} | {:>5.1}% {:>8}",
+                s.samples,
+                s.trials,
+                s.failed,
+                c[0],
+                c[1],
+                c[2],
+                c[3],
+                r[0],
+                r[1],
+                r[2],
+                r[3],
+                100.0 * s.conditioned_frequency,
+                num(s.worst_case_reduction)
+            );
+        }
+        println!(
+            "  slope of log median J against log T: CE {}, robust {} (theory: -0.5)",
+            opt(rep.slope.ce_j_state),
+            opt(rep.slope.robust_j_state)
+        );
+        println!("  event: rho(A^ - L_CE C^) > {}; worst x: worst CE J / worst robust J on it", rep.condition_rho);
+    }
+    println!("  wrote {}/{{report.json, summary.csv, trials.jsonl, run.json, fig2.svg, fig3.svg}}", out.display());
+}
