@@ -249,7 +249,7 @@ fn min_tau_over_gap_is_below_a_scan_of_rho() {
 fn auto_regularization_on_the_true_model_is_theorem_3s_admissible_c() {
     let truth = paper();
     let k = constants(&truth).unwrap();
-    let auto = auto_regularization(&truth).unwrap();
+    let auto = auto_regularization(&truth, &RobustOptions::default()).unwrap();
     assert_eq!(auto.rule, RegularizationRule::Theorem3);
     assert_eq!(auto.value, k.c_admissible);
     assert_eq!((auto.value * 100.0).round() / 100.0, 24.74, "C = {}", auto.value);
@@ -276,7 +276,7 @@ fn auto_regularization_falls_back_to_relaxed_c_min_when_the_model_closed_loop_is
     )
     .unwrap();
     assert!(model.rho_closed_loop().unwrap() > 1.0);
-    let auto = auto_regularization(&model).unwrap();
+    let auto = auto_regularization(&model, &RobustOptions::default()).unwrap();
     let least = c_min(model.a(), model.c(), 30).unwrap().c_min;
     assert_eq!(auto.rule, RegularizationRule::RelaxedCMin { c_min: least, relax_factor: 2.0, horizon: 30 });
     assert_eq!(auto.value, 2.0 * least);

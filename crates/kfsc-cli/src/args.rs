@@ -170,9 +170,11 @@ pub struct DesignArgs {
     /// Which filter.
     #[arg(long, value_enum, default_value_t = Method::Ce)]
     pub method: Method,
-    /// Bound C on ||[Phi_w Phi_v]||_H2 (robust).
-    #[arg(long, default_value_t = 10.0)]
-    pub regularization: f64,
+    /// Bound C on ||[Phi_w Phi_v]||_H2 (robust), or `auto`: Theorem 3's admissible
+    /// C = 2 (1 + ||K^||) ||(zI - A^ + K^ C^)^-1||_H2 on the model (relax_factor * C_min when
+    /// rho(A^ - K^ C^) >= 1).
+    #[arg(long, default_value = "10")]
+    pub regularization: String,
     /// FIR horizon T_h (robust).
     #[arg(long, default_value_t = 30)]
     pub horizon: usize,

@@ -85,7 +85,9 @@ fn compute(args: &BoundsArgs) -> CliResult<Report> {
     let future = args.future.unwrap_or(spec.identification.future);
     let k = constants(&truth).map_err(core("the true system's constants"))?;
     let id = c_id(&truth, past, future).map_err(core("C_ID (31)"))?;
-    let spec_regularization = spec.robust.to_options().map_err(core("[robust]"))?.regularization;
+    let (spec_options, spec_auto) = spec.robust.to_options().map_err(core("[robust]"))?;
+    // With "auto", C on the true model is Theorem 3's admissible C.
+    let spec_regularization = if spec_auto { k.c_admissible } else { spec_options.regularization };
     let regularization = args.regularization.unwrap_or(k.c_admissible);
     if !(regularization.is_finite() && regularization > 0.0) {
         return Err(CliError::input(format!("--regularization: {regularization} is not a positive finite number")));

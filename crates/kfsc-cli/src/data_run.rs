@@ -49,7 +49,12 @@ pub fn run(loaded: &Loaded, out: &Path) -> CliResult<()> {
     let options = spec.identification.to_options(None).map_err(core)?;
     let id = identify(&[centred.as_ref().subrows(0, train)], &options).map_err(core)?;
     let ce = design_ce(&id.model).map_err(core)?;
-    let robust = design_robust(&id.model, &spec.robust.to_options().map_err(core)?).map_err(core)?;
+    let (mut robust_options, auto) = spec.robust.to_options().map_err(core)?;
+    if auto {
+        robust_options.regularization =
+            kfsc_core::bounds::auto_regularization(&id.model, &robust_options).map_err(core)?.value;
+    }
+    let robust = design_robust(&id.model, &robust_options).map_err(core)?;
     let with_mean = |p: Mat<f64>| Mat::from_fn(t, m, |k, j| p[(k, j)] + mean[j]);
     let y_ce = with_mean(Predictor::Static(ce.predictor.clone()).predict_outputs(centred.as_ref()).map_err(core)?);
     let y_rob = with_mean(robust.predictor.predict_outputs(centred.as_ref()).map_err(core)?);
@@ -74,6 +79,7 @@ pub fn run(loaded: &Loaded, out: &Path) -> CliResult<()> {
         "ce": { "rho_closed_loop": ce.rho_closed_loop, "used_riccati": ce.used_riccati, "mse": err(&y_ce) },
         "robust": {
             "c_min": robust.c_min,
+            "regularization": robust_options.regularization,
             "policy_applied": kfsc_core::experiment::policy_name(&robust.policy_applied),
             "mse": err(&y_rob),
         },

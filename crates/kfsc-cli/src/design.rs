@@ -1,6 +1,7 @@
 //! `kfsc design MODEL --method ce|robust|both`: the CE filter, the robust filter of
 //! problem (7), or both, each embedding the model it was designed on.
 
+use kfsc_core::bounds::auto_regularization;
 use kfsc_core::filter::{design_ce, design_robust, CeFilter, RobustFilter};
 use kfsc_core::linalg::mat_to_rows;
 use kfsc_core::sls::{InfeasiblePolicy, PolicyApplied, RobustOptions, SolveStatus};
@@ -13,8 +14,16 @@ pub fn run(args: &DesignArgs) -> CliResult<()> {
     let origin = args.model.display().to_string();
     let doc = read_model(&args.model)?;
     let model = doc.to_model(&origin)?;
-    let options = RobustOptions {
-        regularization: args.regularization,
+    let auto = args.regularization == "auto";
+    let regularization = if auto {
+        RobustOptions::default().regularization
+    } else {
+        args.regularization.parse::<f64>().map_err(|_| {
+            CliError::input(format!("--regularization {:?}: expected a positive number or `auto`", args.regularization))
+        })?
+    };
+    let mut options = RobustOptions {
+        regularization,
         horizon: args.horizon,
         on_infeasible: match args.on_infeasible {
             PolicyArg::Error => InfeasiblePolicy::Error,
@@ -24,12 +33,19 @@ pub fn run(args: &DesignArgs) -> CliResult<()> {
         relax_factor: args.relax_factor,
     };
     options.validate().map_err(|e| CliError::core("options", e))?;
+    let mut rule = "fixed";
+    if auto && args.method != Method::Ce {
+        let a = auto_regularization(&model, &options)
+            .map_err(|e| CliError::core(format!("{origin}: --regularization auto"), e))?;
+        options.regularization = a.value;
+        rule = a.rule.name();
+    }
     let ce = || design_ce(&model).map_err(|e| CliError::core(format!("{origin}: CE filter"), e));
     let robust = || design_robust(&model, &options).map_err(|e| CliError::core(format!("{origin}: robust filter"), e));
     let file = match args.method {
         Method::Ce => FilterFile::One(Box::new(ce_doc(&ce()?, &doc))),
-        Method::Robust => FilterFile::One(Box::new(robust_doc(&robust()?, &doc))),
-        Method::Both => FilterFile::Many { filters: vec![ce_doc(&ce()?, &doc), robust_doc(&robust()?, &doc)] },
+        Method::Robust => FilterFile::One(Box::new(robust_doc(&robust()?, &doc, rule))),
+        Method::Both => FilterFile::Many { filters: vec![ce_doc(&ce()?, &doc), robust_doc(&robust()?, &doc, rule)] },
     };
     write_output(args.output.as_ref(), &json_text(&file))
 }
@@ -45,7 +61,7 @@ pub fn ce_doc(f: &CeFilter, model: &ModelDoc) -> FilterDoc {
 }
 
 /// The file form of a robust filter.
-pub fn robust_doc(f: &RobustFilter, model: &ModelDoc) -> FilterDoc {
+pub fn robust_doc(f: &RobustFilter, model: &ModelDoc, regularization_rule: &str) -> FilterDoc {
     let sol = f.solution.as_ref();
     let rows = |v: &[faer::Mat<f64>]| v.iter().map(|m| mat_to_rows(m.as_ref())).collect::<Vec<_>>();
     FilterDoc::Robust(RobustDoc {
@@ -55,6 +71,7 @@ pub fn robust_doc(f: &RobustFilter, model: &ModelDoc) -> FilterDoc {
         response_norm: sol.map(|s| s.response_norm),
         c_min: f.c_min,
         regularization: f.options.regularization,
+        regularization_rule: regularization_rule.into(),
         bound_used: sol.map(|s| s.regularization),
         horizon: f.options.horizon,
         status: match sol.map(|s| s.status) {

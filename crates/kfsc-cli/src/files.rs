@@ -242,6 +242,10 @@ pub fn read_model(path: &Path) -> CliResult<ModelDoc> {
     serde_json::from_str(&text).map_err(|e| CliError::input(format!("{}: invalid model file: {e}", path.display())))
 }
 
+fn fixed_rule() -> String {
+    "fixed".into()
+}
+
 /// One filter as stored in `filter.json`.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "lowercase")]
@@ -278,8 +282,11 @@ pub struct RobustDoc {
     pub response_norm: Option<f64>,
     /// Least achievable bound.
     pub c_min: f64,
-    /// The requested bound C.
+    /// The requested bound C (the value `auto` chose, with `regularization_rule`).
     pub regularization: f64,
+    /// `fixed`, or for `--regularization auto`: `theorem3` or `relaxed_c_min`.
+    #[serde(default = "fixed_rule")]
+    pub regularization_rule: String,
     /// The bound the SOCP was solved at (differs from C when relaxed).
     pub bound_used: Option<f64>,
     /// FIR horizon.

@@ -32,14 +32,101 @@ pub fn redraw(args: &PlotArgs) -> CliResult<()> {
         .unwrap_or(0.97);
     let rep = report(&rows, condition_rho);
     figures(&args.run_dir, &rows, &rep)?;
-    println!("wrote {}/fig2.svg and fig3.svg", args.run_dir.display());
+    println!("wrote {}/fig2.svg, fig3.svg and fig_bounds.svg", args.run_dir.display());
     Ok(())
 }
 
-/// Draws both figures into `out`.
+/// Draws the figures into `out`.
 pub fn figures(out: &Path, rows: &[TrialRow], rep: &Report) -> CliResult<()> {
     fig2(&out.join("fig2.svg"), rep)?;
-    fig3(&out.join("fig3.svg"), rows, rep)
+    fig3(&out.join("fig3.svg"), rows, rep)?;
+    fig_bounds(&out.join("fig_bounds.svg"), rep)
+}
+
+/// Achieved `J_state` (medians) against the medians of Theorem 1's and Theorem 3's bounds
+/// over the trials where their conditions held.
+fn fig_bounds(path: &Path, rep: &Report) -> CliResult<()> {
+    let e = draw_err(path);
+    let root = SVGBackend::new(path, (1000, 560)).into_drawing_area();
+    root.fill(&WHITE).map_err(&e)?;
+    type Pick = fn(&kfsc_core::experiment::SampleStats) -> Option<f64>;
+    let series: [(String, RGBColor, bool, Pick); 4] = [
+        ("CE filter, median achieved J".into(), CE, false, |s| s.all.ce_j_state.map(|v| v.median)),
+        ("robust filter, median achieved J".into(), ROBUST, false, |s| s.all.robust_j_state.map(|v| v.median)),
+        ("Theorem 1 bound (CE), median where its condition held".into(), CE, true, |s| {
+            s.guarantees.and_then(|g| g.theorem1_median_bound)
+        }),
+        ("Theorem 3 bound (9) (robust), median where its premises held".into(), ROBUST, true, |s| {
+            s.guarantees.and_then(|g| g.theorem3_median_bound)
+        }),
+    ];
+    let pts = |f: Pick| -> Vec<(f64, f64)> {
+        rep.per_samples.iter().filter_map(|s| f(s).and_then(finite_positive).map(|v| (s.samples as f64, v))).collect()
+    };
+    let ts: Vec<f64> = rep.per_samples.iter().map(|s| s.samples as f64).collect();
+    let (tmin, tmax) = ts.iter().fold((f64::INFINITY, 0.0f64), |(l, h), &t| (l.min(t), h.max(t)));
+    let x = if tmin < tmax { tmin / 1.2..tmax * 1.2 } else { tmin / 2.0..tmin * 2.0 };
+    let y = log_range(series.iter().flat_map(|(_, _, _, f)| pts(*f).into_iter().map(|p| p.1)));
+    // Room above the bounds for the legend.
+    let y = y.start..y.end * 20.0;
+    let held: (usize, usize, usize) = rep
+        .per_samples
+        .iter()
+        .filter_map(|s| s.guarantees)
+        .fold((0, 0, 0), |a, g| (a.0 + g.evaluated, a.1 + g.theorem1_held, a.2 + g.theorem3_held));
+    let title = format!(
+        "Achieved J_state and the paper's bounds (Theorem 1 held in {} and Theorem 3 in {} of {} trials)",
+        held.1, held.2, held.0
+    );
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 18))
+        .margin(14)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x.log_scale(), y.log_scale())
+        .map_err(&e)?;
+    chart
+        .configure_mesh()
+        .x_labels(12)
+        .y_labels(12)
+        .max_light_lines(3)
+        .x_label_formatter(&|v| if is_round(*v) { format!("{v:.0}") } else { String::new() })
+        .y_label_formatter(&|v| tick(*v))
+        .x_desc("samples T")
+        .y_desc("J_state")
+        .draw()
+        .map_err(&e)?;
+    for (i, (label, color, dashed, f)) in series.into_iter().enumerate() {
+        let p = pts(f);
+        if p.is_empty() {
+            continue;
+        }
+        // The CE line is drawn wider and lighter, so that it shows under an equal robust one.
+        let style = if i == 0 { color.mix(0.5).stroke_width(5) } else { color.stroke_width(2) };
+        if dashed {
+            chart
+                .draw_series(DashedLineSeries::new(p.clone(), 8, 5, style))
+                .map_err(&e)?
+                .label(label)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
+            chart.draw_series(p.into_iter().map(|q| TriangleMarker::new(q, 5, color.filled()))).map_err(&e)?;
+        } else {
+            chart
+                .draw_series(LineSeries::new(p.clone(), style))
+                .map_err(&e)?
+                .label(label)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
+            chart.draw_series(p.into_iter().map(|q| Circle::new(q, 4, color.filled()))).map_err(&e)?;
+        }
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(&e)?;
+    root.present().map_err(&e)
 }
 
 /// A log-axis tick label with two significant digits.
@@ -92,7 +179,8 @@ fn fig2(path: &Path, rep: &Report) -> CliResult<()> {
         [s.all.ce_j_state, s.all.robust_j_state].into_iter().flatten().flat_map(|v| [v.median, v.mean, v.p97_5])
     }));
     let panels = root.split_evenly((1, 2));
-    let pick: [(&str, RGBColor, fn(&kfsc_core::experiment::PairSummary) -> Option<Summary>, Option<f64>); 2] = [
+    type Panel = (&'static str, RGBColor, fn(&kfsc_core::experiment::PairSummary) -> Option<Summary>, Option<f64>);
+    let pick: [Panel; 2] = [
         ("(a) certainty-equivalent filter", CE, |p| p.ce_j_state, rep.slope.ce_j_state),
         ("(b) robust filter (SLS)", ROBUST, |p| p.robust_j_state, rep.slope.robust_j_state),
     ];

@@ -160,9 +160,13 @@ fn monte_carlo(loaded: &Loaded, out: &Path, resume: bool, origin: &str) -> CliRe
         .map_err(core)?
         .ok_or_else(|| CliError::input("missing [system]"))?;
     let truth = system.to_innovations().map_err(core)?;
+    let (robust, auto_regularization) = spec.robust.to_options().map_err(core)?;
     let settings = TrialSettings {
         identification: spec.identification.to_options(Some(truth.n())).map_err(core)?,
-        robust: spec.robust.to_options().map_err(core)?,
+        robust,
+        auto_regularization,
+        // The guarantees need a stable, observable truth; without them rows just lack them.
+        constants: kfsc_core::bounds::constants(&truth).ok(),
     };
     let exp = &spec.experiment;
     let mut lengths = exp.samples.lengths();

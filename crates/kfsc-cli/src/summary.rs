@@ -99,6 +99,24 @@ pub fn print(rows: &[TrialRow], rep: &Report, truth: &InnovationsModel, out: &Pa
             opt(rep.slope.robust_j_state)
         );
         println!("  event: rho(A^ - L_CE C^) > {}; worst x: worst CE J / worst robust J on it", rep.condition_rho);
+        for s in &rep.per_samples {
+            if let Some(g) = s.guarantees {
+                println!(
+                    "  T = {:>7}: Theorem 1 held in {}/{} (median bound/J {}), Theorem 3 in {}/{} (median bound/J {}), median eps {}",
+                    s.samples,
+                    g.theorem1_held,
+                    g.evaluated,
+                    opt(g.theorem1_median_ratio),
+                    g.theorem3_held,
+                    g.evaluated,
+                    opt(g.theorem3_median_ratio),
+                    opt(g.median_eps)
+                );
+            }
+        }
     }
-    println!("  wrote {}/{{report.json, summary.csv, trials.jsonl, run.json, fig2.svg, fig3.svg}}", out.display());
+    println!(
+        "  wrote {}/{{report.json, summary.csv, trials.jsonl, run.json, fig2.svg, fig3.svg, fig_bounds.svg}}",
+        out.display()
+    );
 }

@@ -85,7 +85,7 @@ fn a_killed_run_resumes_to_the_same_report() {
     child.kill().unwrap();
     child.wait().unwrap();
     let done = lines(&rows);
-    assert!(done >= 50 && done < 3000, "the kill must land part-way (rows: {done})");
+    assert!((50..3000).contains(&done), "the kill must land part-way (rows: {done})");
     // A kill can tear the last line; simulate that too.
     std::fs::OpenOptions::new()
         .append(true)
@@ -194,4 +194,58 @@ fn recorded_data_is_scored_on_the_held_out_part() {
     let preds = read(&out.join("predictions.csv"));
     assert_eq!(preds.lines().count(), 1 + 1800);
     assert!(preds.starts_with("k,ce_y0,robust_y0"));
+}
+
+#[test]
+fn rows_carry_the_guarantees_and_the_report_counts_them() {
+    let d = scratch("guarantees");
+    ok(&kfsc(&["run", &paper(), "--samples", "20000", "--trials", "3", "--out", d.to_str().unwrap()]));
+    for line in read(&d.join("trials.jsonl")).lines() {
+        let r: Value = serde_json::from_str(line).unwrap();
+        let g = &r["guarantees"];
+        for key in
+            ["eps_a", "eps_c", "eps_k", "eps_r", "theorem1_holds", "theorem1_bound", "theorem3_holds", "theorem3_bound"]
+        {
+            assert!(!g[key].is_null(), "row lacks guarantees.{key}: {r}");
+        }
+        assert!(g["eps_k"].as_f64().unwrap() > 0.0);
+        // C = 10 is below Theorem 3's admissible C (24.74) on this system: never admissible.
+        assert_eq!(g["theorem3_holds"], false);
+        assert_eq!(r["regularization_rule"], "fixed");
+    }
+    let rep: Value = serde_json::from_str(&read(&d.join("report.json"))).unwrap();
+    assert_eq!(rep["per_samples"][0]["guarantees"]["evaluated"], 3);
+    assert!(d.join("fig_bounds.svg").exists());
+}
+
+#[test]
+fn auto_regularization_is_theorem_3s_c_on_the_true_model() {
+    let d = scratch("auto");
+    let m = d.join("truth.json");
+    std::fs::write(
+        &m,
+        "{\"A\": [[0.8, 1.0, 0.0], [0.0, 0.9, 1.0], [0.0, 0.0, 0.9]], \"C\": [[1.0, 0.0, 0.0]], \
+         \"K\": [[1.532], [0.9401], [0.1923]], \"R\": [[10.6414]], \"basis\": \"true\"}",
+    )
+    .unwrap();
+    let f: Value = serde_json::from_str(&ok(&kfsc(&[
+        "design",
+        m.to_str().unwrap(),
+        "--method",
+        "robust",
+        "--regularization",
+        "auto",
+    ])))
+    .unwrap();
+    assert_eq!(f["regularization_rule"], "theorem3");
+    assert!((f["regularization"].as_f64().unwrap() - 24.74).abs() < 0.005, "{}", f["regularization"]);
+    let spec = d.join("auto.toml");
+    std::fs::write(&spec, read(Path::new(&paper())).replace("regularization = 10.0", "regularization = \"auto\""))
+        .unwrap();
+    let out = d.join("out");
+    ok(&kfsc(&["run", spec.to_str().unwrap(), "--samples", "5000", "--trials", "2", "--out", out.to_str().unwrap()]));
+    for line in read(&out.join("trials.jsonl")).lines() {
+        let r: Value = serde_json::from_str(line).unwrap();
+        assert!(["theorem3", "relaxed_c_min"].contains(&r["regularization_rule"].as_str().unwrap()), "{r}");
+    }
 }

@@ -457,6 +457,16 @@ pub enum RegularizationRule {
     },
 }
 
+impl RegularizationRule {
+    /// The rule's name in rows and reports: `theorem3` or `relaxed_c_min`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            RegularizationRule::Theorem3 => "theorem3",
+            RegularizationRule::RelaxedCMin { .. } => "relaxed_c_min",
+        }
+    }
+}
+
 /// The regularization `C` chosen for a model, and how.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AutoRegularization {
@@ -471,15 +481,15 @@ pub struct AutoRegularization {
 /// `regularization = "auto"`: Theorem 3's admissible `C = 2 (1 + ||K^||) ||R_{A^-K^C^}||_H2`
 /// evaluated on the model in its own basis when `rho(A^ - K^ C^) < 1 - 1e-8` (the CE
 /// design's `L = K^` threshold). Otherwise the norm is infinite and the rule is method.md
-/// section 4's: `C = relax_factor * C_min` with the defaults of [`RobustOptions`]
-/// (`relax_factor = 2`, horizon 30).
+/// section 4's: `C = relax_factor * C_min` with the relax factor and FIR horizon of
+/// `options` (its `regularization` is not used).
 ///
 /// On the true model this is exactly [`Constants::c_admissible`]. On an identified model
 /// it depends on the identified basis (problem (7) is not basis-invariant).
 ///
 /// Errors: [`Error::HorizonTooShort`] when the fallback applies and the horizon is below
 /// the observability index of `(A^, C^)`; decomposition failures.
-pub fn auto_regularization(model: &InnovationsModel) -> Result<AutoRegularization> {
+pub fn auto_regularization(model: &InnovationsModel, options: &RobustOptions) -> Result<AutoRegularization> {
     let closed = model.closed_loop();
     let rho_closed_loop = model.rho_closed_loop()?;
     if rho_closed_loop < STABLE_CLOSED_LOOP {
@@ -487,11 +497,10 @@ pub fn auto_regularization(model: &InnovationsModel) -> Result<AutoRegularizatio
         let value = 2.0 * (1.0 + spectral_norm(model.k())?) * h2;
         return Ok(AutoRegularization { value, rule: RegularizationRule::Theorem3, rho_closed_loop });
     }
-    let defaults = RobustOptions::default();
-    let c_min = c_min(model.a(), model.c(), defaults.horizon)?.c_min;
+    let c_min = c_min(model.a(), model.c(), options.horizon)?.c_min;
     Ok(AutoRegularization {
-        value: defaults.relax_factor * c_min,
-        rule: RegularizationRule::RelaxedCMin { c_min, relax_factor: defaults.relax_factor, horizon: defaults.horizon },
+        value: options.relax_factor * c_min,
+        rule: RegularizationRule::RelaxedCMin { c_min, relax_factor: options.relax_factor, horizon: options.horizon },
         rho_closed_loop,
     })
 }

@@ -14,6 +14,7 @@ use std::time::Instant;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::bounds::{auto_regularization, parameter_errors, theorem1, theorem3, Constants};
 use crate::error::{Error, Result};
 use crate::evaluate::{alignment_from_observability, evaluate};
 use crate::filter::{design_ce, design_robust, Predictor};
@@ -22,13 +23,16 @@ use crate::model::{InnovationsModel, SystemModel};
 use crate::simulate::simulate;
 use crate::sls::{PolicyApplied, RobustOptions, SolveStatus};
 
-/// Serialises `f64` with infinities as the strings `"inf"` / `"-inf"` (JSON has none).
+/// Serialises `f64` with infinities and NaN as the strings `"inf"`, `"-inf"`, `"nan"`
+/// (JSON has none of them).
 pub mod json_f64 {
     use serde::{Deserialize, Deserializer, Serializer};
 
-    /// Serialises a number, infinities as strings.
+    /// Serialises a number, infinities and NaN as strings.
     pub fn serialize<S: Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
-        if x.is_infinite() {
+        if x.is_nan() {
+            s.serialize_str("nan")
+        } else if x.is_infinite() {
             s.serialize_str(if *x > 0.0 { "inf" } else { "-inf" })
         } else {
             s.serialize_f64(*x)
@@ -47,6 +51,7 @@ pub mod json_f64 {
             Num::F(x) => Ok(x),
             Num::S(s) if s == "inf" => Ok(f64::INFINITY),
             Num::S(s) if s == "-inf" => Ok(f64::NEG_INFINITY),
+            Num::S(s) if s == "nan" => Ok(f64::NAN),
             Num::S(s) => Err(serde::de::Error::custom(format!("expected a number or \"inf\", got {s:?}"))),
         }
     }
@@ -71,6 +76,40 @@ pub struct TrialSettings {
     pub identification: IdentifyOptions,
     /// Robust design options.
     pub robust: RobustOptions,
+    /// Replace `robust.regularization` per model by [`auto_regularization`].
+    pub auto_regularization: bool,
+    /// The true system's constants of Theorems 1 and 3; when given, every row carries the
+    /// parameter errors and both theorems evaluated at them.
+    pub constants: Option<Constants>,
+}
+
+/// The paper's guarantees evaluated at one trial's parameter errors (true basis).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TrialGuarantees {
+    /// `||A - S A^ S^{-1}||_2`.
+    pub eps_a: f64,
+    /// `||C - C^ S^{-1}||_2`.
+    pub eps_c: f64,
+    /// `||K - S K^||_2`.
+    pub eps_k: f64,
+    /// `||R - R^||_2`.
+    pub eps_r: f64,
+    /// Theorem 1's robustness condition holds.
+    pub theorem1_holds: bool,
+    /// Its margin (positive when it holds).
+    #[serde(with = "json_f64")]
+    pub theorem1_margin: f64,
+    /// Its bound on the CE filter's `J` (meaningful when the condition holds).
+    #[serde(with = "json_f64")]
+    pub theorem1_bound: f64,
+    /// Theorem 3's premises (admissible `C` and condition (8)) hold, at the bound used.
+    pub theorem3_holds: bool,
+    /// Margin of condition (8).
+    #[serde(with = "json_f64")]
+    pub theorem3_margin: f64,
+    /// Bound (9) on the robust filter's `J` (meaningful when the premises hold).
+    #[serde(with = "json_f64")]
+    pub theorem3_bound: f64,
 }
 
 /// The error of one filter in one trial.
@@ -126,6 +165,10 @@ pub struct TrialRow {
     pub robust_bound: Option<f64>,
     /// `C_min` of the identified model.
     pub c_min: Option<f64>,
+    /// How `C` was chosen: `fixed`, `theorem3` or `relaxed_c_min` (`regularization = "auto"`).
+    pub regularization_rule: Option<String>,
+    /// Parameter errors and the theorems at them, when the run has the true constants.
+    pub guarantees: Option<TrialGuarantees>,
     /// Why the trial failed, when it did (stage and message).
     pub failure: Option<String>,
     /// Stage timings in seconds.
@@ -158,6 +201,8 @@ pub fn run_trial(
         robust_policy: None,
         robust_bound: None,
         c_min: None,
+        regularization_rule: None,
+        guarantees: None,
         failure: None,
         timings: Timings::default(),
     };
@@ -191,7 +236,15 @@ fn trial_stages(
     row.ce_used_riccati = Some(ce.used_riccati);
 
     let clock = Instant::now();
-    let robust = design_robust(&id.model, &settings.robust).map_err(|e| ("robust design", e))?;
+    let mut options = settings.robust.clone();
+    row.regularization_rule = Some(if settings.auto_regularization {
+        let auto = auto_regularization(&id.model, &options).map_err(|e| ("robust design", e))?;
+        options.regularization = auto.value;
+        auto.rule.name().into()
+    } else {
+        "fixed".into()
+    });
+    let robust = design_robust(&id.model, &options).map_err(|e| ("robust design", e))?;
     row.timings.robust = clock.elapsed().as_secs_f64();
     row.c_min = Some(robust.c_min);
     row.robust_status = Some(
@@ -212,6 +265,27 @@ fn trial_stages(
     row.timings.evaluate = clock.elapsed().as_secs_f64();
     row.ce = Some(FilterError { j_state: j_ce.j_state, j_output: j_ce.j_output });
     row.robust = Some(FilterError { j_state: j_rob.j_state, j_output: j_rob.j_output });
+    if let Some(k) = &settings.constants {
+        // A guarantee that cannot be evaluated (say, a singular alignment) leaves the row
+        // without one; it does not fail the trial.
+        let bound = row.robust_bound.unwrap_or(options.regularization);
+        row.guarantees = parameter_errors(truth_inn, &id.model, s.as_ref()).ok().and_then(|eps| {
+            let t1 = theorem1(k, &eps).ok()?;
+            let t3 = theorem3(k, &eps, bound).ok()?;
+            Some(TrialGuarantees {
+                eps_a: eps.a,
+                eps_c: eps.c,
+                eps_k: eps.k,
+                eps_r: eps.r,
+                theorem1_holds: t1.holds,
+                theorem1_margin: t1.margin,
+                theorem1_bound: t1.bound,
+                theorem3_holds: t3.holds,
+                theorem3_margin: t3.margin,
+                theorem3_bound: t3.bound,
+            })
+        });
+    }
     Ok(())
 }
 
@@ -373,6 +447,59 @@ pub struct SampleStats {
     pub relaxed: usize,
     /// Robust designs that fell back to the CE filter.
     pub fell_back: usize,
+    /// How often the theorems' conditions held, and their bounds against what was achieved
+    /// (present when the run had the true system's constants).
+    pub guarantees: Option<GuaranteeStats>,
+}
+
+/// The theorems against the trials of one sample length.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct GuaranteeStats {
+    /// Trials with guarantees evaluated.
+    pub evaluated: usize,
+    /// Trials where Theorem 1's condition held.
+    pub theorem1_held: usize,
+    /// Median of Theorem 1's bound over the CE filter's achieved `J_state`, where it held.
+    pub theorem1_median_ratio: Option<f64>,
+    /// Median of Theorem 1's bound where it held.
+    pub theorem1_median_bound: Option<f64>,
+    /// Trials where Theorem 3's premises held.
+    pub theorem3_held: usize,
+    /// Median of bound (9) over the robust filter's achieved `J_state`, where they held.
+    pub theorem3_median_ratio: Option<f64>,
+    /// Median of bound (9) where they held.
+    pub theorem3_median_bound: Option<f64>,
+    /// Median of `max(eps_A, eps_C, eps_K)` over the evaluated trials.
+    pub median_eps: Option<f64>,
+}
+
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    Some(percentile(&v, 50.0))
+}
+
+fn guarantee_stats(rows: &[&TrialRow]) -> Option<GuaranteeStats> {
+    let with: Vec<(&TrialRow, &TrialGuarantees)> =
+        rows.iter().filter_map(|r| Some((*r, r.guarantees.as_ref()?))).filter(|(r, _)| r.ce.is_some()).collect();
+    if with.is_empty() {
+        return None;
+    }
+    let held1: Vec<_> = with.iter().filter(|(_, g)| g.theorem1_holds).collect();
+    let held3: Vec<_> = with.iter().filter(|(_, g)| g.theorem3_holds).collect();
+    let j = |r: &TrialRow, ce: bool| if ce { r.ce } else { r.robust }.map_or(f64::NAN, |f| f.j_state);
+    Some(GuaranteeStats {
+        evaluated: with.len(),
+        theorem1_held: held1.len(),
+        theorem1_median_ratio: median(held1.iter().map(|(r, g)| g.theorem1_bound / j(r, true)).collect()),
+        theorem1_median_bound: median(held1.iter().map(|(_, g)| g.theorem1_bound).collect()),
+        theorem3_held: held3.len(),
+        theorem3_median_ratio: median(held3.iter().map(|(r, g)| g.theorem3_bound / j(r, false)).collect()),
+        theorem3_median_bound: median(held3.iter().map(|(_, g)| g.theorem3_bound).collect()),
+        median_eps: median(with.iter().map(|(_, g)| g.eps_a.max(g.eps_c).max(g.eps_k)).collect()),
+    })
 }
 
 /// Least-squares slope of `log(median J)` against `log T` (the theory predicts `-1/2`).
@@ -453,6 +580,7 @@ pub fn report(rows: &[TrialRow], condition_rho: f64) -> Report {
                 max_robust_over_ce: max_ratio,
                 relaxed: at.iter().filter(|r| r.robust_policy.as_deref() == Some("relax")).count(),
                 fell_back: at.iter().filter(|r| r.robust_policy.as_deref() == Some("ce")).count(),
+                guarantees: guarantee_stats(&at),
             }
         })
         .collect();
@@ -516,6 +644,8 @@ mod tests {
             robust_policy: Some(if trial == 0 { "relax" } else { "none" }.into()),
             robust_bound: Some(10.0),
             c_min: Some(5.0),
+            regularization_rule: Some("fixed".into()),
+            guarantees: None,
             failure: None,
             timings: Timings::default(),
         }

@@ -15,7 +15,7 @@
 //! weighting = "moesp"      # or "identity"
 //!
 //! [robust]
-//! regularization = 10.0
+//! regularization = 10.0    # or "auto": Theorem 3's admissible C on each identified model
 //! horizon = 30
 //! on_infeasible = "relax"  # "error" | "relax" | "ce"
 //! relax_factor = 2.0
@@ -228,12 +228,23 @@ impl Default for IdentificationSpec {
     }
 }
 
+/// The `regularization` key: a number or `"auto"`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum RegularizationSpec {
+    /// A fixed bound `C`.
+    Value(f64),
+    /// `"auto"`: Theorem 3's admissible `C` on each identified model
+    /// ([`crate::bounds::auto_regularization`]).
+    Named(String),
+}
+
 /// `[robust]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RobustSpec {
-    /// Bound `C` on `||[Phi_w Phi_v]||_H2` (default 10, the paper's).
-    pub regularization: f64,
+    /// Bound `C` on `||[Phi_w Phi_v]||_H2` (default 10, the paper's), or `"auto"`.
+    pub regularization: RegularizationSpec,
     /// FIR horizon `T_h` (default 30).
     pub horizon: usize,
     /// `"error"`, `"relax"` (default) or `"ce"`.
@@ -246,7 +257,7 @@ impl Default for RobustSpec {
     fn default() -> Self {
         let d = RobustOptions::default();
         Self {
-            regularization: d.regularization,
+            regularization: RegularizationSpec::Value(d.regularization),
             horizon: d.horizon,
             on_infeasible: d.on_infeasible.to_string(),
             relax_factor: d.relax_factor,
@@ -329,18 +340,22 @@ impl IdentificationSpec {
 }
 
 impl RobustSpec {
-    /// The robust design options, validated.
-    pub fn to_options(&self) -> Result<RobustOptions> {
-        let build = || -> Result<RobustOptions> {
+    /// The robust design options, validated, and whether `regularization` is `"auto"`
+    /// (then the options carry the default `C`, to be replaced per model).
+    pub fn to_options(&self) -> Result<(RobustOptions, bool)> {
+        let build = || -> Result<(RobustOptions, bool)> {
             let on_infeasible: InfeasiblePolicy = self.on_infeasible.parse()?;
-            let o = RobustOptions {
-                regularization: self.regularization,
-                horizon: self.horizon,
-                on_infeasible,
-                relax_factor: self.relax_factor,
+            let (regularization, auto) = match &self.regularization {
+                RegularizationSpec::Value(c) => (*c, false),
+                RegularizationSpec::Named(s) if s == "auto" => (RobustOptions::default().regularization, true),
+                RegularizationSpec::Named(s) => {
+                    return Err(Error::invalid("regularization", format!("{s:?}"), "a positive number or \"auto\""))
+                }
             };
+            let o =
+                RobustOptions { regularization, horizon: self.horizon, on_infeasible, relax_factor: self.relax_factor };
             o.validate()?;
-            Ok(o)
+            Ok((o, auto))
         };
         build().map_err(|e| in_table("robust", e))
     }
