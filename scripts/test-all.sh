@@ -37,8 +37,11 @@ if [ -f crates/kfsc-py/pyproject.toml ]; then
   [ -x "$venv/bin/python" ] || python3 -m venv "$venv"
   "$venv/bin/python" -m pip install --quiet --upgrade pip
   "$venv/bin/python" -m pip install --quiet -r crates/kfsc-py/requirements-test.txt
-  (cd crates/kfsc-py && "$venv/bin/maturin" develop --release --quiet)
+  # maturin builds the native module kfsc._kfsc in the shared target dir (release profile)
+  # and installs the package into the venv, editable.
+  (cd crates/kfsc-py && VIRTUAL_ENV="$venv" "$venv/bin/maturin" develop --release --quiet)
   step "pytest"
+  # Includes mypy's stubtest of the hand-written stubs against the built module.
   "$venv/bin/python" -m pytest -q crates/kfsc-py/tests
 fi
 step "all tests passed"

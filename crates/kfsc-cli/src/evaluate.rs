@@ -4,7 +4,7 @@
 //! `S = I`; otherwise `S = O_f^+ O_f(A^, C^)` from the model's own matrices, and the output
 //! says so in `basis`.
 
-use kfsc_core::evaluate::{alignment_from_model, alignment_from_observability, evaluate};
+use kfsc_core::evaluate::{alignment, evaluate, Basis};
 use kfsc_core::{Evaluation, InnovationsModel};
 use serde_json::{json, Value};
 
@@ -38,25 +38,19 @@ fn evaluate_one(truth: &InnovationsModel, doc: &FilterDoc, origin: &str) -> CliR
         )));
     }
     let core = |e| CliError::core(origin, e);
-    let (s, basis) = match (model_doc.observability(origin)?, model_doc.basis.as_deref()) {
-        (_, Some("true")) => {
-            if model.n() != truth.n() {
-                return Err(CliError::input(format!(
-                    "{origin}: basis = \"true\" needs the true order n = {}, the model has {}",
-                    truth.n(),
-                    model.n()
-                )));
-            }
-            (faer::Mat::identity(truth.n(), truth.n()), "true")
-        }
-        (_, Some(other)) => {
+    let true_basis = match model_doc.basis.as_deref() {
+        None => false,
+        Some("true") => true,
+        Some(other) => {
             return Err(CliError::input(format!("{origin}: basis = {other:?}; the only value allowed is \"true\"")))
         }
-        (Some(o), None) => (alignment_from_observability(truth, o.as_ref()).map_err(core)?, "observability"),
-        (None, None) => {
-            let f = model_doc.future.unwrap_or(truth.n().max(model.n()) + 1);
-            (alignment_from_model(truth, model.a(), model.c(), f).map_err(core)?, "model (no O^_f in the file)")
-        }
+    };
+    let observability = model_doc.observability(origin)?;
+    let (s, basis) = alignment(truth, &model, observability.as_ref().map(|o| o.as_ref()), true_basis, model_doc.future)
+        .map_err(core)?;
+    let basis = match basis {
+        Basis::Model => "model (no O^_f in the file)",
+        other => other.name(),
     };
     let Evaluation { j_state, j_output, stable } = evaluate(truth, &predictor, s.as_ref()).map_err(core)?;
     Ok(json!({

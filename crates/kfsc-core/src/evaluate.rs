@@ -75,6 +75,58 @@ pub fn alignment_from_model(
     alignment_from_observability(truth, observability_matrix(a_hat, c_hat, future).as_ref())
 }
 
+/// Which alignment [`alignment`] used.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Basis {
+    /// `S = O_f^+ O^_f` from the identification's factor.
+    Observability,
+    /// The model is in the true basis: `S = I`.
+    True,
+    /// `S = O_f^+ O_f(A^, C^)` from the model's own matrices (no `O^_f` available).
+    Model,
+}
+
+impl Basis {
+    /// The name used in reports: `observability`, `true` or `model`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Basis::Observability => "observability",
+            Basis::True => "true",
+            Basis::Model => "model",
+        }
+    }
+}
+
+/// The alignment `S` of a model with the true system, by the rule of method.md section 5:
+/// `S = I` when the model says it is in the true basis (`true_basis`, which needs equal
+/// orders), else `S = O_f^+ O^_f` when the identification's `observability` factor is
+/// known, else `S = O_f^+ O_f(A^, C^)` on `future` block rows (default `max(n, n^) + 1`).
+pub fn alignment(
+    truth: &InnovationsModel,
+    model: &InnovationsModel,
+    observability: Option<MatRef<'_, f64>>,
+    true_basis: bool,
+    future: Option<usize>,
+) -> Result<(Mat<f64>, Basis)> {
+    if true_basis {
+        if model.n() != truth.n() {
+            return Err(Error::invalid(
+                "basis",
+                "\"true\"",
+                format!("a model of the true order n = {} (it has {})", truth.n(), model.n()),
+            ));
+        }
+        return Ok((Mat::identity(truth.n(), truth.n()), Basis::True));
+    }
+    match observability {
+        Some(o) => Ok((alignment_from_observability(truth, o)?, Basis::Observability)),
+        None => {
+            let f = future.unwrap_or(truth.n().max(model.n()) + 1);
+            Ok((alignment_from_model(truth, model.a(), model.c(), f)?, Basis::Model))
+        }
+    }
+}
+
 /// Exact `J_state` and `J_output` of a predictor against the true system; `s` is the
 /// alignment `S` (`n x n^`, identity for a model in the true basis).
 pub fn evaluate(truth: &InnovationsModel, predictor: &Predictor, s: MatRef<'_, f64>) -> Result<Evaluation> {

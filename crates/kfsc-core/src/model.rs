@@ -171,6 +171,18 @@ impl NoiseModel {
     pub fn s(&self) -> MatRef<'_, f64> {
         self.s.as_ref()
     }
+    /// State dimension `n`.
+    pub fn n(&self) -> usize {
+        self.a.nrows()
+    }
+    /// Output dimension `m`.
+    pub fn m(&self) -> usize {
+        self.c.nrows()
+    }
+    /// `rho(A)`.
+    pub fn rho_a(&self) -> Result<f64> {
+        spectral_radius(self.a.as_ref())
+    }
 
     /// The equivalent innovations form: `P` stabilizing solution of (4),
     /// `K = (A P C' + S)(C P C' + R)^{-1}`, innovation covariance `C P C' + R`.

@@ -1,0 +1,70 @@
+"""kfsc: learn a Kalman filter for an unknown linear system from one output trajectory.
+
+The pipeline of Tsiamis, Matni and Pappas, "Sample Complexity of Kalman Filtering for
+Unknown Systems" (L4DC 2020), for the innovations form (2)
+
+    x_{k+1} = A x_k + K e_k,   y_k = C x_k + e_k,   e_k ~ N(0, R)
+
+1. :func:`identify`: stochastic subspace identification (Algorithm 1) of ``A^, C^, K^, R^``
+   from one or several output trajectories;
+2. :func:`ce_filter`: the certainty-equivalent Kalman filter (Sec. 3), through the Riccati
+   equation (4) (:func:`dare`) when needed;
+3. :func:`robust_filter`: the robust filter of problem (7), by System Level Synthesis;
+4. :func:`evaluate`: the exact prediction error ``J`` of a filter against a true system.
+
+Arrays are numpy arrays: matrices are 2-D, trajectories ``(T, m)`` with one row per time
+step. Bad input raises ``ValueError`` naming the argument; :class:`RiccatiError` and
+:class:`SolverError` report algorithmic failures. The work is done by the Rust library
+kfsc-core; the functions release the GIL while it runs.
+
+Example
+-------
+>>> import kfsc
+>>> truth = kfsc.InnovationsModel(
+...     A=[[0.8, 1.0, 0.0], [0.0, 0.9, 1.0], [0.0, 0.0, 0.9]], C=[[1.0, 0.0, 0.0]],
+...     K=[[1.5320], [0.9401], [0.1923]], R=[[10.6414]])
+>>> y = truth.simulate(5000, seed=42)
+>>> model = kfsc.identify(y, order=3, past=5, future=5)
+>>> ce = kfsc.ce_filter(model)
+>>> kfsc.evaluate(truth, ce)["j_state"] < 2.0
+True
+"""
+
+from kfsc._kfsc import (
+    DareSolution,
+    Filter,
+    IdentifiedModel,
+    InnovationsModel,
+    NoiseModel,
+    OrderSelection,
+    RiccatiError,
+    SolverError,
+    SpecError,
+    __version__,
+    ce_filter,
+    dare,
+    evaluate,
+    identify,
+    robust_filter,
+)
+
+# The Monte Carlo experiment of Sec. 6, `run(spec, samples=None, trials=None, seed=None,
+# threads=None, out=None)`, joins these names (and `__all__`) when kfsc-core provides it.
+
+__all__ = [
+    "DareSolution",
+    "Filter",
+    "IdentifiedModel",
+    "InnovationsModel",
+    "NoiseModel",
+    "OrderSelection",
+    "RiccatiError",
+    "SolverError",
+    "SpecError",
+    "__version__",
+    "ce_filter",
+    "dare",
+    "evaluate",
+    "identify",
+    "robust_filter",
+]

@@ -1,0 +1,81 @@
+//! The exception classes of `kfsc`, the one mapping of `kfsc_core::Error` onto them, and
+//! [`core_call`], through which every call into the core's pipeline goes.
+//!
+//! | core error | Python exception |
+//! |---|---|
+//! | input errors ([`kfsc_core::Error::is_input_error`]: shape, non-finite, not symmetric or definite, invalid option, too few samples, order too large, singular covariance) | `ValueError` |
+//! | problems of a run specification (the future `kfsc.run`) | `kfsc.SpecError(ValueError)` |
+//! | `NoStabilizingSolution`, `NotDetectable` | `kfsc.RiccatiError(RuntimeError)` |
+//! | `Solver`, `Infeasible`, `HorizonTooShort` | `kfsc.SolverError(RuntimeError)` |
+//! | anything else (`Verification`, `Decomposition`) | `RuntimeError` |
+//!
+//! `Infeasible` (problem (7) at `C < C_min` under the `error` policy) and `HorizonTooShort`
+//! (no FIR response exists, `C_min` infinite) are `SolverError`s: the options are well formed,
+//! and it is the design on this model that fails, as the CLI's exit code 1 says too. The
+//! message carries `C_min` or the horizon.
+//!
+//! A panic in the core is a bug there, never the caller's fault; [`core_call`] turns it into
+//! a `RuntimeError` so that no `PanicException` (a `BaseException`, which `except
+//! Exception` does not catch) reaches Python.
+
+use std::panic::{catch_unwind, AssertUnwindSafe};
+
+use pyo3::create_exception;
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+
+use kfsc_core::Error;
+
+create_exception!(
+    kfsc,
+    SpecError,
+    PyValueError,
+    "A run specification (a TOML file or a dict of its structure) is invalid: an unknown key, a\nmissing \
+     table, a value of the wrong type. The message names the key."
+);
+
+create_exception!(
+    kfsc,
+    RiccatiError,
+    PyRuntimeError,
+    "The Riccati equation (4) has no stabilizing solution: an eigenvalue of A - S R^-1 C lies on\nthe unit \
+     circle (Lemma 5), or (A, C) is not detectable. The message gives the eigenvalue."
+);
+
+create_exception!(
+    kfsc,
+    SolverError,
+    PyRuntimeError,
+    "The robust design of problem (7) failed: the SOCP solver stopped without a solution, the\nbound C is \
+     below C_min under on_infeasible=\"error\", or the horizon is below the observability\nindex \
+     (C_min infinite). The message gives the status, C_min or the horizon."
+);
+
+/// The Python exception for a core error (see the module documentation).
+pub(crate) fn to_py(e: Error) -> PyErr {
+    let message = e.to_string();
+    match e {
+        e if e.is_input_error() => PyValueError::new_err(message),
+        Error::NoStabilizingSolution { .. } | Error::NotDetectable { .. } => RiccatiError::new_err(message),
+        Error::Solver { .. } | Error::Infeasible { .. } | Error::HorizonTooShort { .. } => {
+            SolverError::new_err(message)
+        }
+        _ => PyRuntimeError::new_err(message),
+    }
+}
+
+/// Runs `f` (a call into the core) without the GIL, and maps its error, or its panic, to
+/// the Python exception.
+pub(crate) fn core_call<T: Send>(py: Python<'_>, f: impl FnOnce() -> kfsc_core::Result<T> + Send) -> PyResult<T> {
+    match py.detach(|| catch_unwind(AssertUnwindSafe(f))) {
+        Ok(result) => result.map_err(to_py),
+        Err(payload) => {
+            let what = payload
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| payload.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "unknown panic".to_string());
+            Err(PyRuntimeError::new_err(format!("internal error in kfsc-core (please report it): {what}")))
+        }
+    }
+}

@@ -1,0 +1,92 @@
+//! `kfsc.evaluate`: the exact error `J` of a filter against a true system (Sec. 6).
+
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use kfsc_core::evaluate::alignment;
+
+use crate::errors::{core_call, to_py};
+use crate::filter::PyFilter;
+use crate::model::innovations_of;
+
+/// The exact mean-square prediction error of a filter against the true system (the error
+/// ``J`` of (3), Sec. 6).
+///
+/// With ``x_k`` the true innovations-form state (the optimal one-step prediction) and
+/// ``x~_k`` the filter's,
+///
+/// .. math::
+///
+///     J_state  = sqrt( lim (1/T) sum ||x_k - S x~_k||^2 )
+///     J_output = sqrt( lim (1/T) sum ||C x_k - C^ x~_k||^2 )
+///
+/// computed exactly from stationary covariances (a Lyapunov equation for the static filter,
+/// a closed form for the FIR filter), not by simulation. ``J_output`` is basis-free: the
+/// excess one-step output prediction error over the optimal Kalman filter. ``S`` maps the
+/// filter's state basis to the true one: ``S = O_f^+ O^_f`` (28) with ``O^_f`` of the
+/// identification when the filter was designed on an :class:`IdentifiedModel`;
+/// ``S = I`` with ``basis="true"``; otherwise ``S = O_f^+ O_f(A^, C^)`` from the model's
+/// own matrices on ``f = max(n, n^) + 1`` block rows.
+///
+/// Parameters
+/// ----------
+/// true_model : InnovationsModel or NoiseModel
+///     The true system (a noise model is converted to innovations form through (4)).
+/// filter : Filter
+///     A filter from :func:`ce_filter` or :func:`robust_filter`.
+/// basis : {None, "true"}, default None
+///     ``"true"`` when the filter's model is in the true state basis (``S = I``; the
+///     orders must agree).
+///
+/// Returns
+/// -------
+/// dict
+///     ``{"j_state": float, "j_output": float, "stable": bool, "basis": str}``; both J are
+///     ``math.inf`` (and ``stable`` is False) when the joint system of truth and filter is
+///     not stable. ``basis`` says which alignment was used: ``"observability"``, ``"true"``
+///     or ``"model"``.
+///
+/// Raises
+/// ------
+/// ValueError
+///     The filter and the truth have different output counts, ``basis="true"`` with
+///     different orders, or an unknown ``basis``.
+/// RiccatiError
+///     A noise-form truth without a stabilizing Riccati solution.
+#[pyfunction]
+#[pyo3(signature = (true_model, filter, basis = None))]
+pub(crate) fn evaluate<'py>(
+    py: Python<'py>,
+    true_model: &Bound<'py, PyAny>,
+    filter: PyRef<'py, PyFilter>,
+    basis: Option<&str>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let truth = innovations_of("true_model", true_model)?;
+    let model = &filter.source.model;
+    if model.m() != truth.m() {
+        return Err(PyValueError::new_err(format!(
+            "the filter has m = {} outputs, the true system {}",
+            model.m(),
+            truth.m()
+        )));
+    }
+    let true_basis = match basis {
+        None => false,
+        Some("true") => true,
+        Some(other) => {
+            return Err(PyValueError::new_err(format!("`basis` = {other:?}; the only value allowed is \"true\"")))
+        }
+    };
+    let observability = filter.source.observability.as_ref().map(|o| o.as_ref());
+    let (s, basis) = alignment(&truth, model, observability, true_basis, None).map_err(to_py)?;
+    let basis = basis.name();
+    let predictor = &filter.predictor;
+    let j = core_call(py, || kfsc_core::evaluate(&truth, predictor, s.as_ref()))?;
+    let out = PyDict::new(py);
+    out.set_item("j_state", j.j_state)?;
+    out.set_item("j_output", j.j_output)?;
+    out.set_item("stable", j.stable)?;
+    out.set_item("basis", basis)?;
+    Ok(out)
+}

@@ -1,0 +1,321 @@
+//! `kfsc.ce_filter`, `kfsc.robust_filter` and their result `kfsc.Filter`.
+
+use faer::Mat;
+use numpy::{PyArray2, PyArray3};
+use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::prelude::*;
+
+use kfsc_core::experiment::policy_name;
+use kfsc_core::filter::{design_ce, design_robust, CeFilter, RobustFilter};
+use kfsc_core::sls::{InfeasiblePolicy, RobustOptions, SolveStatus};
+use kfsc_core::{InnovationsModel, Predictor};
+
+use crate::convert::{array2, array3, count, trajectory};
+use crate::errors::{core_call, to_py};
+use crate::identify::PyIdentifiedModel;
+use crate::model::PyInnovationsModel;
+
+/// The model a filter is designed on, with `O^_f` when it came from [`kfsc_core::identify()`].
+pub(crate) struct DesignModel {
+    pub(crate) model: InnovationsModel,
+    pub(crate) observability: Option<Mat<f64>>,
+}
+
+fn design_model(obj: &Bound<'_, PyAny>) -> PyResult<DesignModel> {
+    if let Ok(id) = obj.cast::<PyIdentifiedModel>() {
+        let id = &id.get().inner;
+        return Ok(DesignModel { model: id.model.clone(), observability: Some(id.observability.clone()) });
+    }
+    if let Ok(m) = obj.cast::<PyInnovationsModel>() {
+        return Ok(DesignModel { model: m.get().inner.clone(), observability: None });
+    }
+    Err(PyTypeError::new_err(format!(
+        "`model` must be an InnovationsModel or an IdentifiedModel, not {}",
+        obj.get_type().name()?
+    )))
+}
+
+/// How a filter was designed.
+enum Design {
+    Ce(Box<CeFilter>),
+    Robust(Box<RobustFilter>),
+}
+
+/// The certainty-equivalent Kalman filter of an innovations model (Sec. 3, Lemma 5).
+///
+/// From ``(A^, C^, K^, R^)``: ``L = K^`` when ``rho(A^ - K^ C^) < 1``; otherwise ``L`` is
+/// the stabilizing gain of the Riccati equation (4) with ``Q^ = K^ R^ K^'`` and
+/// ``S^ = K^ R^`` (a singular case, ``Q^ - S^ R^-1 S^' = 0``), so that
+/// ``rho(A^ - L C^) < 1``. The filter is
+///
+/// .. math::
+///
+///     x~_{k+1} = A^ x~_k + L (y_k - C^ x~_k),   x~_0 = 0,   y^_k = C^ x~_k
+///
+/// Parameters
+/// ----------
+/// model : InnovationsModel or IdentifiedModel
+///     The model; an :class:`IdentifiedModel` also lends ``O^_f`` to :func:`evaluate`.
+///
+/// Returns
+/// -------
+/// Filter
+///     ``kind == "ce"``, with the static ``gain``.
+///
+/// Raises
+/// ------
+/// RiccatiError
+///     ``A^ - K^ C^`` has an eigenvalue on the unit circle, or ``(A^, C^)`` is not
+///     detectable: no stabilizing gain exists, and there is no silent fallback.
+#[pyfunction]
+pub(crate) fn ce_filter(py: Python<'_>, model: &Bound<'_, PyAny>) -> PyResult<PyFilter> {
+    let source = design_model(model)?;
+    let ce = core_call(py, || design_ce(&source.model))?;
+    Ok(PyFilter { predictor: Predictor::Static(ce.predictor.clone()), design: Design::Ce(Box::new(ce)), source })
+}
+
+/// The robust Kalman filter of problem (7), by System Level Synthesis (Sec. 4).
+///
+/// Over FIR closed-loop responses ``Phi_w,t`` (n x n) and ``Phi_v,t`` (n x m),
+/// ``t = 1 .. T_h``:
+///
+/// .. math::
+///
+///     minimise    sum_t ||Phi_w,t K^ + Phi_v,t||_F^2
+///     subject to  sum_t (||Phi_w,t||_F^2 + ||Phi_v,t||_F^2) <= C^2,
+///                 Phi_w,1 = I,  Phi_w,t+1 = Phi_w,t A^ + Phi_v,t C^,
+///                 0 = Phi_w,T_h A^ + Phi_v,T_h C^
+///
+/// a second-order cone program solved with Clarabel. The filter is the FIR predictor
+/// ``x~_k = - sum_t Phi_v,t y_{k-t}``, ``y^_k = C^ x~_k``. When ``C`` is below the least
+/// feasible bound ``C_min``, ``on_infeasible`` decides. Releases the GIL.
+///
+/// Parameters
+/// ----------
+/// model : InnovationsModel or IdentifiedModel
+///     The model ``(A^, C^, K^, R^)``.
+/// regularization : float, default 10.0
+///     The bound ``C`` (the paper's 10).
+/// horizon : int, default 30
+///     The FIR horizon ``T_h`` (the paper's 30).
+/// on_infeasible : {"relax", "error", "ce"}, default "relax"
+///     When ``C < C_min``: solve at ``relax_factor * C_min`` (``"relax"``), raise
+///     :class:`SolverError` (``"error"``), or return the CE filter (``"ce"``, with
+///     ``policy_applied == "ce"``).
+/// relax_factor : float, default 2.0
+///     The factor of ``"relax"``, above 1.
+///
+/// Returns
+/// -------
+/// Filter
+///     ``kind == "robust"``, with ``phi_v``, ``phi_w`` and the design report.
+///
+/// Raises
+/// ------
+/// ValueError
+///     An invalid option (``C <= 0``, ``horizon < 1``, ``relax_factor <= 1``, an unknown
+///     policy).
+/// SolverError
+///     The solver stopped without a solution; ``C < C_min`` under ``"error"``; or the
+///     horizon is below the observability index of ``(A^, C^)`` (``C_min`` infinite),
+///     under every policy.
+#[pyfunction]
+#[pyo3(signature = (model, regularization = 10.0, horizon = 30, on_infeasible = "relax", relax_factor = 2.0))]
+pub(crate) fn robust_filter(
+    py: Python<'_>,
+    model: &Bound<'_, PyAny>,
+    regularization: f64,
+    horizon: i64,
+    on_infeasible: &str,
+    relax_factor: f64,
+) -> PyResult<PyFilter> {
+    let source = design_model(model)?;
+    let options = RobustOptions {
+        regularization,
+        horizon: count("horizon", horizon, 1)?,
+        on_infeasible: on_infeasible.parse::<InfeasiblePolicy>().map_err(to_py)?,
+        relax_factor,
+    };
+    let robust = core_call(py, || design_robust(&source.model, &options))?;
+    Ok(PyFilter { predictor: robust.predictor.clone(), design: Design::Robust(Box::new(robust)), source })
+}
+
+/// A one-step output predictor designed by :func:`ce_filter` or :func:`robust_filter`.
+///
+/// ``kind`` is ``"ce"`` (static gain) or ``"robust"`` (FIR responses of problem (7), or the
+/// CE filter when ``on_infeasible="ce"`` acted). The design report's attributes that do not
+/// apply to a filter are ``None``. Immutable.
+#[pyclass(frozen, module = "kfsc", name = "Filter")]
+pub(crate) struct PyFilter {
+    pub(crate) predictor: Predictor,
+    design: Design,
+    pub(crate) source: DesignModel,
+}
+
+impl PyFilter {
+    fn robust(&self) -> Option<&RobustFilter> {
+        match &self.design {
+            Design::Robust(r) => Some(r),
+            Design::Ce(_) => None,
+        }
+    }
+
+    /// The CE design: the filter's own, or the fallback of a robust design.
+    fn ce(&self) -> Option<&CeFilter> {
+        match &self.design {
+            Design::Ce(ce) => Some(ce),
+            Design::Robust(r) => r.fallback.as_ref(),
+        }
+    }
+
+    fn solution(&self) -> Option<&kfsc_core::sls::SlsSolution> {
+        self.robust().and_then(|r| r.solution.as_ref())
+    }
+}
+
+#[pymethods]
+impl PyFilter {
+    /// One-step output predictions over data ``y``.
+    ///
+    /// Row ``k`` of the result is ``y^_k = C^ x~_k``, computed from ``y_0 .. y_{k-1}`` with
+    /// ``x~_0 = 0``: the recursion ``x~_{k+1} = A^ x~_k + L (y_k - C^ x~_k)`` of the static
+    /// filter, or ``x~_k = - sum_{t=1}^{T_h} Phi_v,t y_{k-t}`` (``y_j = 0`` for ``j < 0``)
+    /// of the FIR filter. Releases the GIL.
+    ///
+    /// Parameters
+    /// ----------
+    /// y : array_like, shape (T, m)
+    ///     Outputs, one row per time step (a 1-D array is read as ``(T, 1)``).
+    ///
+    /// Returns
+    /// -------
+    /// numpy.ndarray, shape (T, m)
+    ///     The predictions.
+    fn predict<'py>(&self, py: Python<'py>, y: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let y = trajectory("y", y)?;
+        let m = self.predictor.outputs();
+        if y.ncols() != m {
+            return Err(PyValueError::new_err(format!(
+                "`y` must have shape (T, {m}) for this filter's m = {m} outputs, got ({}, {})",
+                y.nrows(),
+                y.ncols()
+            )));
+        }
+        let out = core_call(py, || self.predictor.predict_outputs(y.as_ref()))?;
+        Ok(array2(py, out.as_ref()))
+    }
+
+    /// ``"ce"`` or ``"robust"``.
+    #[getter]
+    fn kind(&self) -> &'static str {
+        match self.design {
+            Design::Ce(_) => "ce",
+            Design::Robust(_) => "robust",
+        }
+    }
+
+    /// The model the filter was designed on.
+    #[getter]
+    fn model(&self) -> PyInnovationsModel {
+        PyInnovationsModel { inner: self.source.model.clone() }
+    }
+
+    /// The static gain ``L``, shape (n, m); ``None`` for an FIR filter.
+    #[getter]
+    fn gain<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray2<f64>>> {
+        match &self.predictor {
+            Predictor::Static(s) => Some(array2(py, s.gain.as_ref())),
+            Predictor::Fir(_) => None,
+        }
+    }
+
+    /// ``Phi_v,t`` for ``t = 1 .. T_h``, shape (T_h, n, m); ``None`` without FIR responses.
+    #[getter]
+    fn phi_v<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray3<f64>>> {
+        self.solution().map(|s| array3(py, &s.responses.phi_v))
+    }
+
+    /// ``Phi_w,t`` for ``t = 1 .. T_h`` (``Phi_w,1 = I``), shape (T_h, n, n); ``None``
+    /// without FIR responses.
+    #[getter]
+    fn phi_w<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray3<f64>>> {
+        self.solution().map(|s| array3(py, &s.responses.phi_w))
+    }
+
+    /// Whether the CE gain came from the Riccati equation (4) (``rho(A^ - K^ C^) >= 1``);
+    /// ``None`` without a CE design.
+    #[getter]
+    fn used_riccati(&self) -> Option<bool> {
+        self.ce().map(|ce| ce.used_riccati)
+    }
+
+    /// ``rho(A^ - L C^)`` of the static filter, below 1; ``None`` for an FIR filter.
+    #[getter]
+    fn rho_closed_loop(&self) -> Option<f64> {
+        self.ce().map(|ce| ce.rho_closed_loop)
+    }
+
+    /// The optimal objective ``||Phi_w K^ + Phi_v||_H2`` of (7); ``None`` without FIR
+    /// responses.
+    #[getter]
+    fn objective(&self) -> Option<f64> {
+        self.solution().map(|s| s.objective)
+    }
+
+    /// The achieved ``||[Phi_w Phi_v]||_H2``, at most ``regularization_used``; ``None``
+    /// without FIR responses.
+    #[getter]
+    fn response_norm(&self) -> Option<f64> {
+        self.solution().map(|s| s.response_norm)
+    }
+
+    /// ``C_min``, the least feasible bound on this horizon; ``None`` for a CE filter.
+    #[getter]
+    fn c_min(&self) -> Option<f64> {
+        self.robust().map(|r| r.c_min)
+    }
+
+    /// The solver's status, ``"solved"`` or ``"almost_solved"`` (reduced accuracy, accepted
+    /// with a warning); ``None`` without FIR responses.
+    #[getter]
+    fn status(&self) -> Option<&'static str> {
+        self.solution().map(|s| match s.status {
+            SolveStatus::Solved => "solved",
+            SolveStatus::AlmostSolved => "almost_solved",
+        })
+    }
+
+    /// What the infeasibility policy did: ``"none"`` (solved at ``regularization``),
+    /// ``"relax"`` (solved at ``relax_factor * C_min``) or ``"ce"`` (fell back to the CE
+    /// filter), the names of the experiment's rows; ``None`` for a CE filter.
+    #[getter]
+    fn policy_applied(&self) -> Option<&'static str> {
+        self.robust().map(|r| policy_name(&r.policy_applied))
+    }
+
+    /// The bound ``C`` problem (7) was solved at (``regularization``, or the relaxed bound);
+    /// ``None`` without FIR responses.
+    #[getter]
+    fn regularization_used(&self) -> Option<f64> {
+        self.solution().map(|s| s.regularization)
+    }
+
+    fn __repr__(&self) -> String {
+        let (n, m) = (self.predictor.order(), self.predictor.outputs());
+        match (&self.design, self.solution()) {
+            (Design::Ce(ce), _) => {
+                format!("Filter(kind='ce', n={n}, m={m}, rho_closed_loop={:.6})", ce.rho_closed_loop)
+            }
+            (Design::Robust(r), Some(s)) => format!(
+                "Filter(kind='robust', n={n}, m={m}, horizon={}, objective={:.3e}, c_min={:.6}, policy_applied='{}')",
+                s.responses.phi_v.len(),
+                s.objective,
+                r.c_min,
+                self.policy_applied().unwrap_or("none")
+            ),
+            (Design::Robust(r), None) => {
+                format!("Filter(kind='robust', n={n}, m={m}, c_min={:.6}, policy_applied='ce')", r.c_min)
+            }
+        }
+    }
+}

@@ -1,0 +1,298 @@
+//! `kfsc.identify` (Algorithm 1) and its result, `kfsc.IdentifiedModel`.
+
+use faer::MatRef;
+use numpy::{PyArray1, PyArray2};
+use pyo3::prelude::*;
+use pyo3::types::PyTuple;
+
+use kfsc_core::identify::OrderSelection;
+use kfsc_core::{IdentifiedModel, IdentifyOptions, InnovationsModel, Weighting};
+
+use crate::convert::{array1, array2, count, matrix, trajectories};
+use crate::errors::{core_call, to_py};
+use crate::model::PyInnovationsModel;
+
+/// Identifies an innovations model (2) from output data by stochastic subspace
+/// identification (Algorithm 1 of the paper, App. D).
+///
+/// With past and future stacks ``Y-_k = [y_{k-p}; ...; y_{k-1}]`` and
+/// ``Y+_k = [y_k; ...; y_{k+f-1}]`` over ``N = T - p - f + 1`` columns:
+///
+/// .. math::
+///
+///     G^ = (sum Y+_k Y-_k') (sum Y-_k Y-_k')^{-1}                     (19)
+///     G^ W = U diag(s) V',  keep the n largest: U1, S1, V1              (25)
+///     O^_f = U1 S1^{1/2},   K^_p = S1^{1/2} V1' W^{-1}                  (26)
+///
+/// ``C^`` is the first block row of ``O^_f``, ``K^`` the last block column of ``K^_p``,
+/// ``A^ = (O^_f upper)^+ (O^_f lower)``, and ``R^`` the covariance of the residual of the
+/// first block row of the regression. ``W = Sigma^{1/2}``, the square root of the
+/// normalised past covariance (``"moesp"``), or ``I`` (``"identity"``). Several
+/// trajectories of one system sum their stacks' products. Releases the GIL.
+///
+/// Parameters
+/// ----------
+/// y : array_like, shape (T, m), or list of such arrays
+///     One output trajectory (a 1-D array is read as ``(T, 1)``), or a list of numpy
+///     arrays, several trajectories of one system.
+/// order : int or "auto"
+///     The state dimension ``n``, or ``"auto"`` to choose it from the canonical
+///     correlations of past and future with an information criterion.
+/// past : int, default 5
+///     Past horizon ``p``.
+/// future : int, default 5
+///     Future horizon ``f``.
+/// weighting : {"moesp", "identity"}, default "moesp"
+///     The weighting ``W``.
+///
+/// Returns
+/// -------
+/// IdentifiedModel
+///     ``A^, C^, K^, R^`` with the singular values, ``O^_f`` and the settings.
+///
+/// Raises
+/// ------
+/// ValueError
+///     An array that is not ``(T, m)``, non-finite data, too few samples for the horizons
+///     (``N >= m p`` is needed), an order above ``min(m p, m (f - 1))``, constant or zero
+///     data (a singular past covariance), an unknown weighting.
+///
+/// Examples
+/// --------
+/// >>> import numpy as np, kfsc
+/// >>> y = np.random.default_rng(0).standard_normal((2000, 1)).cumsum(axis=0) * 0.01
+/// >>> kfsc.identify(y, order=1).A.shape
+/// (1, 1)
+#[pyfunction]
+#[pyo3(signature = (y, order, past = 5, future = 5, weighting = "moesp"))]
+pub(crate) fn identify(
+    py: Python<'_>,
+    y: &Bound<'_, PyAny>,
+    order: &Bound<'_, PyAny>,
+    past: i64,
+    future: i64,
+    weighting: &str,
+) -> PyResult<PyIdentifiedModel> {
+    let data = trajectories("y", y)?;
+    let options = IdentifyOptions {
+        order: crate::convert::order(order)?,
+        past: count("past", past, 1)?,
+        future: count("future", future, 1)?,
+        weighting: weighting.parse().map_err(to_py)?,
+    };
+    let views: Vec<MatRef<'_, f64>> = data.iter().map(|m| m.as_ref()).collect();
+    let inner = core_call(py, || kfsc_core::identify(&views, &options))?;
+    Ok(PyIdentifiedModel { inner })
+}
+
+/// The result of :func:`identify`: the innovations model ``(A^, C^, K^, R^)`` in its own
+/// state basis, with what evaluation and diagnosis need.
+///
+/// ``observability`` is the factor ``O^_f`` (``m f x n``) that aligns the identified basis
+/// with a true one, ``S = O_f^+ O^_f`` (28); :func:`evaluate` uses it. Immutable and
+/// picklable. Pass it to :func:`ce_filter` or :func:`robust_filter`, or take ``.model``.
+#[pyclass(frozen, module = "kfsc", name = "IdentifiedModel")]
+pub(crate) struct PyIdentifiedModel {
+    pub(crate) inner: IdentifiedModel,
+}
+
+#[pymethods]
+impl PyIdentifiedModel {
+    /// The identified model as an :class:`InnovationsModel`.
+    #[getter]
+    fn model(&self) -> PyInnovationsModel {
+        PyInnovationsModel { inner: self.inner.model.clone() }
+    }
+
+    /// ``A^``, shape (n, n).
+    #[getter(A)]
+    fn a<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        array2(py, self.inner.model.a())
+    }
+
+    /// ``C^``, shape (m, n).
+    #[getter(C)]
+    fn c<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        array2(py, self.inner.model.c())
+    }
+
+    /// ``K^``, shape (n, m).
+    #[getter(K)]
+    fn k<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        array2(py, self.inner.model.k())
+    }
+
+    /// ``R^``, the innovation covariance, shape (m, m).
+    #[getter(R)]
+    fn r<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        array2(py, self.inner.model.r())
+    }
+
+    /// All singular values ``s`` of ``G^ W`` (25), descending, shape (min(m f, m p),).
+    #[getter]
+    fn singular_values<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        array1(py, &self.inner.singular_values)
+    }
+
+    /// ``O^_f = U1 S1^{1/2}`` (26), shape (m f, n).
+    #[getter]
+    fn observability<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        array2(py, self.inner.observability.as_ref())
+    }
+
+    /// The order ``n``.
+    #[getter]
+    fn order(&self) -> usize {
+        self.inner.model.n()
+    }
+
+    /// Past horizon ``p``.
+    #[getter]
+    fn past(&self) -> usize {
+        self.inner.past
+    }
+
+    /// Future horizon ``f``.
+    #[getter]
+    fn future(&self) -> usize {
+        self.inner.future
+    }
+
+    /// The weighting, ``"moesp"`` or ``"identity"``.
+    #[getter]
+    fn weighting(&self) -> String {
+        self.inner.weighting.to_string()
+    }
+
+    /// Outputs used, in total over the trajectories.
+    #[getter]
+    fn samples(&self) -> usize {
+        self.inner.samples
+    }
+
+    /// Regression columns ``N``, in total over the trajectories.
+    #[getter]
+    fn columns(&self) -> usize {
+        self.inner.columns
+    }
+
+    /// How ``order="auto"`` chose the order; ``None`` for a fixed order.
+    #[getter]
+    fn order_selection(&self) -> Option<PyOrderSelection> {
+        self.inner.order_selection.clone().map(|inner| PyOrderSelection { inner })
+    }
+
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
+        let py = slf.py();
+        let id = &slf.get().inner;
+        let m = &id.model;
+        let selection = id
+            .order_selection
+            .as_ref()
+            .map(|s| (array1(py, &s.canonical_correlations), array1(py, &s.criterion), s.order));
+        let state = (
+            (array2(py, m.a()), array2(py, m.c()), array2(py, m.k()), array2(py, m.r())),
+            array1(py, &id.singular_values),
+            array2(py, id.observability.as_ref()),
+            (id.past, id.future, id.weighting.to_string(), id.samples, id.columns),
+            selection,
+        );
+        let restore = py.import("kfsc._kfsc")?.getattr("_restore_identified_model")?;
+        (restore, state).into_pyobject(py)
+    }
+
+    fn __repr__(&self) -> String {
+        let id = &self.inner;
+        format!(
+            "IdentifiedModel(order={}, m={}, past={}, future={}, weighting='{}', samples={}, columns={})",
+            id.model.n(),
+            id.model.m(),
+            id.past,
+            id.future,
+            id.weighting,
+            id.samples,
+            id.columns
+        )
+    }
+}
+
+/// How ``order="auto"`` chose the order: the canonical correlations between past and future
+/// (descending) and the criterion ``s_{n+1}^2 + 2 m n log(N) / N`` for ``n = 1, 2, ...``,
+/// whose minimiser is ``order``.
+#[pyclass(frozen, module = "kfsc", name = "OrderSelection")]
+pub(crate) struct PyOrderSelection {
+    inner: OrderSelection,
+}
+
+#[pymethods]
+impl PyOrderSelection {
+    /// Canonical correlations of past and future, descending.
+    #[getter]
+    fn canonical_correlations<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        array1(py, &self.inner.canonical_correlations)
+    }
+
+    /// The criterion for ``n = 1, 2, ...`` (entry ``n - 1``).
+    #[getter]
+    fn criterion<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        array1(py, &self.inner.criterion)
+    }
+
+    /// The order chosen.
+    #[getter]
+    fn order(&self) -> usize {
+        self.inner.order
+    }
+
+    fn __repr__(&self) -> String {
+        format!("OrderSelection(order={})", self.inner.order)
+    }
+}
+
+type Matrices<'py> = (Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>);
+type Settings = (usize, usize, String, usize, usize);
+type Selection = Option<(Vec<f64>, Vec<f64>, usize)>;
+
+/// Rebuilds an `IdentifiedModel` from the state `__reduce__` gives (pickling only).
+#[pyfunction]
+#[pyo3(name = "_restore_identified_model")]
+fn restore_identified_model(
+    matrices: Matrices<'_>,
+    singular_values: Vec<f64>,
+    observability: &Bound<'_, PyAny>,
+    settings: Settings,
+    selection: Selection,
+) -> PyResult<PyIdentifiedModel> {
+    let (a, c, k, r) = matrices;
+    let model = InnovationsModel::new(
+        matrix("A", &a, "(n, n)")?,
+        matrix("C", &c, "(m, n)")?,
+        matrix("K", &k, "(n, m)")?,
+        matrix("R", &r, "(m, m)")?,
+    )
+    .map_err(to_py)?;
+    let (past, future, weighting, samples, columns) = settings;
+    let weighting: Weighting = weighting.parse().map_err(to_py)?;
+    let order_selection = selection.map(|(canonical_correlations, criterion, order)| OrderSelection {
+        canonical_correlations,
+        criterion,
+        order,
+    });
+    let inner = IdentifiedModel {
+        model,
+        singular_values,
+        observability: matrix("observability", observability, "(m f, n)")?,
+        past,
+        future,
+        weighting,
+        samples,
+        columns,
+        order_selection,
+    };
+    Ok(PyIdentifiedModel { inner })
+}
+
+/// Registers the restore function, which `__reduce__` names by its module path.
+pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(restore_identified_model, m)?)
+}

@@ -1,0 +1,45 @@
+//! `kfsc._kfsc`, the native module of the Python package `kfsc`: thin wrappers of
+//! kfsc-core that convert arguments, release the GIL around the core's work and map its
+//! errors. No algorithm lives here.
+//!
+//! Files: [`convert`] (numpy and Python arguments to the core's types and back),
+//! [`errors`] (the exception classes and the mapping of `kfsc_core::Error`), and one
+//! wrapper file per part of the pipeline: [`model`], [`identify`], [`riccati`],
+//! [`filter`], [`evaluate`]. The pure-Python package (`python/kfsc/`) re-exports the names
+//! and carries the type stubs.
+
+use pyo3::prelude::*;
+
+mod convert;
+mod errors;
+mod evaluate;
+mod filter;
+mod identify;
+mod model;
+mod riccati;
+
+/// Learn a Kalman filter for an unknown linear system from one output trajectory (the
+/// native part of the ``kfsc`` package; import ``kfsc``).
+#[pymodule(name = "_kfsc")]
+fn kfsc_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    let py = m.py();
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add("SpecError", py.get_type::<errors::SpecError>())?;
+    m.add("RiccatiError", py.get_type::<errors::RiccatiError>())?;
+    m.add("SolverError", py.get_type::<errors::SolverError>())?;
+    m.add_class::<model::PyInnovationsModel>()?;
+    m.add_class::<model::PyNoiseModel>()?;
+    m.add_class::<identify::PyIdentifiedModel>()?;
+    m.add_class::<identify::PyOrderSelection>()?;
+    m.add_class::<riccati::PyDareSolution>()?;
+    m.add_class::<filter::PyFilter>()?;
+    m.add_function(wrap_pyfunction!(identify::identify, m)?)?;
+    m.add_function(wrap_pyfunction!(riccati::dare, m)?)?;
+    m.add_function(wrap_pyfunction!(filter::ce_filter, m)?)?;
+    m.add_function(wrap_pyfunction!(filter::robust_filter, m)?)?;
+    m.add_function(wrap_pyfunction!(evaluate::evaluate, m)?)?;
+    identify::register(m)?;
+    // The Monte Carlo runner `run(spec, samples, trials, seed, threads, out)` (issue 5) is
+    // registered here, from its own wrapper file, once kfsc-core provides the experiment.
+    Ok(())
+}

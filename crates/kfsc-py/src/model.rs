@@ -1,0 +1,358 @@
+//! `kfsc.InnovationsModel` and `kfsc.NoiseModel`: immutable wrappers of the core's models,
+//! with seeded simulation. Properties return new arrays; pickling rebuilds (and so
+//! re-validates) the model from its matrices.
+
+use numpy::PyArray2;
+use pyo3::exceptions::PyTypeError;
+use pyo3::prelude::*;
+use pyo3::types::PyTuple;
+
+use kfsc_core::simulate::{simulate_innovations, simulate_noise};
+use kfsc_core::{InnovationsModel, NoiseModel};
+
+use crate::convert::{array2, count, matrix};
+use crate::errors::{core_call, to_py};
+
+/// A linear stochastic model in innovations form (2).
+///
+/// .. math::
+///
+///     x_{k+1} = A x_k + K e_k,   y_k = C x_k + e_k,   e_k ~ N(0, R) i.i.d.,   x_0 = 0
+///
+/// ``x`` is the optimal one-step prediction (n states), ``y`` the output (m outputs).
+/// Assumption 1 of the paper asks for ``(A, C)`` observable, ``rho(A) < 1`` and
+/// ``rho(A - K C) < 1``; the model is built without them (simulation runs for any ``A``),
+/// and evaluation reports an infinite error when they fail.
+///
+/// Parameters
+/// ----------
+/// A : array_like, shape (n, n)
+///     State matrix.
+/// C : array_like, shape (m, n)
+///     Output matrix.
+/// K : array_like, shape (n, m)
+///     Kalman gain.
+/// R : array_like, shape (m, m)
+///     Innovation covariance, symmetric positive definite.
+///
+/// Raises
+/// ------
+/// ValueError
+///     A shape that does not fit, a non-finite entry, or ``R`` not symmetric positive
+///     definite; the message names the matrix.
+///
+/// Examples
+/// --------
+/// >>> import kfsc
+/// >>> truth = kfsc.InnovationsModel(
+/// ...     A=[[0.8, 1.0, 0.0], [0.0, 0.9, 1.0], [0.0, 0.0, 0.9]], C=[[1.0, 0.0, 0.0]],
+/// ...     K=[[1.5320], [0.9401], [0.1923]], R=[[10.6414]])
+/// >>> truth.simulate(1000, seed=1).shape
+/// (1000, 1)
+#[pyclass(frozen, module = "kfsc", name = "InnovationsModel")]
+pub(crate) struct PyInnovationsModel {
+    pub(crate) inner: InnovationsModel,
+}
+
+#[pymethods]
+impl PyInnovationsModel {
+    #[new]
+    #[pyo3(signature = (A, C, K, R))]
+    #[allow(non_snake_case)]
+    fn new(A: &Bound<'_, PyAny>, C: &Bound<'_, PyAny>, K: &Bound<'_, PyAny>, R: &Bound<'_, PyAny>) -> PyResult<Self> {
+        let model = InnovationsModel::new(
+            matrix("A", A, "(n, n)")?,
+            matrix("C", C, "(m, n)")?,
+            matrix("K", K, "(n, m)")?,
+            matrix("R", R, "(m, m)")?,
+        )
+        .map_err(to_py)?;
+        Ok(Self { inner: model })
+    }
+
+    /// State matrix ``A``, shape (n, n).
+    #[getter(A)]
+    fn a<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        array2(py, self.inner.a())
+    }
+
+    /// Output matrix ``C``, shape (m, n).
+    #[getter(C)]
+    fn c<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        array2(py, self.inner.c())
+    }
+
+    /// Kalman gain ``K``, shape (n, m).
+    #[getter(K)]
+    fn k<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        array2(py, self.inner.k())
+    }
+
+    /// Innovation covariance ``R``, shape (m, m).
+    #[getter(R)]
+    fn r<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        array2(py, self.inner.r())
+    }
+
+    /// State dimension ``n``.
+    #[getter]
+    fn n(&self) -> usize {
+        self.inner.n()
+    }
+
+    /// Output dimension ``m``.
+    #[getter]
+    fn m(&self) -> usize {
+        self.inner.m()
+    }
+
+    /// Spectral radius ``rho(A)``; Assumption 1 asks for ``< 1``.
+    #[getter]
+    fn rho_a(&self) -> PyResult<f64> {
+        self.inner.rho_a().map_err(to_py)
+    }
+
+    /// Spectral radius ``rho(A - K C)`` of the model's own optimal predictor; Assumption 1
+    /// asks for ``< 1``.
+    #[getter]
+    fn rho_closed_loop(&self) -> PyResult<f64> {
+        self.inner.rho_closed_loop().map_err(to_py)
+    }
+
+    /// The model in innovations form (2): the model itself.
+    ///
+    /// Returns
+    /// -------
+    /// InnovationsModel
+    ///     ``self`` (models are immutable).
+    fn to_innovations(slf: Py<Self>) -> Py<Self> {
+        slf
+    }
+
+    /// Simulates form (2) for ``samples`` steps from ``x_0 = 0``.
+    ///
+    /// The noise is ``e_k = L n_k`` with ``L L' = R`` and ``n_k`` standard normal from a
+    /// generator seeded with ``seed``: the same seed gives the same trajectory, on any
+    /// machine. Runs for any ``A``, also when ``rho(A) >= 1``. Releases the GIL.
+    ///
+    /// Parameters
+    /// ----------
+    /// samples : int
+    ///     Trajectory length ``T >= 0``.
+    /// seed : int, default 0
+    ///     Seed in ``[0, 2**64)``.
+    ///
+    /// Returns
+    /// -------
+    /// numpy.ndarray, shape (T, m)
+    ///     Row ``k`` is ``y_k``.
+    #[pyo3(signature = (samples, seed = 0))]
+    fn simulate<'py>(&self, py: Python<'py>, samples: i64, seed: i128) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let (samples, seed) = (count("samples", samples, 0)?, crate::convert::seed(seed)?);
+        let trajectory = core_call(py, || simulate_innovations(&self.inner, samples, seed, false))?;
+        Ok(array2(py, trajectory.outputs.as_ref()))
+    }
+
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
+        let py = slf.py();
+        let m = &slf.get().inner;
+        let args = (array2(py, m.a()), array2(py, m.c()), array2(py, m.k()), array2(py, m.r()));
+        (slf.get_type(), args).into_pyobject(py)
+    }
+
+    fn __repr__(&self) -> String {
+        let rho = |r: kfsc_core::Result<f64>| r.map_or("nan".to_string(), |v| format!("{v:.6}"));
+        format!(
+            "InnovationsModel(n={}, m={}, rho_a={}, rho_closed_loop={})",
+            self.inner.n(),
+            self.inner.m(),
+            rho(self.inner.rho_a()),
+            rho(self.inner.rho_closed_loop())
+        )
+    }
+}
+
+/// A linear stochastic model in noise form (1).
+///
+/// .. math::
+///
+///     z_{k+1} = A z_k + w_k,   y_k = C z_k + v_k,   cov([w; v]) = [[Q, S], [S', R]]
+///
+/// It has the output statistics of the innovations form (2) that :meth:`to_innovations`
+/// returns, through the stabilizing solution ``P`` of the filtering Riccati equation (4)
+/// ``P = A P A' + Q - (A P C' + S)(C P C' + R)^{-1}(C P A' + S')``.
+///
+/// Parameters
+/// ----------
+/// A : array_like, shape (n, n)
+///     State matrix.
+/// C : array_like, shape (m, n)
+///     Output matrix.
+/// Q : array_like, shape (n, n)
+///     Process noise covariance, symmetric.
+/// R : array_like, shape (m, m)
+///     Measurement noise covariance, symmetric positive definite.
+/// S : array_like, shape (n, m), optional
+///     Cross covariance ``E[w v']``; ``None`` means zero.
+///
+/// Raises
+/// ------
+/// ValueError
+///     A shape that does not fit, a non-finite entry, ``Q`` not symmetric, ``R`` not
+///     positive definite or ``[[Q, S], [S', R]]`` not positive semidefinite.
+#[pyclass(frozen, module = "kfsc", name = "NoiseModel")]
+pub(crate) struct PyNoiseModel {
+    inner: NoiseModel,
+}
+
+#[pymethods]
+impl PyNoiseModel {
+    #[new]
+    #[pyo3(signature = (A, C, Q, R, S = None))]
+    #[allow(non_snake_case)]
+    fn new(
+        A: &Bound<'_, PyAny>,
+        C: &Bound<'_, PyAny>,
+        Q: &Bound<'_, PyAny>,
+        R: &Bound<'_, PyAny>,
+        S: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
+        let s = S.map(|s| matrix("S", s, "(n, m)")).transpose()?;
+        let model = NoiseModel::new(
+            matrix("A", A, "(n, n)")?,
+            matrix("C", C, "(m, n)")?,
+            matrix("Q", Q, "(n, n)")?,
+            matrix("R", R, "(m, m)")?,
+            s,
+        )
+        .map_err(to_py)?;
+        Ok(Self { inner: model })
+    }
+
+    /// State matrix ``A``, shape (n, n).
+    #[getter(A)]
+    fn a<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        array2(py, self.inner.a())
+    }
+
+    /// Output matrix ``C``, shape (m, n).
+    #[getter(C)]
+    fn c<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        array2(py, self.inner.c())
+    }
+
+    /// Process noise covariance ``Q``, shape (n, n).
+    #[getter(Q)]
+    fn q<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        array2(py, self.inner.q())
+    }
+
+    /// Measurement noise covariance ``R``, shape (m, m).
+    #[getter(R)]
+    fn r<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        array2(py, self.inner.r())
+    }
+
+    /// Cross covariance ``S = E[w v']``, shape (n, m) (zero when not given).
+    #[getter(S)]
+    fn s<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        array2(py, self.inner.s())
+    }
+
+    /// State dimension ``n``.
+    #[getter]
+    fn n(&self) -> usize {
+        self.inner.a().nrows()
+    }
+
+    /// Output dimension ``m``.
+    #[getter]
+    fn m(&self) -> usize {
+        self.inner.c().nrows()
+    }
+
+    /// Spectral radius ``rho(A)``.
+    #[getter]
+    fn rho_a(&self) -> PyResult<f64> {
+        self.inner.rho_a().map_err(to_py)
+    }
+
+    /// Spectral radius ``rho(A - K C)`` of the optimal predictor, with ``K`` the Kalman gain
+    /// of :meth:`to_innovations` (so it solves the Riccati equation (4)).
+    ///
+    /// Raises
+    /// ------
+    /// RiccatiError
+    ///     When (4) has no stabilizing solution.
+    #[getter]
+    fn rho_closed_loop(&self) -> PyResult<f64> {
+        self.inner.to_innovations().and_then(|m| m.rho_closed_loop()).map_err(to_py)
+    }
+
+    /// The equivalent innovations form (2).
+    ///
+    /// With ``P`` the stabilizing solution of the filtering Riccati equation (4),
+    /// ``K = (A P C' + S)(C P C' + R)^{-1}`` and the innovation covariance is
+    /// ``C P C' + R``.
+    ///
+    /// Returns
+    /// -------
+    /// InnovationsModel
+    ///     ``(A, C, K, C P C' + R)``.
+    ///
+    /// Raises
+    /// ------
+    /// RiccatiError
+    ///     When (4) has no stabilizing solution (Lemma 5).
+    fn to_innovations(&self) -> PyResult<PyInnovationsModel> {
+        Ok(PyInnovationsModel { inner: self.inner.to_innovations().map_err(to_py)? })
+    }
+
+    /// Simulates form (1) for ``samples`` steps from ``z_0 = 0``.
+    ///
+    /// ``[w_k; v_k] ~ N(0, [[Q, S], [S', R]])`` from a generator seeded with ``seed``.
+    /// Releases the GIL.
+    ///
+    /// Parameters
+    /// ----------
+    /// samples : int
+    ///     Trajectory length ``T >= 0``.
+    /// seed : int, default 0
+    ///     Seed in ``[0, 2**64)``.
+    ///
+    /// Returns
+    /// -------
+    /// numpy.ndarray, shape (T, m)
+    ///     Row ``k`` is ``y_k``.
+    #[pyo3(signature = (samples, seed = 0))]
+    fn simulate<'py>(&self, py: Python<'py>, samples: i64, seed: i128) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let (samples, seed) = (count("samples", samples, 0)?, crate::convert::seed(seed)?);
+        let trajectory = core_call(py, || simulate_noise(&self.inner, samples, seed, false))?;
+        Ok(array2(py, trajectory.outputs.as_ref()))
+    }
+
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
+        let py = slf.py();
+        let m = &slf.get().inner;
+        let args = (array2(py, m.a()), array2(py, m.c()), array2(py, m.q()), array2(py, m.r()), array2(py, m.s()));
+        (slf.get_type(), args).into_pyobject(py)
+    }
+
+    fn __repr__(&self) -> String {
+        format!("NoiseModel(n={}, m={})", self.n(), self.m())
+    }
+}
+
+/// The true system of an evaluation: either model, as innovations form (2).
+pub(crate) fn innovations_of(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<InnovationsModel> {
+    if let Ok(m) = obj.cast::<PyInnovationsModel>() {
+        return Ok(m.get().inner.clone());
+    }
+    if let Ok(m) = obj.cast::<PyNoiseModel>() {
+        return m.get().inner.to_innovations().map_err(to_py);
+    }
+    Err(PyTypeError::new_err(format!(
+        "`{name}` must be an InnovationsModel or a NoiseModel, not {}",
+        obj.get_type().name()?
+    )))
+}

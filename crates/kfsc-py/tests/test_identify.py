@@ -1,0 +1,80 @@
+"""kfsc.identify: settings, automatic order, and its errors."""
+
+from __future__ import annotations
+
+import pickle
+
+import numpy as np
+import pytest
+
+import kfsc
+from conftest import markov
+
+
+def test_identified_model(paper: kfsc.InnovationsModel, paper_y: np.ndarray, paper_id: kfsc.IdentifiedModel) -> None:
+    m = paper_id
+    assert (m.order, m.past, m.future, m.weighting) == (3, 5, 5, "moesp")
+    assert (m.samples, m.columns) == (3000, 3000 - 5 - 5 + 1)
+    assert m.A.shape == (3, 3) and m.C.shape == (1, 3) and m.K.shape == (3, 1) and m.R.shape == (1, 1)
+    assert m.singular_values.shape == (5,) and np.all(np.diff(m.singular_values) <= 0)
+    assert m.observability.shape == (5, 3)
+    assert np.array_equal(m.observability[:1], m.C)
+    assert isinstance(m.model, kfsc.InnovationsModel) and np.array_equal(m.model.A, m.A)
+    assert m.order_selection is None
+    # Close to the truth in basis-free terms (3000 samples).
+    t = markov(paper.A, paper.C, paper.K)
+    assert np.max(np.abs(markov(m.A, m.C, m.K) - t)) < 0.3 * np.max(np.abs(t))
+    assert repr(m) == "IdentifiedModel(order=3, m=1, past=5, future=5, weighting='moesp', samples=3000, columns=2991)"
+    assert np.array_equal(kfsc.identify(paper_y, 3, 5, 5, "moesp").A, m.A)
+
+
+def test_settings(paper_y: np.ndarray) -> None:
+    m = kfsc.identify(paper_y, order=2, past=8, future=6, weighting="identity")
+    assert (m.order, m.past, m.future, m.weighting) == (2, 8, 6, "identity")
+    assert m.observability.shape == (6, 2) and m.singular_values.shape == (6,)
+    assert kfsc.identify(paper_y, order=np.int64(2), past=8, future=6, weighting="identity").order == 2
+    assert kfsc.identify(paper_y, order="2").order == 2
+
+
+def test_auto_order(paper: kfsc.InnovationsModel) -> None:
+    y = paper.simulate(20_000, seed=5)
+    m = kfsc.identify(y, order="auto", past=10, future=10)
+    sel = m.order_selection
+    assert sel is not None and sel.order == 3 == m.order
+    assert sel.criterion.shape == (9,) and int(np.argmin(sel.criterion)) + 1 == 3
+    assert np.all(np.diff(sel.canonical_correlations) <= 0)
+    assert repr(sel) == "OrderSelection(order=3)"
+    back = pickle.loads(pickle.dumps(m)).order_selection
+    assert back is not None and np.array_equal(back.criterion, sel.criterion) and back.order == 3
+
+
+@pytest.mark.parametrize(
+    "kwargs, error, match",
+    [
+        ({"order": 0}, ValueError, "`order` must be a whole number >= 1"),
+        ({"order": -2}, ValueError, "`order`"),
+        ({"order": True}, ValueError, "not a bool"),
+        ({"order": "three"}, ValueError, "invalid `order`"),
+        ({"order": 2.5}, TypeError, "`order`"),
+        ({"order": 6}, ValueError, "order n = 6 is invalid"),
+        ({"order": 5}, ValueError, r"\(future - 1\) \* m"),
+        ({"order": 3, "past": 0}, ValueError, "`past` must be a whole number >= 1"),
+        ({"order": 3, "future": -1}, ValueError, "`future`"),
+        ({"order": 3, "weighting": "pca"}, ValueError, "invalid `weighting`"),
+    ],
+)
+def test_invalid_options(paper_y: np.ndarray, kwargs: dict, error: type, match: str) -> None:
+    with pytest.raises(error, match=match):
+        kfsc.identify(paper_y, **kwargs)
+
+
+def test_data_errors() -> None:
+    rng = np.random.default_rng(0)
+    with pytest.raises(ValueError, match="too few samples"):
+        kfsc.identify(rng.standard_normal((12, 1)), order=3)
+    with pytest.raises(ValueError, match="singular"):
+        kfsc.identify(np.zeros((100, 1)), order=3)
+    with pytest.raises(ValueError, match="`y`"):
+        kfsc.identify(np.zeros((100, 0)), order=1)
+    with pytest.raises(ValueError, match="too few samples"):
+        kfsc.identify(np.zeros((0, 1)), order=1)
