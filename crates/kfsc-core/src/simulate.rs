@@ -49,6 +49,11 @@ fn psd_factor(name: &str, m: MatRef<'_, f64>) -> Result<Mat<f64>> {
 }
 
 /// Core loop: `x_{k+1} = A x_k + B w_k`, `y_k = C x_k + D w_k`, `w_k = L n_k`.
+///
+/// The matrices are copied into row-major slices first, so that the inner products run over
+/// contiguous memory without index arithmetic; each is still summed in index order (the
+/// `C x` terms, then the `D w` terms), so the trajectory is the same for a seed whatever the
+/// layout of the inputs.
 fn run(
     a: MatRef<'_, f64>,
     c: MatRef<'_, f64>,
@@ -59,12 +64,17 @@ fn run(
     keep_states: bool,
 ) -> Trajectory {
     let (n, m, q) = (a.nrows(), c.nrows(), b.ncols());
+    let rows = |x: MatRef<'_, f64>| -> Vec<f64> {
+        (0..x.nrows()).flat_map(|i| (0..x.ncols()).map(move |j| x[(i, j)])).collect()
+    };
+    let (a, c, b, d) = (rows(a), rows(c), rows(b), rows(d));
     let mut rng = StdRng::seed_from_u64(seed);
     let mut outputs = Mat::zeros(samples, m);
     let mut states = keep_states.then(|| Mat::zeros(samples, n));
     let mut x = vec![0.0; n];
     let mut x_next = vec![0.0; n];
     let mut w = vec![0.0; q];
+    let mut y = vec![0.0; m];
     for k in 0..samples {
         for wi in w.iter_mut() {
             *wi = StandardNormal.sample(&mut rng);
@@ -74,25 +84,32 @@ fn run(
                 s[(k, i)] = x[i];
             }
         }
-        for i in 0..m {
+        for (i, yi) in y.iter_mut().enumerate() {
             let mut acc = 0.0;
-            for j in 0..n {
-                acc += c[(i, j)] * x[j];
+            for (cij, xj) in c[i * n..(i + 1) * n].iter().zip(&x) {
+                acc += cij * xj;
             }
-            for j in 0..q {
-                acc += d[(i, j)] * w[j];
+            for (dij, wj) in d[i * q..(i + 1) * q].iter().zip(&w) {
+                acc += dij * wj;
             }
-            outputs[(k, i)] = acc;
+            *yi = acc;
         }
-        for i in 0..n {
+        for (i, xi) in x_next.iter_mut().enumerate() {
             let mut acc = 0.0;
-            for j in 0..n {
-                acc += a[(i, j)] * x[j];
+            for (aij, xj) in a[i * n..(i + 1) * n].iter().zip(&x) {
+                acc += aij * xj;
             }
-            for j in 0..q {
-                acc += b[(i, j)] * w[j];
+            for (bij, wj) in b[i * q..(i + 1) * q].iter().zip(&w) {
+                acc += bij * wj;
             }
-            x_next[i] = acc;
+            *xi = acc;
+        }
+        if m == 1 {
+            outputs[(k, 0)] = y[0];
+        } else {
+            for i in 0..m {
+                outputs[(k, i)] = y[i];
+            }
         }
         std::mem::swap(&mut x, &mut x_next);
     }
