@@ -37,6 +37,8 @@ pub enum Command {
     Check(CheckArgs),
     /// Redraw a run's figures from its trials.jsonl.
     Plot(PlotArgs),
+    /// Combine the folders of `kfsc run --shard i/k` into one run's report.
+    Merge(MergeArgs),
 }
 
 /// `kfsc run`.
@@ -65,6 +67,21 @@ pub struct RunArgs {
     /// A recorded trajectory (CSV) in place of the spec's [system].
     #[arg(long)]
     pub data: Option<PathBuf>,
+    /// Compute only the work units with index i modulo k (i/k, 0 <= i < k), writing their
+    /// rows; combine the shards with `kfsc merge` (default --out: ./kfsc-out/<spec name>-shard-i-of-k/).
+    #[arg(long, value_name = "i/k")]
+    pub shard: Option<String>,
+}
+
+/// `kfsc merge`.
+#[derive(Debug, Args)]
+pub struct MergeArgs {
+    /// Shard folders written by `kfsc run --shard i/k` (of one spec).
+    #[arg(required = true)]
+    pub dirs: Vec<PathBuf>,
+    /// Output folder (default ./kfsc-out/<spec name>/).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
 }
 
 /// `kfsc check`.

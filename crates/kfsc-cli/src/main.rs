@@ -13,6 +13,7 @@ mod files;
 mod filter;
 mod identify;
 mod inspect;
+mod merge;
 mod plot;
 mod run;
 mod simulate;
@@ -37,6 +38,7 @@ fn run(cli: Cli) -> CliResult<()> {
         Command::Run(a) => run::run(&a),
         Command::Check(a) => run::check(&a),
         Command::Plot(a) => plot::redraw(&a),
+        Command::Merge(a) => merge::run(&a),
     }
 }
 

@@ -1,16 +1,18 @@
 //! The figures of a run, as SVG (plotters, no system libraries): `fig2.svg`, J against the
 //! sample length with mean and percentile bands for both filters (the paper's Figure 2),
-//! and `fig3.svg`, both filters' error distributions on the conditioning event (Figure 3).
+//! and `fig3.svg`, both filters' error distributions on the conditioning event (Figure 3);
+//! with a `[sweep]`, `fig_sweep.svg`: median and 97.5th percentile of `J_state` against the
+//! swept parameter, one line per sample length.
 
 use std::path::Path;
 
-use kfsc_core::experiment::{report, Report, Summary, TrialRow};
+use kfsc_core::experiment::{report, report_for, Report, RunReport, Summary, SweepReport, TrialRow};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use crate::args::PlotArgs;
 use crate::error::{CliError, CliResult};
-use crate::run::read_rows;
+use crate::run::{read_rows, read_spec_json};
 
 const CE: RGBColor = RGBColor(200, 60, 40);
 const ROBUST: RGBColor = RGBColor(30, 90, 180);
@@ -25,22 +27,200 @@ pub fn redraw(args: &PlotArgs) -> CliResult<()> {
     if rows.is_empty() {
         return Err(CliError::input(format!("{}: trials.jsonl has no rows", args.run_dir.display())));
     }
-    let condition_rho = std::fs::read_to_string(args.run_dir.join("report.json"))
-        .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-        .and_then(|v| v["condition_rho"].as_f64())
-        .unwrap_or(0.97);
-    let rep = report(&rows, condition_rho);
+    let rep = if args.run_dir.join("spec.json").exists() {
+        let spec = read_spec_json(&args.run_dir)?;
+        report_for(&spec, &rows).map_err(|e| CliError::core(args.run_dir.join("spec.json").display(), e))?
+    } else {
+        // A run folder from before spec.json: the threshold is in its report.
+        let condition_rho = std::fs::read_to_string(args.run_dir.join("report.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+            .and_then(|v| v["condition_rho"].as_f64())
+            .unwrap_or(0.97);
+        RunReport::Single(report(&rows, condition_rho))
+    };
     figures(&args.run_dir, &rows, &rep)?;
-    println!("wrote {}/fig2.svg, fig3.svg and fig_bounds.svg", args.run_dir.display());
+    match rep {
+        RunReport::Single(_) => println!("wrote {}/fig2.svg, fig3.svg and fig_bounds.svg", args.run_dir.display()),
+        RunReport::Sweep(_) => println!("wrote {}/fig_sweep.svg", args.run_dir.display()),
+    }
     Ok(())
 }
 
-/// Draws the figures into `out`.
-pub fn figures(out: &Path, rows: &[TrialRow], rep: &Report) -> CliResult<()> {
-    fig2(&out.join("fig2.svg"), rep)?;
-    fig3(&out.join("fig3.svg"), rows, rep)?;
-    fig_bounds(&out.join("fig_bounds.svg"), rep)
+/// Draws the figures into `out`: the paper's three, or `fig_sweep.svg` for a sweep.
+pub fn figures(out: &Path, rows: &[TrialRow], rep: &RunReport) -> CliResult<()> {
+    match rep {
+        RunReport::Single(rep) => {
+            fig2(&out.join("fig2.svg"), rep)?;
+            fig3(&out.join("fig3.svg"), rows, rep)?;
+            fig_bounds(&out.join("fig_bounds.svg"), rep)
+        }
+        RunReport::Sweep(rep) => fig_sweep(&out.join("fig_sweep.svg"), rep),
+    }
+}
+
+type SweepChart<'a, X> = ChartContext<'a, SVGBackend<'a>, Cartesian2d<X, LogCoord<f64>>>;
+type DrawResult<'a> = Result<(), DrawingAreaErrorKind<<SVGBackend<'a> as DrawingBackend>::ErrorType>>;
+
+/// One line of `fig_sweep.svg`: one sample length (and values of the other swept keys).
+struct SweepLine {
+    label: String,
+    color: RGBColor,
+    /// (parameter, median J).
+    median: Vec<(f64, f64)>,
+    /// (parameter, 97.5th percentile of J).
+    tail: Vec<(f64, f64)>,
+}
+
+/// Draws a line: the median (solid, dots) and the 97.5th percentile (dashed, triangles).
+fn sweep_line<'a, X: Ranged<ValueType = f64>>(chart: &mut SweepChart<'a, X>, line: &SweepLine) -> DrawResult<'a> {
+    let (color, median, tail) = (line.color, line.median.clone(), line.tail.clone());
+    chart
+        .draw_series(LineSeries::new(median.clone(), color.stroke_width(2)))?
+        .label(line.label.as_str())
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+    chart.draw_series(median.into_iter().map(|q| Circle::new(q, 3, color.filled())))?;
+    chart.draw_series(DashedLineSeries::new(tail.clone(), 6, 4, color.stroke_width(2)))?;
+    chart.draw_series(tail.into_iter().map(|q| TriangleMarker::new(q, 4, color.filled())))?;
+    Ok(())
+}
+
+fn legend<'a, X: Ranged<ValueType = f64>>(chart: &mut SweepChart<'a, X>) -> DrawResult<'a> {
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+}
+
+/// The swept key drawn on the x axis: the numeric key with the most values (the first of
+/// them on a tie), and its values at each point; `None` when no key is numeric.
+fn sweep_axis(rep: &SweepReport) -> Option<(String, Vec<f64>)> {
+    let key = rep
+        .sweep
+        .iter()
+        .filter(|k| rep.points.iter().all(|p| p.values.get(*k).and_then(|v| v.as_f64()).is_some()))
+        .max_by_key(|k| {
+            let mut v: Vec<f64> = rep.points.iter().filter_map(|p| p.values[*k].as_f64()).collect();
+            v.sort_by(f64::total_cmp);
+            v.dedup();
+            (v.len(), std::cmp::Reverse(rep.sweep.iter().position(|s| s == *k)))
+        })?;
+    Some((key.clone(), rep.points.iter().filter_map(|p| p.values[key].as_f64()).collect()))
+}
+
+/// Median (solid) and 97.5th percentile (dashed) of `J_state` against the swept parameter,
+/// one line per sample length (and per value of the other swept keys), for the CE filter
+/// (left) and the robust filter (right).
+fn fig_sweep(path: &Path, rep: &SweepReport) -> CliResult<()> {
+    let e = draw_err(path);
+    let root = SVGBackend::new(path, (1200, 560)).into_drawing_area();
+    root.fill(&WHITE).map_err(&e)?;
+    let Some((key, xs)) = sweep_axis(rep) else {
+        root.draw_text(
+            "no swept key takes numbers: see summary.csv",
+            &("sans-serif", 18).into_text_style(&root),
+            (400, 280),
+        )
+        .map_err(&e)?;
+        return root.present().map_err(&e);
+    };
+    let root = root
+        .titled(&format!("J_state against {key}: median (solid) and 97.5th percentile (dashed)"), ("sans-serif", 20))
+        .map_err(&e)?;
+    // A line: one sample length and one value of every other swept key.
+    let mut lines: Vec<(usize, String, Vec<usize>)> = Vec::new();
+    let lengths: Vec<usize> = {
+        let mut t: Vec<usize> = rep.points.iter().flat_map(|p| p.per_samples.iter().map(|s| s.samples)).collect();
+        t.sort_unstable();
+        t.dedup();
+        t
+    };
+    for &t in &lengths {
+        for (i, p) in rep.points.iter().enumerate() {
+            let others: Vec<String> =
+                p.values.iter().filter(|(k, _)| **k != key).map(|(k, v)| format!("{k} = {v}")).collect();
+            let label = [vec![format!("T = {t}")], others].concat().join(", ");
+            match lines.iter_mut().find(|(_, l, _)| *l == label) {
+                Some((_, _, pts)) => pts.push(i),
+                None => lines.push((t, label, vec![i])),
+            }
+        }
+    }
+    type Pick = fn(&kfsc_core::experiment::PairSummary) -> Option<Summary>;
+    let panels: [(&str, Pick); 2] =
+        [("(a) certainty-equivalent filter", |p| p.ce_j_state), ("(b) robust filter (SLS)", |p| p.robust_j_state)];
+    let series = |pick: Pick, stat: fn(&Summary) -> f64, t: usize, idx: &[usize]| -> Vec<(f64, f64)> {
+        let mut pts: Vec<(f64, f64)> = idx
+            .iter()
+            .filter_map(|&i| {
+                let s = rep.points[i].per_samples.iter().find(|s| s.samples == t)?;
+                finite_positive(stat(&pick(&s.all)?)).map(|v| (xs[i], v))
+            })
+            .collect();
+        pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+        pts
+    };
+    let y = log_range(lines.iter().flat_map(|&(t, _, ref idx)| {
+        panels.iter().flat_map(move |(_, pick)| {
+            [series(*pick, |s| s.median, t, idx), series(*pick, |s| s.p97_5, t, idx)].concat().into_iter().map(|p| p.1)
+        })
+    }));
+    let y = y.start..y.end * 4.0;
+    let positive = xs.iter().all(|&x| x > 0.0);
+    let (lo, hi) = xs.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &x| (l.min(x), h.max(x)));
+    let palette = [ROBUST, CE, RGBColor(40, 140, 60), RGBColor(130, 60, 160), RGBColor(200, 140, 20), BLACK];
+    for (area, (title, pick)) in root.split_evenly((1, 2)).iter().zip(panels) {
+        let mut chart = ChartBuilder::on(area);
+        chart.caption(title, ("sans-serif", 18)).margin(12).x_label_area_size(40).y_label_area_size(60);
+        let data: Vec<SweepLine> = lines
+            .iter()
+            .enumerate()
+            .map(|(n, (t, label, idx))| SweepLine {
+                label: label.clone(),
+                color: palette[n % palette.len()],
+                median: series(pick, |s| s.median, *t, idx),
+                tail: series(pick, |s| s.p97_5, *t, idx),
+            })
+            .collect();
+        // A log x axis for a positive parameter spanning a decade or more (such as C).
+        if positive && hi >= 10.0 * lo {
+            let mut c =
+                chart.build_cartesian_2d((lo / 1.2..hi * 1.2).log_scale(), y.clone().log_scale()).map_err(&e)?;
+            c.configure_mesh()
+                .x_labels(12)
+                .y_labels(12)
+                .max_light_lines(3)
+                .x_label_formatter(&|v| if is_round(*v) { tick(*v) } else { String::new() })
+                .y_label_formatter(&|v| tick(*v))
+                .x_desc(key.as_str())
+                .y_desc("J_state")
+                .draw()
+                .map_err(&e)?;
+            for line in &data {
+                sweep_line(&mut c, line).map_err(&e)?;
+            }
+            legend(&mut c).map_err(&e)?;
+        } else {
+            let pad = if hi > lo { 0.05 * (hi - lo) } else { 0.5 };
+            let mut c = chart.build_cartesian_2d(lo - pad..hi + pad, y.clone().log_scale()).map_err(&e)?;
+            c.configure_mesh()
+                .x_labels(10)
+                .y_labels(12)
+                .max_light_lines(3)
+                .y_label_formatter(&|v| tick(*v))
+                .x_desc(key.as_str())
+                .y_desc("J_state")
+                .draw()
+                .map_err(&e)?;
+            for line in &data {
+                sweep_line(&mut c, line).map_err(&e)?;
+            }
+            legend(&mut c).map_err(&e)?;
+        }
+    }
+    root.present().map_err(&e)
 }
 
 /// Achieved `J_state` (medians) against the medians of Theorem 1's and Theorem 3's bounds

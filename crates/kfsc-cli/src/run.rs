@@ -6,7 +6,12 @@
 //! - `report.json`, `summary.csv`: the statistics, deterministic (no timings, paths or
 //!   thread counts: the same bytes for any thread count);
 //! - `run.json`: what is not deterministic (timings, threads, paths, time stamps);
-//! - `fig2.svg`, `fig3.svg`: the paper's figures.
+//! - `spec.json`: the spec the rows come from (read by `kfsc merge` and `kfsc plot`);
+//! - `fig2.svg`, `fig3.svg`, `fig_bounds.svg`: the paper's figures; with a `[sweep]`,
+//!   `fig_sweep.svg` instead.
+//!
+//! `--shard i/k` computes only the work units with index `i` modulo `k` (rows, `spec.json`
+//! and `run.json`, no report); `kfsc merge` ([`crate::merge`]) combines the shards.
 //!
 //! With `[data]` (or `--data`) instead of `[system]`, the recording is split into a
 //! training and a held-out part (see [`crate::data_run`]).
@@ -20,9 +25,11 @@ use std::sync::Mutex;
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
 use indicatif::{ProgressBar, ProgressStyle};
-use kfsc_core::experiment::{report, run_trials, Report, TrialRow, TrialSettings};
+use kfsc_core::experiment::{
+    fnv1a, plan, report_for, run_trials, RunReport, SampleStats, Summary, TrialKey, TrialRow, Unit,
+};
 use kfsc_core::spec::{DataSpec, SamplesSpec, Spec};
-use kfsc_core::SystemModel;
+use kfsc_core::{InnovationsModel, SystemModel};
 use serde_json::json;
 
 use crate::args::{CheckArgs, RunArgs};
@@ -62,8 +69,20 @@ pub fn load(path: Option<&Path>) -> CliResult<Loaded> {
 pub fn check(args: &CheckArgs) -> CliResult<()> {
     let loaded = load(Some(&args.spec))?;
     loaded.spec.validate().map_err(|e| CliError::core(args.spec.display(), e))?;
-    let mode = if loaded.spec.system.is_some() { "simulation ([system])" } else { "recorded data ([data])" };
-    println!("{}: ok, {mode}", args.spec.display());
+    if loaded.spec.system.is_some() {
+        let p = plan(&loaded.spec).map_err(|e| CliError::core(args.spec.display(), e))?;
+        println!(
+            "{}: ok, simulation ([system]): {} sweep point(s) x {} sample length(s) x {} trial(s), {} work units of up to {} trials",
+            args.spec.display(),
+            p.points.len(),
+            p.samples.len(),
+            p.trials,
+            p.units.len(),
+            p.block
+        );
+    } else {
+        println!("{}: ok, recorded data ([data])", args.spec.display());
+    }
     Ok(())
 }
 
@@ -96,22 +115,55 @@ fn apply_flags(spec: &mut Spec, args: &RunArgs) -> CliResult<()> {
     Ok(())
 }
 
-/// A 64-bit FNV-1a hash of the settings that determine the rows (not trials or threads),
-/// so that `--resume` refuses to mix rows of different experiments.
-fn settings_hash(spec: &Spec) -> String {
+/// A hash of the settings that determine the rows (not trials, lengths or threads), so that
+/// `--resume` refuses to mix rows of different experiments.
+pub fn settings_hash(spec: &Spec) -> String {
     let key = json!({
         "system": spec.system,
         "identification": spec.identification,
         "robust": spec.robust,
         "seed": spec.experiment.seed,
-    })
-    .to_string();
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in key.bytes() {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0100_0000_01b3);
+        "sweep": spec.sweep,
+    });
+    // Without a sweep the key is what it was before sweeps existed, so old runs resume.
+    let key = if spec.sweep.is_empty() {
+        json!({"system": key["system"], "identification": key["identification"], "robust": key["robust"], "seed": key["seed"]})
+    } else {
+        key
+    };
+    fnv1a(&key.to_string())
+}
+
+/// `--shard i/k`: the units with index `i` modulo `k`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shard {
+    /// `i`.
+    pub index: usize,
+    /// `k`.
+    pub count: usize,
+}
+
+impl Shard {
+    fn parse(text: &str) -> CliResult<Shard> {
+        let bad = || CliError::input(format!("--shard {text:?}: expected i/k with 0 <= i < k, e.g. 0/4"));
+        let (i, k) = text.split_once('/').ok_or_else(bad)?;
+        let (index, count) =
+            (i.trim().parse::<usize>().map_err(|_| bad())?, k.trim().parse::<usize>().map_err(|_| bad())?);
+        if index >= count {
+            return Err(bad());
+        }
+        Ok(Shard { index, count })
     }
-    format!("{h:016x}")
+
+    fn holds(&self, unit: &Unit) -> bool {
+        unit.index % self.count == self.index
+    }
+}
+
+impl std::fmt::Display for Shard {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}/{}", self.index, self.count)
+    }
 }
 
 /// Reads the rows of a `trials.jsonl`; a torn last line (a kill mid-write) is ignored.
@@ -139,18 +191,26 @@ pub fn read_rows(path: &Path) -> CliResult<Vec<TrialRow>> {
 pub fn run(args: &RunArgs) -> CliResult<()> {
     let mut loaded = load(args.spec.as_deref())?;
     apply_flags(&mut loaded.spec, args)?;
+    let shard = args.shard.as_deref().map(Shard::parse).transpose()?;
     let origin = args.spec.as_ref().map_or("the embedded paper example".to_string(), |p| p.display().to_string());
     loaded.spec.validate().map_err(|e| CliError::core(&origin, e))?;
-    let out = args.out.clone().unwrap_or_else(|| PathBuf::from("kfsc-out").join(&loaded.name));
+    let default_out = match shard {
+        Some(s) => format!("{}-shard-{}-of-{}", loaded.name, s.index, s.count),
+        None => loaded.name.clone(),
+    };
+    let out = args.out.clone().unwrap_or_else(|| PathBuf::from("kfsc-out").join(default_out));
     std::fs::create_dir_all(&out).map_err(|e| CliError::input(format!("{}: cannot create: {e}", out.display())))?;
     if loaded.spec.data.is_some() {
+        if shard.is_some() {
+            return Err(CliError::input("--shard: a recording ([data]) is one job, not a Monte Carlo run to split"));
+        }
         return crate::data_run::run(&loaded, &out);
     }
-    monte_carlo(&loaded, &out, args.resume, &origin)
+    monte_carlo(&loaded, &out, args.resume, shard, &origin)
 }
 
-fn monte_carlo(loaded: &Loaded, out: &Path, resume: bool, origin: &str) -> CliResult<()> {
-    let spec = &loaded.spec;
+/// The true system of a simulation spec, in innovations form.
+pub fn truth(spec: &Spec, origin: &str) -> CliResult<InnovationsModel> {
     let core = |e| CliError::core(origin, e);
     let system: SystemModel = spec
         .system
@@ -158,21 +218,18 @@ fn monte_carlo(loaded: &Loaded, out: &Path, resume: bool, origin: &str) -> CliRe
         .map(|s| s.to_model())
         .transpose()
         .map_err(core)?
-        .ok_or_else(|| CliError::input("missing [system]"))?;
-    let truth = system.to_innovations().map_err(core)?;
-    let (robust, auto_regularization) = spec.robust.to_options().map_err(core)?;
-    let settings = TrialSettings {
-        identification: spec.identification.to_options(Some(truth.n())).map_err(core)?,
-        robust,
-        auto_regularization,
-        // The guarantees need a stable, observable truth; without them rows just lack them.
-        constants: kfsc_core::bounds::constants(&truth).ok(),
-    };
+        .ok_or_else(|| CliError::input(format!("{origin}: missing [system]")))?;
+    system.to_innovations().map_err(core)
+}
+
+fn monte_carlo(loaded: &Loaded, out: &Path, resume: bool, shard: Option<Shard>, origin: &str) -> CliResult<()> {
+    let spec = &loaded.spec;
+    let core = |e| CliError::core(origin, e);
+    let truth = truth(spec, origin)?;
+    let plan = plan(spec).map_err(core)?;
     let exp = &spec.experiment;
-    let mut lengths = exp.samples.lengths();
-    lengths.sort_unstable();
-    lengths.dedup();
     let hash = settings_hash(spec);
+    let shard_text = shard.map(|s| s.to_string());
     let trials_path = out.join("trials.jsonl");
     let run_path = out.join("run.json");
 
@@ -182,8 +239,16 @@ fn monte_carlo(loaded: &Loaded, out: &Path, resume: bool, origin: &str) -> CliRe
             std::fs::read_to_string(&run_path).ok().and_then(|t| serde_json::from_str(&t).ok()).unwrap_or_default();
         if old["settings_hash"].as_str().is_some_and(|h| h != hash) {
             return Err(CliError::input(format!(
-                "{}: --resume: the rows there come from different settings (system, identification, robust or seed); use another --out",
+                "{}: --resume: the rows there come from different settings (system, identification, robust, sweep or seed); use another --out",
                 out.display()
+            )));
+        }
+        let old_shard = old["shard"].as_str().map(str::to_string);
+        if old.get("settings_hash").is_some() && old_shard != shard_text {
+            return Err(CliError::input(format!(
+                "{}: --resume: the rows there are of {}; pass the same --shard",
+                out.display(),
+                old_shard.map_or("the whole run".to_string(), |s| format!("shard {s}"))
             )));
         }
         previous = read_rows(&trials_path)?;
@@ -195,9 +260,10 @@ fn monte_carlo(loaded: &Loaded, out: &Path, resume: bool, origin: &str) -> CliRe
         eprintln!("kfsc: starting afresh in {} (pass --resume to continue the rows already there)", out.display());
         std::fs::write(&trials_path, "").map_err(|e| CliError::input(format!("{}: {e}", trials_path.display())))?;
     }
-    let done: HashSet<(usize, usize)> = previous.iter().map(|r| (r.samples, r.trial)).collect();
-    let units: Vec<(usize, usize)> =
-        lengths.iter().flat_map(|&t| (0..exp.trials).map(move |i| (t, i))).filter(|u| !done.contains(u)).collect();
+    let units: Vec<&Unit> = plan.units.iter().filter(|u| shard.is_none_or(|s| s.holds(u))).collect();
+    let wanted: HashSet<TrialKey> = units.iter().flat_map(|u| u.trials()).collect();
+    let done: HashSet<TrialKey> = previous.iter().map(TrialRow::key).filter(|k| wanted.contains(k)).collect();
+    let keys: Vec<TrialKey> = units.iter().flat_map(|u| u.trials()).filter(|k| !done.contains(k)).collect();
 
     let started = SystemTime::now();
     let clock = Instant::now();
@@ -208,7 +274,7 @@ fn monte_carlo(loaded: &Loaded, out: &Path, resume: bool, origin: &str) -> CliRe
         .map_err(|e| CliError::input(format!("{}: cannot write: {e}", trials_path.display())))?;
     let sink = Mutex::new(file);
     let write_error = Mutex::new(None::<String>);
-    let bar = ProgressBar::new(units.len() as u64);
+    let bar = ProgressBar::new(keys.len() as u64);
     bar.set_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} trials  {per_sec}  ETA {eta}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
@@ -225,7 +291,7 @@ fn monte_carlo(loaded: &Loaded, out: &Path, resume: bool, origin: &str) -> CliRe
         }
         bar.inc(1);
     };
-    let new_rows = run_trials(&system, &settings, &units, exp.seed, exp.threads, &cancel, &on_row).map_err(core)?;
+    let new_rows = run_trials(spec, &plan, &keys, exp.threads, &cancel, &on_row).map_err(core)?;
     bar.finish_and_clear();
     if let Some(e) = write_error.into_inner().ok().flatten() {
         return Err(CliError::input(format!("{}: cannot write: {e}", trials_path.display())));
@@ -234,19 +300,22 @@ fn monte_carlo(loaded: &Loaded, out: &Path, resume: bool, origin: &str) -> CliRe
 
     let mut rows = previous;
     rows.extend(new_rows);
-    rows.retain(|r| lengths.contains(&r.samples) && r.trial < exp.trials);
-    rows.sort_by_key(|r| (r.samples, r.trial));
-    let rep = report(&rows, exp.condition_rho);
-    write_reports(out, &rep)?;
-    plot::figures(out, &rows, &rep)?;
-
+    rows.retain(|r| wanted.contains(&r.key()));
+    rows.sort_by_key(TrialRow::key);
+    rows.dedup_by_key(|r| r.key());
+    write_spec(out, spec)?;
     let run_doc = json!({
         "kfsc_version": env!("CARGO_PKG_VERSION"),
+        "name": loaded.name,
         "spec": origin,
         "settings_hash": hash,
+        "spec_hash": plan.spec_hash,
+        "shard": shard_text,
+        "units": units.len(),
+        "units_total": plan.units.len(),
         "out": out.display().to_string(),
         "threads": if exp.threads == 0 { rayon_threads() } else { exp.threads },
-        "trials_run_now": units.len(),
+        "trials_run_now": keys.len(),
         "trials_resumed": done.len(),
         "wall_seconds": wall,
         "started_unix": started.duration_since(UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0),
@@ -255,43 +324,111 @@ fn monte_carlo(loaded: &Loaded, out: &Path, resume: bool, origin: &str) -> CliRe
         }).sum::<f64>() / rows.len() as f64 },
     });
     write_output(Some(&run_path), &json_text(&run_doc))?;
-    crate::summary::print(&rows, &rep, &truth, out, wall);
+    match shard {
+        Some(s) if s.count > 1 => {
+            println!(
+                "kfsc run: shard {s}: {} of {} units, {} trials ({} run now) in {wall:.1} s into {}",
+                units.len(),
+                plan.units.len(),
+                rows.len(),
+                keys.len(),
+                out.display()
+            );
+            println!("  combine the shards with: kfsc merge DIR... --out DIR");
+            Ok(())
+        }
+        _ => finish(out, spec, &rows, &truth, wall, origin),
+    }
+}
+
+/// Writes the report, summary and figures of a whole run's rows and prints the summary.
+pub fn finish(
+    out: &Path,
+    spec: &Spec,
+    rows: &[TrialRow],
+    truth: &InnovationsModel,
+    wall: f64,
+    origin: &str,
+) -> CliResult<()> {
+    let rep = report_for(spec, rows).map_err(|e| CliError::core(origin, e))?;
+    write_reports(out, &rep)?;
+    plot::figures(out, rows, &rep)?;
+    match &rep {
+        RunReport::Single(r) => crate::summary::print(rows, r, truth, out, wall),
+        RunReport::Sweep(r) => crate::summary::print_sweep(rows.len(), r, out, wall),
+    }
     Ok(())
+}
+
+/// Writes `spec.json`: the spec the rows come from (what `kfsc merge` and `kfsc plot` read).
+pub fn write_spec(out: &Path, spec: &Spec) -> CliResult<()> {
+    let mut canonical = spec.clone();
+    canonical.experiment.threads = 0;
+    write_output(Some(&out.join("spec.json")), &json_text(&canonical))
+}
+
+/// Reads a run folder's `spec.json`.
+pub fn read_spec_json(dir: &Path) -> CliResult<Spec> {
+    let path = dir.join("spec.json");
+    let text = std::fs::read_to_string(&path).map_err(|e| {
+        CliError::input(format!("{}: cannot read ({e}); is {} a kfsc run folder?", path.display(), dir.display()))
+    })?;
+    serde_json::from_str(&text).map_err(|e| CliError::input(format!("{}: not a kfsc spec: {e}", path.display())))
 }
 
 fn rayon_threads() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
-/// Writes `report.json` and `summary.csv`.
-pub fn write_reports(out: &Path, rep: &Report) -> CliResult<()> {
-    write_output(Some(&out.join("report.json")), &json_text(rep))?;
-    let mut csv = String::from(
-        "samples,trials,failed,ce_mean,ce_median,ce_p95,ce_p97_5,ce_max,robust_mean,robust_median,robust_p95,robust_p97_5,robust_max,\
-         conditioned_frequency,cond_ce_max,cond_robust_max,worst_case_reduction,max_robust_over_ce,relaxed,fell_back\n",
-    );
+/// The statistics columns of `summary.csv`, after the leading ones.
+const STATS_HEADER: &str = "trials,failed,ce_mean,ce_median,ce_p95,ce_p97_5,ce_max,robust_mean,robust_median,robust_p95,robust_p97_5,robust_max,\
+         conditioned_frequency,cond_ce_max,cond_robust_max,worst_case_reduction,max_robust_over_ce,relaxed,fell_back";
+
+fn stats_columns(s: &SampleStats) -> String {
     let f = |x: f64| if x.is_nan() { String::new() } else { format!("{x}") };
-    for s in &rep.per_samples {
-        let stats = |o: Option<kfsc_core::experiment::Summary>| match o {
-            Some(v) => [v.mean, v.median, v.p95, v.p97_5, v.max].map(f).join(","),
-            None => ",,,,".into(),
-        };
-        let cmax = |o: Option<kfsc_core::experiment::Summary>| o.map_or(String::new(), |v| f(v.max));
-        csv.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{}\n",
-            s.samples,
-            s.trials,
-            s.failed,
-            stats(s.all.ce_j_state),
-            stats(s.all.robust_j_state),
-            f(s.conditioned_frequency),
-            cmax(s.conditioned.ce_j_state),
-            cmax(s.conditioned.robust_j_state),
-            f(s.worst_case_reduction),
-            f(s.max_robust_over_ce),
-            s.relaxed,
-            s.fell_back
-        ));
-    }
+    let stats = |o: Option<Summary>| match o {
+        Some(v) => [v.mean, v.median, v.p95, v.p97_5, v.max].map(f).join(","),
+        None => ",,,,".into(),
+    };
+    let cmax = |o: Option<Summary>| o.map_or(String::new(), |v| f(v.max));
+    format!(
+        "{},{},{},{},{},{},{},{},{},{},{}",
+        s.trials,
+        s.failed,
+        stats(s.all.ce_j_state),
+        stats(s.all.robust_j_state),
+        f(s.conditioned_frequency),
+        cmax(s.conditioned.ce_j_state),
+        cmax(s.conditioned.robust_j_state),
+        f(s.worst_case_reduction),
+        f(s.max_robust_over_ce),
+        s.relaxed,
+        s.fell_back
+    )
+}
+
+/// Writes `report.json` and `summary.csv` (one row per sample length; with a sweep, per
+/// point and sample length, the swept keys' values first).
+pub fn write_reports(out: &Path, rep: &RunReport) -> CliResult<()> {
+    write_output(Some(&out.join("report.json")), &json_text(rep))?;
+    let csv = match rep {
+        RunReport::Single(r) => {
+            let mut csv = format!("samples,{STATS_HEADER}\n");
+            for s in &r.per_samples {
+                csv.push_str(&format!("{},{}\n", s.samples, stats_columns(s)));
+            }
+            csv
+        }
+        RunReport::Sweep(r) => {
+            let mut csv = format!("point,{},samples,{STATS_HEADER}\n", r.sweep.join(","));
+            for p in &r.points {
+                let values: Vec<String> = p.values.values().map(|v| v.to_string().replace('"', "")).collect();
+                for s in &p.per_samples {
+                    csv.push_str(&format!("{},{},{},{}\n", p.point, values.join(","), s.samples, stats_columns(s)));
+                }
+            }
+            csv
+        }
+    };
     write_output(Some(&out.join("summary.csv")), &csv)
 }

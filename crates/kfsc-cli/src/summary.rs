@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use kfsc_core::experiment::{Report, Summary, TrialRow};
+use kfsc_core::experiment::{Report, Summary, SweepReport, TrialRow};
 use kfsc_core::InnovationsModel;
 
 fn num(x: f64) -> String {
@@ -117,6 +117,54 @@ pub fn print(rows: &[TrialRow], rep: &Report, truth: &InnovationsModel, out: &Pa
     }
     println!(
         "  wrote {}/{{report.json, summary.csv, trials.jsonl, run.json, fig2.svg, fig3.svg, fig_bounds.svg}}",
+        out.display()
+    );
+}
+
+/// Prints the summary of a finished sweep: per point and sample length, the median and
+/// 97.5th percentile of both filters' `J_state`.
+pub fn print_sweep(trials: usize, rep: &SweepReport, out: &Path, wall: f64) {
+    println!(
+        "kfsc run: a sweep of {} over {} points, {trials} trials in {wall:.1} s; J_state (excess over the optimal filter)",
+        rep.sweep.join(", "),
+        rep.points.len()
+    );
+    let width = rep.sweep.iter().map(|k| k.len()).max().unwrap_or(0).max(8);
+    let header: Vec<String> = rep.sweep.iter().map(|k| format!("{k:>width$}")).collect();
+    println!(
+        "  {} {:>7} {:>6} {:>5} | {:>8} {:>8} | {:>8} {:>8} | {:>8}",
+        header.join(" "),
+        "T",
+        "trials",
+        "fail",
+        "CE med",
+        "p97.5",
+        "rob med",
+        "p97.5",
+        "worst x"
+    );
+    for p in &rep.points {
+        let values: Vec<String> = p.values.values().map(|v| format!("{:>width$}", v.to_string())).collect();
+        for s in &p.per_samples {
+            let c = s.all.ce_j_state;
+            let r = s.all.robust_j_state;
+            println!(
+                "  {} {:>7} {:>6} {:>5} | {:>8} {:>8} | {:>8} {:>8} | {:>8}",
+                values.join(" "),
+                s.samples,
+                s.trials,
+                s.failed,
+                opt(c.map(|v| v.median)),
+                opt(c.map(|v| v.p97_5)),
+                opt(r.map(|v| v.median)),
+                opt(r.map(|v| v.p97_5)),
+                num(s.worst_case_reduction)
+            );
+        }
+    }
+    println!("  event: rho(A^ - L_CE C^) > {}; worst x: worst CE J / worst robust J on it", rep.condition_rho);
+    println!(
+        "  wrote {}/{{report.json, summary.csv, trials.jsonl, run.json, spec.json, fig_sweep.svg}}",
         out.display()
     );
 }

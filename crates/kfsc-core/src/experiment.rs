@@ -6,6 +6,14 @@
 //! `(base seed, samples, trial)` ([`trial_seed`]); trials run in parallel on a rayon pool,
 //! but each trial's linear algebra is sequential and the statistics are aggregated in
 //! sorted `(samples, trial)` order, so results do not depend on the thread count.
+//!
+//! Scale-out: a run is a list of independent work units ([`plan`]): (sweep point, sample
+//! length, block of `[experiment] block` trials), numbered point-major, then by sample
+//! length, then by block. A unit is a pure function of the spec and its index
+//! ([`run_unit`]); the report of a set of rows ([`report_for`]) does not depend on who
+//! computed them. The seed of a trial does not depend on the sweep point, so every point
+//! sees the same simulated trajectories (common random numbers): differences between points
+//! are the settings', not the noise's.
 
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -22,6 +30,7 @@ use crate::identify::{identify, IdentifyOptions};
 use crate::model::{InnovationsModel, SystemModel};
 use crate::simulate::simulate;
 use crate::sls::{PolicyApplied, RobustOptions, SolveStatus};
+use crate::spec::{SamplesSpec, Spec, SweepPoint, SweepValue};
 
 /// Serialises `f64` with infinities and NaN as the strings `"inf"`, `"-inf"`, `"nan"`
 /// (JSON has none of them).
@@ -141,6 +150,10 @@ pub struct Timings {
 /// One trial's row, as appended to `trials.jsonl`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrialRow {
+    /// Index of the sweep point ([`Plan::points`]; 0 without a sweep, and in rows written
+    /// before sweeps existed).
+    #[serde(default)]
+    pub point: usize,
     /// Sample length T.
     pub samples: usize,
     /// Trial index.
@@ -189,6 +202,7 @@ pub fn run_trial(
 ) -> TrialRow {
     let seed = trial_seed(base_seed, samples, trial);
     let mut row = TrialRow {
+        point: 0,
         samples,
         trial,
         seed,
@@ -298,39 +312,276 @@ pub fn policy_name(p: &PolicyApplied) -> &'static str {
     }
 }
 
-/// Runs the trials `units` (pairs of sample length and trial index) on `threads` threads
-/// (0: all cores), calling `on_row` as each finishes (from worker threads), and returns
-/// the rows sorted by `(samples, trial)`. Setting `cancel` stops new trials from starting;
-/// the rows finished so far are returned.
+/// One trial of a run: sweep point, sample length and trial index.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+pub struct TrialKey {
+    /// Index of the sweep point.
+    pub point: usize,
+    /// Sample length T.
+    pub samples: usize,
+    /// Trial index.
+    pub trial: usize,
+}
+
+impl TrialRow {
+    /// The row's trial.
+    pub fn key(&self) -> TrialKey {
+        TrialKey { point: self.point, samples: self.samples, trial: self.trial }
+    }
+}
+
+/// A work unit: the trials `trial_start..trial_end` at one sweep point and sample length.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Unit {
+    /// Its index in [`Plan::units`].
+    pub index: usize,
+    /// Index of the sweep point.
+    pub point: usize,
+    /// Sample length T.
+    pub samples: usize,
+    /// First trial index.
+    pub trial_start: usize,
+    /// One past the last trial index.
+    pub trial_end: usize,
+}
+
+impl Unit {
+    /// The unit's trials.
+    pub fn trials(&self) -> impl Iterator<Item = TrialKey> + '_ {
+        (self.trial_start..self.trial_end).map(|trial| TrialKey { point: self.point, samples: self.samples, trial })
+    }
+}
+
+/// The work of a run, as plain data: a pure function of the spec (not of threads or machines).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Plan {
+    /// [`spec_hash`] of the spec.
+    pub spec_hash: String,
+    /// The sweep points, in order ([`Spec::sweep_points`]; one empty point without a sweep).
+    pub points: Vec<SweepPoint>,
+    /// The sample lengths, ascending, without repeats.
+    pub samples: Vec<usize>,
+    /// Trials per point and sample length.
+    pub trials: usize,
+    /// Trials per unit.
+    pub block: usize,
+    /// The units, point-major, then by sample length, then by block.
+    pub units: Vec<Unit>,
+}
+
+impl Plan {
+    /// Whether the trial `key` is one of this plan's.
+    pub fn contains(&self, key: &TrialKey) -> bool {
+        key.point < self.points.len() && self.samples.binary_search(&key.samples).is_ok() && key.trial < self.trials
+    }
+
+    /// Indices of the units with a trial absent from `rows`.
+    pub fn missing_units(&self, rows: &[TrialRow]) -> Vec<usize> {
+        let have: std::collections::HashSet<TrialKey> = rows.iter().map(TrialRow::key).collect();
+        self.units.iter().filter(|u| u.trials().any(|k| !have.contains(&k))).map(|u| u.index).collect()
+    }
+}
+
+fn sorted_lengths(spec: &Spec) -> Vec<usize> {
+    let mut lengths = spec.experiment.samples.lengths();
+    lengths.sort_unstable();
+    lengths.dedup();
+    lengths
+}
+
+/// A 64-bit FNV-1a hash (16 hex digits) of the canonical spec: everything that determines
+/// the plan and the rows, with `threads` left out and the sample lengths sorted. Shards of
+/// one run carry the same hash.
+pub fn spec_hash(spec: &Spec) -> String {
+    let mut canonical = spec.clone();
+    canonical.experiment.threads = 0;
+    canonical.experiment.samples = SamplesSpec::Many(sorted_lengths(spec));
+    fnv1a(&serde_json::to_string(&canonical).unwrap_or_default())
+}
+
+/// A 64-bit FNV-1a hash of `text`, as 16 hex digits.
+pub fn fnv1a(text: &str) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in text.bytes() {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    format!("{h:016x}")
+}
+
+/// The work units of a simulation spec (validated first; a `[data]` spec is an error).
+pub fn plan(spec: &Spec) -> Result<Plan> {
+    spec.validate()?;
+    if spec.system.is_none() {
+        return Err(Error::invalid("system", "missing", "a [system] to simulate (the Monte Carlo experiment)"));
+    }
+    let points = spec.sweep_points();
+    let samples = sorted_lengths(spec);
+    let (trials, block) = (spec.experiment.trials, spec.experiment.block);
+    let mut units = Vec::new();
+    for point in 0..points.len() {
+        for &t in &samples {
+            for start in (0..trials).step_by(block) {
+                let index = units.len();
+                units.push(Unit {
+                    index,
+                    point,
+                    samples: t,
+                    trial_start: start,
+                    trial_end: (start + block).min(trials),
+                });
+            }
+        }
+    }
+    Ok(Plan { spec_hash: spec_hash(spec), points, samples, trials, block, units })
+}
+
+/// What the trials of one sweep point need.
+struct Prepared {
+    truth: SystemModel,
+    truth_inn: InnovationsModel,
+    settings: TrialSettings,
+}
+
+/// The true system and each point's trial settings.
+fn prepare(spec: &Spec, plan: &Plan) -> Result<Vec<Prepared>> {
+    let truth = spec
+        .system
+        .as_ref()
+        .ok_or_else(|| Error::invalid("system", "missing", "a [system] to simulate"))?
+        .to_model()?;
+    let truth_inn = truth.to_innovations()?;
+    // The guarantees need a stable, observable truth; without them rows just lack them.
+    let constants = crate::bounds::constants(&truth_inn).ok();
+    plan.points
+        .iter()
+        .map(|point| {
+            let at = spec.at_point(point)?;
+            let (robust, auto_regularization) = at.robust.to_options()?;
+            let settings = TrialSettings {
+                identification: at.identification.to_options(Some(truth_inn.n()))?,
+                robust,
+                auto_regularization,
+                constants,
+            };
+            Ok(Prepared { truth: truth.clone(), truth_inn: truth_inn.clone(), settings })
+        })
+        .collect()
+}
+
+fn run_key(prepared: &[Prepared], key: TrialKey, base_seed: u64) -> TrialRow {
+    let p = &prepared[key.point];
+    let mut row = run_trial(&p.truth, &p.truth_inn, &p.settings, key.samples, key.trial, base_seed);
+    row.point = key.point;
+    row
+}
+
+/// Runs the trials `keys` of `plan` (all of the plan's, see [`Plan::contains`]) on `threads`
+/// threads (0: all cores), calling `on_row` as each finishes (from worker threads), and
+/// returns the rows sorted by `(point, samples, trial)`. Setting `cancel` stops new trials
+/// from starting; the rows finished so far are returned.
 pub fn run_trials(
-    truth: &SystemModel,
-    settings: &TrialSettings,
-    units: &[(usize, usize)],
-    base_seed: u64,
+    spec: &Spec,
+    plan: &Plan,
+    keys: &[TrialKey],
     threads: usize,
     cancel: &AtomicBool,
     on_row: &(dyn Fn(&TrialRow) + Sync),
 ) -> Result<Vec<TrialRow>> {
-    let truth_inn = truth.to_innovations()?;
+    if let Some(k) = keys.iter().find(|k| !plan.contains(k)) {
+        return Err(Error::invalid("trial", format!("{k:?}"), "a trial of the plan"));
+    }
+    let prepared = prepare(spec, plan)?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
         .map_err(|e| Error::invalid("threads", threads, format!("a usable thread count ({e})")))?;
+    let seed = spec.experiment.seed;
     let mut rows: Vec<TrialRow> = pool.install(|| {
-        units
-            .par_iter()
-            .filter_map(|&(samples, trial)| {
+        keys.par_iter()
+            .filter_map(|&key| {
                 if cancel.load(Ordering::Relaxed) {
                     return None;
                 }
-                let row = run_trial(truth, &truth_inn, settings, samples, trial, base_seed);
+                let row = run_key(&prepared, key, seed);
                 on_row(&row);
                 Some(row)
             })
             .collect()
     });
-    rows.sort_by_key(|r| (r.samples, r.trial));
+    rows.sort_by_key(TrialRow::key);
     Ok(rows)
+}
+
+/// Runs work unit `index` of `plan(spec)` on the calling thread: its rows, sorted by trial.
+/// This is what an executor maps over (`kfsc.run(..., executor=)`): a pure function of the
+/// spec and the index.
+pub fn run_unit(spec: &Spec, index: usize) -> Result<Vec<TrialRow>> {
+    let plan = plan(spec)?;
+    let unit = plan
+        .units
+        .get(index)
+        .ok_or_else(|| Error::invalid("unit", index, format!("a unit index below {}", plan.units.len())))?;
+    let prepared = prepare(spec, &plan)?;
+    Ok(unit.trials().map(|key| run_key(&prepared, key, spec.experiment.seed)).collect())
+}
+
+/// The statistics of one sweep point.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PointReport {
+    /// Index of the point.
+    pub point: usize,
+    /// The swept keys' values there.
+    pub values: BTreeMap<String, SweepValue>,
+    /// One entry per sample length, ascending (as in [`Report`]).
+    pub per_samples: Vec<SampleStats>,
+    /// Fitted slopes of the median against T.
+    pub slope: Slopes,
+}
+
+/// The report of a sweep: one [`PointReport`] per point, in order.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SweepReport {
+    /// The conditioning threshold used.
+    pub condition_rho: f64,
+    /// The swept keys, sorted.
+    pub sweep: Vec<String>,
+    /// The points.
+    pub points: Vec<PointReport>,
+}
+
+/// A run's report: without a sweep, the experiment report as before; with one, per point.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum RunReport {
+    /// No `[sweep]`.
+    Single(Report),
+    /// A `[sweep]`.
+    Sweep(SweepReport),
+}
+
+/// The report of a run's rows: those of the plan's trials (others are ignored; a repeated
+/// trial counts once), in any order, whoever computed them.
+pub fn report_for(spec: &Spec, rows: &[TrialRow]) -> Result<RunReport> {
+    let plan = plan(spec)?;
+    let mut seen = std::collections::HashSet::new();
+    let rows: Vec<TrialRow> =
+        rows.iter().filter(|r| plan.contains(&r.key()) && seen.insert(r.key())).cloned().collect();
+    let condition_rho = spec.experiment.condition_rho;
+    if spec.sweep.is_empty() {
+        return Ok(RunReport::Single(report(&rows, condition_rho)));
+    }
+    let points = plan
+        .points
+        .iter()
+        .enumerate()
+        .map(|(i, values)| {
+            let at: Vec<TrialRow> = rows.iter().filter(|r| r.point == i).cloned().collect();
+            let rep = report(&at, condition_rho);
+            PointReport { point: i, values: values.clone(), per_samples: rep.per_samples, slope: rep.slope }
+        })
+        .collect();
+    Ok(RunReport::Sweep(SweepReport { condition_rho, sweep: spec.sweep.keys().cloned().collect(), points }))
 }
 
 /// Order statistics of a sample of J values (`+inf` allowed).
@@ -632,6 +883,7 @@ mod tests {
 
     fn row(samples: usize, trial: usize, ce: f64, rob: f64, rho: f64) -> TrialRow {
         TrialRow {
+            point: 0,
             samples,
             trial,
             seed: 0,
@@ -686,6 +938,105 @@ mod tests {
         // Medians 3 at T = 100 and 0.5 at T = 400: slope log(1/6)/log(4).
         let want = (0.5f64 / 3.0).ln() / 4f64.ln();
         assert!((rep.slope.ce_j_state.unwrap() - want).abs() < 1e-12);
+    }
+
+    fn paper_spec(sweep: bool) -> Spec {
+        use crate::spec::SystemSpec;
+        let mut spec = Spec {
+            system: Some(SystemSpec {
+                a: vec![vec![0.8, 1.0, 0.0], vec![0.0, 0.9, 1.0], vec![0.0, 0.0, 0.9]],
+                c: vec![vec![1.0, 0.0, 0.0]],
+                k: Some(vec![vec![1.532], vec![0.9401], vec![0.1923]]),
+                r: vec![vec![10.6414]],
+                q: None,
+                s: None,
+            }),
+            ..Default::default()
+        };
+        spec.experiment.samples = SamplesSpec::Many(vec![600, 300]);
+        spec.experiment.trials = 5;
+        spec.experiment.block = 2;
+        if sweep {
+            spec.sweep.insert("robust.regularization".into(), vec![SweepValue::Number(5.0), SweepValue::Number(20.0)]);
+            spec.sweep.insert("identification.past".into(), vec![SweepValue::Number(4.0), SweepValue::Number(6.0)]);
+        }
+        spec
+    }
+
+    #[test]
+    fn units_are_numbered_point_major_and_cover_every_trial_once() {
+        let spec = paper_spec(true);
+        let p = plan(&spec).unwrap();
+        assert_eq!((p.points.len(), p.samples.clone(), p.units.len()), (4, vec![300, 600], 4 * 2 * 3));
+        let u = &p.units[4];
+        assert_eq!((u.index, u.point, u.samples, u.trial_start, u.trial_end), (4, 0, 600, 2, 4));
+        assert_eq!(p.units[5].trial_end, 5);
+        let keys: Vec<TrialKey> = p.units.iter().flat_map(|u| u.trials().collect::<Vec<_>>()).collect();
+        assert_eq!(keys.len(), 4 * 2 * 5);
+        assert_eq!(keys.iter().collect::<std::collections::HashSet<_>>().len(), keys.len());
+        // Threads do not enter the plan or its hash; the trial count does.
+        let mut other = spec.clone();
+        other.experiment.threads = 3;
+        assert_eq!(plan(&other).unwrap(), p);
+        other.experiment.trials = 6;
+        assert_ne!(spec_hash(&other), p.spec_hash);
+    }
+
+    #[test]
+    fn a_sweep_over_two_keys_reports_each_point_from_its_own_trials() {
+        let spec = paper_spec(true);
+        let p = plan(&spec).unwrap();
+        let by_unit: Vec<TrialRow> = (0..p.units.len()).rev().flat_map(|i| run_unit(&spec, i).unwrap()).collect();
+        let keys: Vec<TrialKey> = p.units.iter().flat_map(|u| u.trials().collect::<Vec<_>>()).collect();
+        let parallel = run_trials(&spec, &p, &keys, 2, &AtomicBool::new(false), &|_| {}).unwrap();
+        let strip = |mut rows: Vec<TrialRow>| {
+            rows.iter_mut().for_each(|r| r.timings = Timings::default());
+            rows.sort_by_key(TrialRow::key);
+            rows
+        };
+        assert_eq!(strip(by_unit.clone()), strip(parallel));
+        let RunReport::Sweep(rep) = report_for(&spec, &by_unit).unwrap() else { panic!("a sweep report") };
+        assert_eq!(rep.sweep, vec!["identification.past".to_string(), "robust.regularization".to_string()]);
+        assert_eq!(rep.points.len(), 4);
+        for (i, pt) in rep.points.iter().enumerate() {
+            assert_eq!(pt.values, p.points[i]);
+            // Each point's statistics are those of the plain experiment at its settings.
+            let at = spec.at_point(&p.points[i]).unwrap();
+            let rows: Vec<TrialRow> = by_unit.iter().filter(|r| r.point == i).cloned().collect();
+            let RunReport::Single(alone) = report_for(
+                &at,
+                &rows
+                    .iter()
+                    .cloned()
+                    .map(|mut r| {
+                        r.point = 0;
+                        r
+                    })
+                    .collect::<Vec<_>>(),
+            )
+            .unwrap() else {
+                panic!("a single report")
+            };
+            // (JSON, since NaN != NaN.)
+            let json = |v: &Vec<SampleStats>| serde_json::to_string(v).unwrap();
+            assert_eq!(json(&pt.per_samples), json(&alone.per_samples));
+            assert_eq!(pt.per_samples.iter().map(|s| s.trials).collect::<Vec<_>>(), vec![5, 5]);
+        }
+        // Common random numbers: a trial has the same seed at every point.
+        let seeds = |i: usize| {
+            by_unit
+                .iter()
+                .filter(|r| r.point == i)
+                .map(|r| (r.key().samples, r.trial, r.seed))
+                .collect::<std::collections::BTreeSet<_>>()
+        };
+        assert_eq!(seeds(0), seeds(3));
+        // The robust bound follows the point's regularization (5 or 20, unless relaxed).
+        let pt1 = by_unit.iter().find(|r| r.point == 1 && r.robust_policy.as_deref() == Some("none")).unwrap();
+        assert_eq!(pt1.robust_bound, Some(20.0));
+        assert_eq!(p.missing_units(&by_unit), Vec::<usize>::new());
+        let partial: Vec<TrialRow> = by_unit.iter().filter(|r| !(r.point == 2 && r.trial == 4)).cloned().collect();
+        assert_eq!(p.missing_units(&partial), vec![2 * 6 + 2, 2 * 6 + 5]);
     }
 
     #[test]

@@ -19,10 +19,17 @@
 //! horizon = 30
 //! on_infeasible = "relax"  # "error" | "relax" | "ce"
 //! relax_factor = 2.0
+//!
+//! [sweep]                  # optional: dotted keys to value lists, run as their Cartesian product
+//! "robust.regularization" = [2, 5, 10, 20, 50]
+//! "identification.past" = [5, 10]
 //! ```
 //!
 //! Parsing (TOML or JSON) happens in the front ends; this module only defines the types
 //! and turns them into validated core objects, naming the key of any problem.
+
+use std::collections::BTreeMap;
+use std::fmt;
 
 use serde::{Deserialize, Serialize};
 
@@ -52,7 +59,55 @@ pub struct Spec {
     pub experiment: ExperimentSpec,
     /// A recorded trajectory, in place of `[system]`.
     pub data: Option<DataSpec>,
+    /// `[sweep]`: dotted keys (see [`SWEEP_KEYS`]) to the values they take; the run covers
+    /// their Cartesian product (empty: one point, the spec as written).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub sweep: BTreeMap<String, Vec<SweepValue>>,
 }
+
+/// The keys a `[sweep]` may vary: the settings of a trial, never the system or the seeds.
+pub const SWEEP_KEYS: [&str; 8] = [
+    "identification.order",
+    "identification.past",
+    "identification.future",
+    "identification.weighting",
+    "robust.regularization",
+    "robust.horizon",
+    "robust.on_infeasible",
+    "robust.relax_factor",
+];
+
+/// One value of a swept key: a number or a name (`"auto"`, `"identity"`, ...).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum SweepValue {
+    /// A number (whole numbers where the key needs one).
+    Number(f64),
+    /// A name.
+    Text(String),
+}
+
+impl fmt::Display for SweepValue {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            SweepValue::Number(x) => write!(f, "{x}"),
+            SweepValue::Text(s) => write!(f, "{s:?}"),
+        }
+    }
+}
+
+impl SweepValue {
+    /// The number, if it is one.
+    pub fn as_f64(&self) -> Option<f64> {
+        match self {
+            SweepValue::Number(x) => Some(*x),
+            SweepValue::Text(_) => None,
+        }
+    }
+}
+
+/// A point of a sweep: each swept key with its value there.
+pub type SweepPoint = BTreeMap<String, SweepValue>;
 
 /// `samples`: one sample length or a list.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -88,11 +143,14 @@ pub struct ExperimentSpec {
     pub condition_rho: f64,
     /// Worker threads; 0 (default) uses every core. Results do not depend on it.
     pub threads: usize,
+    /// Trials per work unit (default 25): a unit is (sweep point, sample length, block of
+    /// `block` trials), so unit indices depend on the spec only, never on threads or machines.
+    pub block: usize,
 }
 
 impl Default for ExperimentSpec {
     fn default() -> Self {
-        Self { samples: SamplesSpec::One(5000), trials: 1, seed: 0, condition_rho: 0.97, threads: 0 }
+        Self { samples: SamplesSpec::One(5000), trials: 1, seed: 0, condition_rho: 0.97, threads: 0, block: 25 }
     }
 }
 
@@ -108,6 +166,9 @@ impl ExperimentSpec {
         }
         if self.trials == 0 {
             return Err(Error::invalid("experiment.trials", 0, "a whole number >= 1"));
+        }
+        if self.block == 0 {
+            return Err(Error::invalid("experiment.block", 0, "a whole number >= 1"));
         }
         if !(self.condition_rho.is_finite() && self.condition_rho > 0.0) {
             return Err(Error::invalid("experiment.condition_rho", self.condition_rho, "a positive number (0.97)"));
@@ -146,8 +207,57 @@ impl DataSpec {
 }
 
 impl Spec {
-    /// Checks the whole spec: exactly one of `[system]` and `[data]`, and every table.
+    /// Checks the whole spec: exactly one of `[system]` and `[data]`, every table, and every
+    /// point of the sweep.
     pub fn validate(&self) -> Result<()> {
+        if self.sweep.is_empty() {
+            return self.validate_point();
+        }
+        if self.data.is_some() {
+            return Err(Error::invalid("sweep", "given with [data]", "a sweep over a simulated [system]"));
+        }
+        for (key, values) in &self.sweep {
+            if values.is_empty() {
+                return Err(Error::invalid(format!("sweep.{key}"), "[]", "a non-empty list of values"));
+            }
+        }
+        for point in self.sweep_points() {
+            // A value of the right kind may still be out of range: name it as the sweep's.
+            self.at_point(&point)?.validate_point().map_err(|e| in_table("sweep", e))?;
+        }
+        Ok(())
+    }
+
+    /// The points of the sweep, in order: the Cartesian product of the value lists, keys in
+    /// sorted order, the last key varying fastest; one empty point without a sweep.
+    pub fn sweep_points(&self) -> Vec<SweepPoint> {
+        let mut points = vec![SweepPoint::new()];
+        for (key, values) in &self.sweep {
+            points = points
+                .into_iter()
+                .flat_map(|p| {
+                    values.iter().map(move |v| {
+                        let mut q = p.clone();
+                        q.insert(key.clone(), v.clone());
+                        q
+                    })
+                })
+                .collect();
+        }
+        points
+    }
+
+    /// The spec at one point of the sweep: each swept key set to its value, no `[sweep]`.
+    /// Errors name the key (`sweep.robust.horizon`): unknown keys and values of the wrong kind.
+    pub fn at_point(&self, point: &SweepPoint) -> Result<Spec> {
+        let mut spec = Spec { sweep: BTreeMap::new(), ..self.clone() };
+        for (key, value) in point {
+            set_key(&mut spec, key, value)?;
+        }
+        Ok(spec)
+    }
+
+    fn validate_point(&self) -> Result<()> {
         match (&self.system, &self.data) {
             (Some(_), Some(_)) => {
                 return Err(Error::invalid(
@@ -172,6 +282,44 @@ impl Spec {
         self.robust.to_options()?;
         self.experiment.validate()
     }
+}
+
+/// Sets the dotted `key` of `spec` to `value` (a sweep point's entry).
+fn set_key(spec: &mut Spec, key: &str, value: &SweepValue) -> Result<()> {
+    let name = format!("sweep.{key}");
+    let number = || value.as_f64().ok_or_else(|| Error::invalid(&name, value, "a number"));
+    let whole = || -> Result<usize> {
+        match value.as_f64() {
+            Some(x) if x >= 0.0 && x.fract() == 0.0 && x < 1e15 => Ok(x as usize),
+            _ => Err(Error::invalid(&name, value, "a whole number")),
+        }
+    };
+    let text = || match value {
+        SweepValue::Text(s) => Ok(s.clone()),
+        SweepValue::Number(_) => Err(Error::invalid(&name, value, "a name (a string)")),
+    };
+    match key {
+        "identification.order" => {
+            spec.identification.order = Some(match value {
+                SweepValue::Number(_) => OrderSpec::Fixed(whole()?),
+                SweepValue::Text(s) => OrderSpec::Named(s.clone()),
+            })
+        }
+        "identification.past" => spec.identification.past = whole()?,
+        "identification.future" => spec.identification.future = whole()?,
+        "identification.weighting" => spec.identification.weighting = text()?,
+        "robust.regularization" => {
+            spec.robust.regularization = match value {
+                SweepValue::Number(c) => RegularizationSpec::Value(*c),
+                SweepValue::Text(s) => RegularizationSpec::Named(s.clone()),
+            }
+        }
+        "robust.horizon" => spec.robust.horizon = whole()?,
+        "robust.on_infeasible" => spec.robust.on_infeasible = text()?,
+        "robust.relax_factor" => spec.robust.relax_factor = number()?,
+        _ => return Err(Error::invalid(&name, "an unknown key", format!("one of {}", SWEEP_KEYS.join(", ")))),
+    }
+    Ok(())
 }
 
 /// `[system]`: innovations form (`A, C, K, R`) or noise form (`A, C, Q, R`, optional `S`).
@@ -393,5 +541,55 @@ mod tests {
         assert!(e.to_string().contains("identification.weighting"), "{e}");
         let rb = RobustSpec { on_infeasible: "ignore".into(), ..Default::default() };
         assert!(rb.to_options().unwrap_err().to_string().contains("robust.on_infeasible"));
+    }
+
+    fn swept(sweep: &[(&str, Vec<SweepValue>)]) -> Spec {
+        Spec {
+            system: Some(sys(Some(vec![vec![0.1]]), None)),
+            sweep: sweep.iter().map(|(k, v)| (k.to_string(), v.clone())).collect(),
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn a_sweep_is_the_cartesian_product_last_key_fastest() {
+        use SweepValue::Number as N;
+        let s = swept(&[
+            ("robust.regularization", vec![N(2.0), N(5.0), N(10.0)]),
+            ("identification.past", vec![N(5.0), N(10.0)]),
+        ]);
+        s.validate().unwrap();
+        let pts = s.sweep_points();
+        assert_eq!(pts.len(), 6);
+        // Keys sorted: identification.past, then robust.regularization (fastest).
+        assert_eq!(pts[0]["identification.past"], N(5.0));
+        assert_eq!(pts[1]["robust.regularization"], N(5.0));
+        assert_eq!(pts[3]["identification.past"], N(10.0));
+        let at = s.at_point(&pts[5]).unwrap();
+        assert_eq!((at.identification.past, at.robust.regularization.clone()), (10, RegularizationSpec::Value(10.0)));
+        assert!(at.sweep.is_empty());
+        assert_eq!(Spec::default().sweep_points(), vec![SweepPoint::new()]);
+    }
+
+    #[test]
+    fn sweep_errors_name_the_key() {
+        use SweepValue::{Number as N, Text as T};
+        let e = |s: Spec| s.validate().unwrap_err().to_string();
+        let msg = e(swept(&[("robust.regularisation", vec![N(2.0)])]));
+        assert!(msg.contains("sweep.robust.regularisation") && msg.contains("robust.regularization"), "{msg}");
+        let msg = e(swept(&[("identification.past", vec![])]));
+        assert!(msg.contains("sweep.identification.past"), "{msg}");
+        let msg = e(swept(&[("robust.horizon", vec![N(30.0), T("long".into())])]));
+        assert!(msg.contains("sweep.robust.horizon") && msg.contains("whole number"), "{msg}");
+        let msg = e(swept(&[("identification.future", vec![N(2.5)])]));
+        assert!(msg.contains("sweep.identification.future"), "{msg}");
+        let msg = e(swept(&[("robust.relax_factor", vec![T("big".into())])]));
+        assert!(msg.contains("sweep.robust.relax_factor") && msg.contains("a number"), "{msg}");
+        // A value of the right kind but out of range fails the point's own validation.
+        let msg = e(swept(&[("identification.past", vec![N(0.0)])]));
+        assert!(msg.contains("sweep.identification.past"), "{msg}");
+        let msg = e(swept(&[("robust.regularization", vec![T("x".into())])]));
+        assert!(msg.contains("sweep.robust.regularization"), "{msg}");
+        swept(&[("robust.regularization", vec![N(5.0), T("auto".into())])]).validate().unwrap();
     }
 }

@@ -17,6 +17,7 @@ mod filter;
 mod identify;
 mod model;
 mod riccati;
+mod run;
 
 /// Learn a Kalman filter for an unknown linear system from one output trajectory (the
 /// native part of the ``kfsc`` package; import ``kfsc``).
@@ -39,7 +40,10 @@ fn kfsc_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(filter::robust_filter, m)?)?;
     m.add_function(wrap_pyfunction!(evaluate::evaluate, m)?)?;
     identify::register(m)?;
-    // The Monte Carlo runner `run(spec, samples, trials, seed, threads, out)` (issue 5) is
-    // registered here, from its own wrapper file, once kfsc-core provides the experiment.
+    // The Monte Carlo runner's building blocks; `kfsc.run` (Python) composes them.
+    m.add_function(wrap_pyfunction!(run::_plan, m)?)?;
+    m.add_function(wrap_pyfunction!(run::_run_unit, m)?)?;
+    m.add_function(wrap_pyfunction!(run::_report, m)?)?;
+    m.add_function(wrap_pyfunction!(run::_run_local, m)?)?;
     Ok(())
 }

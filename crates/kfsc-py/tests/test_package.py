@@ -23,7 +23,7 @@ def test_exception_classes() -> None:
 def test_public_names_have_docstrings_stating_the_equation() -> None:
     assert set(kfsc.__all__) <= set(dir(kfsc))
     assert kfsc.__version__
-    assert not hasattr(kfsc, "run")  # added with the core's Monte Carlo runner
+    assert "Sec. 6" in kfsc.run.__doc__ and "executor" in kfsc.run.__doc__
     for name in kfsc.__all__:
         if name != "__version__":
             assert getattr(kfsc, name).__doc__, name

@@ -10,7 +10,9 @@ Unknown Systems" (L4DC 2020), for the innovations form (2)
 2. :func:`ce_filter`: the certainty-equivalent Kalman filter (Sec. 3), through the Riccati
    equation (4) (:func:`dare`) when needed;
 3. :func:`robust_filter`: the robust filter of problem (7), by System Level Synthesis;
-4. :func:`evaluate`: the exact prediction error ``J`` of a filter against a true system.
+4. :func:`evaluate`: the exact prediction error ``J`` of a filter against a true system;
+5. :func:`run`: the Monte Carlo experiment of Sec. 6 on a spec, locally or on any
+   ``concurrent.futures.Executor`` (Dask, Ray, MPI, a process pool).
 
 Arrays are numpy arrays: matrices are 2-D, trajectories ``(T, m)`` with one row per time
 step. Bad input raises ``ValueError`` naming the argument; :class:`RiccatiError` and
@@ -48,8 +50,7 @@ from kfsc._kfsc import (
     robust_filter,
 )
 
-# The Monte Carlo experiment of Sec. 6, `run(spec, samples=None, trials=None, seed=None,
-# threads=None, out=None)`, joins these names (and `__all__`) when kfsc-core provides it.
+from kfsc._run import run
 
 __all__ = [
     "DareSolution",
@@ -67,4 +68,5 @@ __all__ = [
     "evaluate",
     "identify",
     "robust_filter",
+    "run",
 ]

@@ -13,6 +13,7 @@ from kfsc._kfsc import dare as dare
 from kfsc._kfsc import evaluate as evaluate
 from kfsc._kfsc import identify as identify
 from kfsc._kfsc import robust_filter as robust_filter
+from kfsc._run import run as run
 
 __all__ = [
     "DareSolution",
@@ -30,4 +31,5 @@ __all__ = [
     "evaluate",
     "identify",
     "robust_filter",
+    "run",
 ]

@@ -22,6 +22,10 @@ __all__ = [
     "robust_filter",
     "evaluate",
     "_restore_identified_model",
+    "_plan",
+    "_report",
+    "_run_local",
+    "_run_unit",
 ]
 
 __version__: str
@@ -190,6 +194,12 @@ def robust_filter(
 def evaluate(
     true_model: InnovationsModel | NoiseModel, filter: Filter, basis: Literal["true"] | None = None
 ) -> _Evaluation: ...
+
+# Building blocks of kfsc.run (specs, plans, rows and reports cross as JSON text).
+def _plan(spec_json: str) -> str: ...
+def _run_unit(spec_json: str, index: int) -> str: ...
+def _report(spec_json: str, rows_json: str) -> str: ...
+def _run_local(spec_json: str, threads: int) -> tuple[str, str]: ...
 
 # Pickling support of IdentifiedModel (the callable its __reduce__ names).
 def _restore_identified_model(

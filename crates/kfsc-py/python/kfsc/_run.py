@@ -1,0 +1,146 @@
+"""The Monte Carlo experiment of Sec. 6 from Python: ``kfsc.run``."""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+from concurrent.futures import Executor
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Optional, Tuple, Union
+
+from kfsc import _kfsc
+
+SpecLike = Union[str, "os.PathLike[str]", Mapping[str, Any]]
+
+
+def run_unit(spec_json: str, index: int) -> str:
+    """Work unit ``index`` of the run ``spec_json``: its trial rows as JSON text.
+
+    The function an executor maps: a pure function of its arguments, importable by
+    reference in a fresh worker process (``kfsc._run.run_unit``).
+    """
+    return _kfsc._run_unit(spec_json, index)
+
+
+def _load(spec: SpecLike) -> dict:
+    if isinstance(spec, Mapping):
+        return copy.deepcopy(dict(spec))
+    if isinstance(spec, (str, os.PathLike)):
+        import tomllib
+
+        path = Path(spec)
+        try:
+            with path.open("rb") as f:
+                return tomllib.load(f)
+        except OSError as e:
+            raise _kfsc.SpecError(f"{path}: cannot read: {e}") from None
+        except tomllib.TOMLDecodeError as e:
+            raise _kfsc.SpecError(f"{path}: invalid spec: {e}") from None
+    raise TypeError(f"`spec` must be a path to a TOML spec or a dict of its structure, not {type(spec).__name__}")
+
+
+def _number(value: Any) -> Any:
+    if value in ("inf", "-inf", "nan"):
+        return float(value)
+    return value
+
+
+def _flatten(row: Mapping[str, Any], prefix: str = "") -> dict:
+    """A row with nested tables flattened (``ce.j_state`` -> ``ce_j_state``) and the
+    strings ``"inf"``/``"nan"`` turned into floats, so that ``pandas.DataFrame(rows)`` works."""
+    out: dict = {}
+    for key, value in row.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            out.update(_flatten(value, name + "_"))
+        else:
+            out[name] = _number(value)
+    return out
+
+
+def _fix_numbers(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _fix_numbers(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_fix_numbers(v) for v in value]
+    return _number(value)
+
+
+def run(
+    spec: SpecLike,
+    samples: Optional[Union[int, Iterable[int]]] = None,
+    trials: Optional[int] = None,
+    seed: Optional[int] = None,
+    threads: Optional[int] = None,
+    out: Optional[Union[str, "os.PathLike[str]"]] = None,
+    executor: Optional[Executor] = None,
+) -> Tuple[dict, list]:
+    """The Monte Carlo experiment of Sec. 6 (Figures 2 and 3) on a spec.
+
+    For each sweep point, sample length ``T`` and trial: simulate the spec's true system
+    (innovations form (2) or noise form (1)), identify ``(A^, C^, K^, R^)`` (Algorithm 1),
+    design the CE filter (Sec. 3, Riccati equation (4) when needed) and the robust filter
+    (problem (7)), and evaluate both exactly (``J`` of Sec. 6, true basis through (28)).
+    Trial ``i`` at length ``T`` uses the seed ``trial_seed(seed, T, i)``, so results do not
+    depend on threads, machines or the executor.
+
+    Parameters
+    ----------
+    spec : path or dict
+        A TOML spec file (as for ``kfsc run``) or a dict of the same structure
+        (``{"system": {"A": ..., ...}, "experiment": {...}, ...}``).
+    samples, trials, seed, threads : optional
+        Override ``[experiment]`` ``samples`` (an int or a list), ``trials``, ``seed`` and
+        ``threads`` (0: all cores; used only without an executor).
+    out : path, optional
+        A folder to write ``trials.jsonl``, ``report.json`` and ``spec.json`` into.
+    executor : concurrent.futures.Executor, optional
+        Spread the run's work units over it: ``ProcessPoolExecutor``,
+        ``dask.distributed.Client.get_executor()``, Ray's or ``mpi4py.futures``' executor.
+        The report is the same as without one.
+
+    Returns
+    -------
+    (report, rows)
+        ``report``: the statistics of method.md section 6 as a dict (the content of
+        ``report.json``); ``rows``: one flat dict per trial (``ce_j_state``,
+        ``robust_j_state``, ``rho_ce``, ...), ready for ``pandas.DataFrame(rows)``.
+        Infinite errors are ``math.inf``.
+
+    Raises
+    ------
+    SpecError
+        The spec is invalid (the message names the key).
+    KeyboardInterrupt
+        ``Ctrl-C`` during a local run stops it after the trials in flight.
+    """
+    spec_dict = _load(spec)
+    experiment = spec_dict.setdefault("experiment", {})
+    if not isinstance(experiment, dict):
+        raise _kfsc.SpecError("`experiment` must be a table")
+    if samples is not None:
+        experiment["samples"] = int(samples) if isinstance(samples, int) else [int(t) for t in samples]
+    for key, value in (("trials", trials), ("seed", seed), ("threads", threads)):
+        if value is not None:
+            experiment[key] = int(value)
+    text = json.dumps(spec_dict)
+    if executor is None:
+        report_json, rows_json = _kfsc._run_local(text, int(experiment.get("threads", 0)))
+        rows = json.loads(rows_json)
+    else:
+        plan = json.loads(_kfsc._plan(text))
+        futures = [executor.submit(run_unit, text, unit["index"]) for unit in plan["units"]]
+        rows = [row for future in futures for row in json.loads(future.result())]
+        report_json = _kfsc._report(text, json.dumps(rows))
+    report = json.loads(report_json)
+    if out is not None:
+        folder = Path(out)
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "trials.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+        (folder / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+        (folder / "spec.json").write_text(json.dumps(spec_dict, indent=2) + "\n")
+    return _fix_numbers(report), [_flatten(r) for r in rows]
+
+
+__all__ = ["run", "run_unit"]
