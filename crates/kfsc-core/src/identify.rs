@@ -167,18 +167,7 @@ fn accumulate_gram(y: MatRef<'_, f64>, s: usize, gram: &mut Mat<f64>) {
         owned.as_ref()
     };
     let columns: Vec<&[f64]> = (0..m).map(|i| y.col(i).try_as_col_major().map_or(&[][..], |c| c.as_slice())).collect();
-    let col = |i: usize| columns[i];
-    let mut blocks = vec![0.0; s * m * m];
-    // First block row: lag b, entries (i, l) = sum_{j<N} y_j[i] y_{j+b}[l].
-    for b in 0..s {
-        for i in 0..m {
-            let yi = &col(i)[..cols];
-            for l in 0..m {
-                let yl = &col(l)[b..b + cols];
-                blocks[(b * m + i) * m + l] = dot(yi, yl);
-            }
-        }
-    }
+    let blocks = first_block_row(&columns, cols, s);
     for b in 0..s {
         for i in 0..m {
             for l in 0..m {
@@ -205,26 +194,104 @@ fn accumulate_gram(y: MatRef<'_, f64>, s: usize, gram: &mut Mat<f64>) {
     }
 }
 
-/// Dot product with eight independent accumulators, so that it vectorises; the order of
-/// summation is fixed, so results are reproducible.
-fn dot(x: &[f64], y: &[f64]) -> f64 {
-    let mut acc = [0.0; 8];
-    let xc = x.chunks_exact(8);
-    let yc = y.chunks_exact(8);
-    let (xr, yr) = (xc.remainder(), yc.remainder());
-    for (a, b) in xc.zip(yc) {
-        for k in 0..8 {
-            acc[k] += a[k] * b[k];
+/// Samples per pass of the lagged products: the chunk of every output column, and the
+/// `s - 1` samples past it, stay in the L1 cache while all `s` lags are summed over it, so
+/// the trajectory is read from memory once (as opposed to once per lag, `s` times).
+const GRAM_CHUNK: usize = 1024;
+
+/// Independent partial sums per lag (vector lanes); each lag's sum is split over them by
+/// sample index modulo 4.
+const LANES: usize = 4;
+
+/// Lags summed together by [`lagged_products`], sharing the loads of `x`.
+const LAG_GROUP: usize = 4;
+
+/// The first block row of the joint Gram matrix: `blocks[(b m + i) m + l] =
+/// sum_{j < cols} y_j[i] y_{j+b}[l]` for lags `b < s`, from the output columns.
+///
+/// One pass over the data, chunk by chunk ([`GRAM_CHUNK`]); within a chunk, groups of
+/// [`LAG_GROUP`] lags share each load of `y_j[i]`. The order of summation is fixed (lane
+/// `j mod 4` of each lag, lanes combined pairwise at the end, then the tail), so results are
+/// reproducible.
+fn first_block_row(columns: &[&[f64]], cols: usize, s: usize) -> Vec<f64> {
+    let m = columns.len();
+    // acc[((i m + l) s + b) LANES + u]: lane u of the sum for outputs (i, l) at lag b, so
+    // that a group of consecutive lags is one contiguous slice.
+    let mut acc = vec![0.0; m * m * s * LANES];
+    let body = cols - cols % LANES;
+    let mut start = 0;
+    while start < body {
+        let end = (start + GRAM_CHUNK).min(body);
+        for i in 0..m {
+            let x = &columns[i][start..end];
+            for l in 0..m {
+                let yl = columns[l];
+                let pair = &mut acc[(i * m + l) * s * LANES..(i * m + l + 1) * s * LANES];
+                let mut b = 0;
+                while b + LAG_GROUP <= s {
+                    let group: &mut [f64; LAG_GROUP * LANES] =
+                        (&mut pair[b * LANES..(b + LAG_GROUP) * LANES]).try_into().expect("a lag group");
+                    lagged_products(x, &yl[start + b..end + b + LAG_GROUP - 1], group);
+                    b += LAG_GROUP;
+                }
+                for b in b..s {
+                    let lanes: &mut [f64; LANES] =
+                        (&mut pair[b * LANES..(b + 1) * LANES]).try_into().expect("a lag's lanes");
+                    lane_dot(x, &yl[start + b..end + b], lanes);
+                }
+            }
+        }
+        start = end;
+    }
+    let mut blocks = vec![0.0; s * m * m];
+    for i in 0..m {
+        for l in 0..m {
+            for b in 0..s {
+                let lanes = &acc[((i * m + l) * s + b) * LANES..((i * m + l) * s + b + 1) * LANES];
+                let mut sum = (lanes[0] + lanes[2]) + (lanes[1] + lanes[3]);
+                for j in body..cols {
+                    sum += columns[i][j] * columns[l][j + b];
+                }
+                blocks[(b * m + i) * m + l] = sum;
+            }
         }
     }
-    let mut tail = 0.0;
-    for (a, b) in xr.iter().zip(yr) {
-        tail += a * b;
-    }
-    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7])) + tail
+    blocks
 }
 
-fn validate(trajectories: &[MatRef<'_, f64>], opts: &IdentifyOptions) -> Result<(usize, usize, usize)> {
+/// `acc[g LANES + u] += sum_k x[4k + u] y[4k + u + g]` for the lags `g < LAG_GROUP`:
+/// `x.len()` a multiple of [`LANES`], `y` holding `x.len() + LAG_GROUP - 1` values.
+#[inline]
+fn lagged_products(x: &[f64], y: &[f64], acc: &mut [f64; LAG_GROUP * LANES]) {
+    debug_assert!(x.len() % LANES == 0 && y.len() == x.len() + LAG_GROUP - 1);
+    let mut a = *acc;
+    for (k, xs) in x.chunks_exact(LANES).enumerate() {
+        let ys: &[f64; LANES + LAG_GROUP - 1] =
+            y[k * LANES..k * LANES + LANES + LAG_GROUP - 1].try_into().expect("a window");
+        for g in 0..LAG_GROUP {
+            for u in 0..LANES {
+                a[g * LANES + u] += xs[u] * ys[g + u];
+            }
+        }
+    }
+    *acc = a;
+}
+
+/// `acc[u] += sum_k x[4k + u] y[4k + u]` (`x.len()` a multiple of [`LANES`], `y` as long).
+#[inline]
+fn lane_dot(x: &[f64], y: &[f64], acc: &mut [f64; LANES]) {
+    let mut a = *acc;
+    for (xs, ys) in x.chunks_exact(LANES).zip(y.chunks_exact(LANES)) {
+        for u in 0..LANES {
+            a[u] += xs[u] * ys[u];
+        }
+    }
+    *acc = a;
+}
+
+/// The checks of [`identify`], in the order their errors take precedence; with `data` false
+/// the scan of the data for NaN and infinities is left out (see [`identify`]).
+fn validate(trajectories: &[MatRef<'_, f64>], opts: &IdentifyOptions, data: bool) -> Result<(usize, usize, usize)> {
     let (p, f) = (opts.past, opts.future);
     if p == 0 {
         return Err(Error::invalid("past", p, "a whole number >= 1"));
@@ -250,7 +317,9 @@ fn validate(trajectories: &[MatRef<'_, f64>], opts: &IdentifyOptions) -> Result<
                 got: format!("{} x {}", y.nrows(), y.ncols()),
             });
         }
-        check_finite(&name, *y)?;
+        if data {
+            check_finite(&name, *y)?;
+        }
         if y.nrows() < p + f {
             return Err(Error::TooFewSamples {
                 samples: y.nrows(),
@@ -336,11 +405,21 @@ fn select_order(
 /// Several trajectories: each one's stacks are built within itself, the Gram matrices of
 /// (19) are summed, and `Sigma` and `R^` are normalised by the total column count `N`.
 pub fn identify(trajectories: &[MatRef<'_, f64>], opts: &IdentifyOptions) -> Result<IdentifiedModel> {
-    let (m, samples, columns) = validate(trajectories, opts)?;
+    // Every sample enters the first block row of the Gram matrix, so a NaN or an infinity
+    // in the data makes it non-finite: the data are scanned for them (to name the first) only
+    // then, instead of in a pass of their own before it. The full checks also run whenever
+    // another one fails, so the error reported is the one of the full checks in order.
+    let (m, samples, columns) = match validate(trajectories, opts, false) {
+        Ok(sizes) => sizes,
+        Err(e) => return Err(validate(trajectories, opts, true).err().unwrap_or(e)),
+    };
     let s = opts.past + opts.future;
     let mut gram = Mat::zeros(m * s, m * s);
     for y in trajectories {
         accumulate_gram(*y, s, &mut gram);
+    }
+    if !gram.is_all_finite() {
+        validate(trajectories, opts, true)?;
     }
     // Only the upper block triangle was accumulated; mirror it and normalise.
     let big_n = columns as f64;
@@ -371,13 +450,16 @@ pub fn realize(
     crate::linalg::check_shape("covariance", covariance, mp + mf, mp + mf, "m (past + future) square")?;
     let sigma_pp = covariance.submatrix(0, 0, mp, mp).to_owned();
     let sigma_fp = covariance.submatrix(mp, 0, mf, mp);
-    // Sigma_pp^{-1}, W and W^{-1} all come from eigendecompositions of Sigma_pp.
-    let inv = symmetric_function(sigma_pp.as_ref(), "past covariance (1/N) sum Y-_k Y-_k'", |x| 1.0 / x)?;
-    let g_hat = sigma_fp * &inv;
+    // Sigma_pp^{-1} (identity weighting) or W^{-1} = Sigma_pp^{-1/2} (MOESP) from one
+    // eigendecomposition of Sigma_pp, which also decides its conditioning.
     let (gw, w_inv) = match opts.weighting {
-        Weighting::Identity => (g_hat.clone(), Mat::identity(mp, mp)),
+        Weighting::Identity => {
+            let inv = symmetric_function(sigma_pp.as_ref(), "past covariance (1/N) sum Y-_k Y-_k'", |x| 1.0 / x)?;
+            (sigma_fp * &inv, Mat::identity(mp, mp))
+        }
         Weighting::Moesp => {
-            let w_inv = symmetric_function(sigma_pp.as_ref(), "past covariance", |x| 1.0 / x.sqrt())?;
+            let w_inv =
+                symmetric_function(sigma_pp.as_ref(), "past covariance (1/N) sum Y-_k Y-_k'", |x| 1.0 / x.sqrt())?;
             (sigma_fp * &w_inv, w_inv)
         }
     };
@@ -468,6 +550,43 @@ mod tests {
                 assert!((g[(i, j)] - reference[(i, j)]).abs() < 1e-11 * reference.norm_max());
             }
         }
+    }
+
+    #[test]
+    fn chunked_lagged_sums_cover_every_chunk_lag_group_and_tail() {
+        // Several chunks of GRAM_CHUNK samples plus a tail that is not a multiple of LANES,
+        // and lag counts that leave a partial lag group.
+        for (t, m, s) in [(3 * GRAM_CHUNK + 7, 2, 7), (GRAM_CHUNK + 1, 1, 20), (2 * GRAM_CHUNK, 3, 5), (9, 1, 2)] {
+            let y = Mat::from_fn(t, m, |k, i| ((k * 13 + i * 5) as f64 * 0.31).sin() + 0.01 * (k % 17) as f64);
+            let mut g = Mat::zeros(m * s, m * s);
+            accumulate_gram(y.as_ref(), s, &mut g);
+            let reference = gram_by_stacks(y.as_ref(), s);
+            for j in 0..m * s {
+                for i in 0..=j {
+                    let err = (g[(i, j)] - reference[(i, j)]).abs();
+                    assert!(err < 1e-12 * reference.norm_max(), "T = {t}, m = {m}, s = {s}: ({i}, {j}) off by {err:e}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_nan_is_reported_before_the_other_errors_of_its_call() {
+        // The data are scanned only when another check fails or the Gram matrix is not
+        // finite; the error is still the one the checks give in order.
+        let mut y = Mat::from_fn(100, 1, |k, _| (k as f64).sin());
+        y[(99, 0)] = f64::INFINITY;
+        let opts = IdentifyOptions::with_order(Order::Fixed(3));
+        match identify(&[y.as_ref()], &opts).unwrap_err() {
+            Error::NonFinite { location, .. } => assert_eq!(location, "row 99, column 0"),
+            other => panic!("expected NonFinite, got {other}"),
+        }
+        let too_large = IdentifyOptions { order: Order::Fixed(6), ..opts };
+        assert!(matches!(identify(&[y.as_ref()], &too_large).unwrap_err(), Error::NonFinite { .. }));
+        // Finite data too large to square: the Gram matrix overflows, the data pass the
+        // scan, and the outcome is that of the realisation, as without the deferred scan.
+        let huge = Mat::from_fn(100, 1, |k, _| 1e200 * (k as f64).sin());
+        assert!(!matches!(identify(&[huge.as_ref()], &opts), Err(Error::NonFinite { .. })));
     }
 
     #[test]

@@ -33,12 +33,36 @@
 //! eigenvalues are close or defective, so the result is refined by Newton's method
 //! (Hewer's iteration, in defect-correction form), each step one discrete Lyapunov solve,
 //! and then verified: residual, positive semidefiniteness and closed-loop stability.
+//!
+//! Fast paths. The `2n x 2n` generalized eigenproblem costs most of the solve (an unblocked
+//! QZ with eigenvectors), so two cheaper routes to the same stabilizing solution are tried
+//! first, and their result goes through the same refinement and verification:
+//!
+//! * `Qbar = 0` (to rounding: the certainty-equivalent path): the pencil is block
+//!   triangular, and `P` comes from the `n x n` eigendecomposition of `Abar` alone. It
+//!   vanishes on the stable modes of `Abar`, and on the unstable ones its inverse solves a
+//!   Stein equation that is diagonal in the eigenbasis (`Reduced::unstable_subspace_solution`).
+//! * otherwise: the structured doubling algorithm (`Reduced::doubling_solution`), which
+//!   converges quadratically whenever the noise reaches every unstable mode (the case where it
+//!   breaks down, `Qbar = 0` with `Abar` unstable, is the one the first path covers).
+//!
+//! A fast result is accepted only if it passes the verification with a closed loop clear of
+//! the unit circle by the tolerance the pencil method applies to its eigenvalues (the
+//! closed-loop eigenvalues are the pencil's stable ones). Otherwise, and for defective or
+//! nearly defective cases, the pencil method runs as the only method did before, so it
+//! decides every failure and names its reason.
 
 use faer::diag::Diag;
 use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::evd::{evd_real, evd_scratch};
 use faer::linalg::gevd::{gevd_real, gevd_scratch, ComputeEigenvectors, GevdParams};
+use faer::linalg::lu::partial_pivoting::factor::{lu_in_place, lu_in_place_scratch};
+use faer::linalg::lu::partial_pivoting::solve::{
+    solve_in_place as lu_solve_in_place, solve_in_place_scratch as lu_solve_in_place_scratch,
+};
 use faer::linalg::matmul::matmul;
 use faer::linalg::solvers::Solve;
+use faer::linalg::triangular_solve::solve_lower_triangular_in_place;
 use faer::{Accum, Mat, MatRef, Par, Side, Spec};
 
 use crate::error::{Error, Result};
@@ -71,6 +95,18 @@ const REGULARIZATION: f64 = 1e-8;
 /// Newton converges quadratically from a stabilizing gain; more steps than this only
 /// happen from a poor start, where the refinement is not what makes the result.
 const MAX_NEWTON_STEPS: usize = 8;
+
+/// `Qbar = Q - S R^{-1} S'` counts as zero, and the equation as the certainty-equivalent one
+/// of method.md section 3, when `||Qbar||_F <= QBAR_NEGLIGIBLE ||Q||_F`: with `Q = K R K'`
+/// and `S = K R` it is rounding, a few units of `eps ||Q||_F`. The fast path that treats it
+/// as zero is refined by Newton's method on the equation as given, so a small `Qbar` only
+/// costs a step.
+const QBAR_NEGLIGIBLE: f64 = 1e-12;
+
+/// Step cap of the structured doubling algorithm, which converges quadratically: its error
+/// falls like `rho^(2^k)` with `rho` the closed loop's spectral radius, so 40 steps cover any
+/// `rho < 1 - 1e-8`. More mean it is not converging, and the pencil method takes over.
+const MAX_SDA_STEPS: usize = 40;
 
 /// Smallest singular value of `[lambda I - A; C]`, relative to `max(1, ||[A; C]||_F)`, below
 /// which the mode `lambda` counts as unobservable. Generous, because an eigenvalue in a
@@ -238,7 +274,26 @@ impl<'a> Problem<'a> {
         let (n, m) = (self.a.nrows(), self.c.nrows());
         let reduced = Reduced::new(self)?;
         let mut ws = Workspace::new(n, m);
-        let mut doubling = Doubling::new(n);
+        let mut doubling = None;
+        // The fast paths (module documentation) compute the same stabilizing solution
+        // without the 2n x 2n pencil. Their result goes through the same refinement and
+        // verification, and must also keep its closed loop clear of the unit circle by the
+        // tolerance the pencil method applies to its eigenvalues (the closed-loop
+        // eigenvalues are the pencil's stable ones); anything else is left to the pencil
+        // method, which also names the reason of a failure.
+        let fast = if reduced.qbar.norm_l2() <= QBAR_NEGLIGIBLE * self.q.norm_l2() {
+            reduced.unstable_subspace_solution()
+        } else {
+            reduced.doubling_solution()
+        };
+        if let Some(p0) = fast {
+            let (p, residual) = polish(self, &mut ws, &mut doubling, p0);
+            if let Ok(sol) = verify(&ws, p, residual) {
+                if sol.closed_loop_spectral_radius() < 1.0 - UNIT_CIRCLE_TOLERANCE {
+                    return Ok(sol);
+                }
+            }
+        }
         let failure = match reduced.stable_subspace_solution(reduced.qbar.as_ref())? {
             Some(p0) => {
                 let (p, residual) = polish(self, &mut ws, &mut doubling, p0);
@@ -302,6 +357,184 @@ impl Reduced {
         matmul(&mut g, Accum::Replace, pr.c.transpose(), &rinv_c, 1.0, Par::Seq);
         symmetrize_in_place(&mut g);
         Ok(Reduced { abar, qbar, g })
+    }
+
+    /// The certainty-equivalent case `Qbar = 0` from the eigendecomposition of `Abar` alone
+    /// (`n x n`, not the `2n x 2n` pencil); `None` when an eigenvalue is within the unit
+    /// circle tolerance of the circle, the decomposition fails, or the basis is singular.
+    ///
+    /// With `Qbar = 0` the stabilizing `P` vanishes on the stable modes of `Abar` and lives on
+    /// the span of the eigenvectors `W_u` of its `k` eigenvalues `lambda_i` outside the
+    /// circle: `P = W_u X W_u^*`. On that span the equation is
+    /// `X = Lambda (X^{-1} + W_u^* G W_u)^{-1} Lambda^*`, so `Y = X^{-1}` solves the Stein
+    /// equation `Y = Lambda^{-*} (Y + W_u^* G W_u) Lambda^{-1}`, which is diagonal:
+    /// `Y_ij = (W_u^* G W_u)_ij / (conj(lambda_i) lambda_j - 1)`. `Y` is Hermitian positive
+    /// definite exactly when the unstable modes are observable. In the real basis `V_u`
+    /// (real and imaginary parts of conjugate pairs), `P = V_u Y_r^{-1} V_u'` with the real
+    /// `Y_r = T^{-*} Y T^{-1}`, and through the Cholesky factor `L L' = Y_r` it is
+    /// formed as `Z' Z`, `Z = L^{-1} V_u'`, symmetric positive semidefinite by construction.
+    /// (The real basis is `V_u = W_u T^{-1}`, i.e. `W_u = V_u T` with `T = [[1, 1], [i, -i]]`
+    /// on a pair.)
+    fn unstable_subspace_solution(&self) -> Option<Mat<f64>> {
+        let n = self.abar.nrows();
+        let mut vectors = Mat::<f64>::zeros(n, n);
+        let mut s_re = Diag::<f64>::zeros(n);
+        let mut s_im = Diag::<f64>::zeros(n);
+        let mut buffer = MemBuffer::new(evd_scratch::<f64>(
+            n,
+            ComputeEigenvectors::No,
+            ComputeEigenvectors::Yes,
+            Par::Seq,
+            Default::default(),
+        ));
+        evd_real(
+            self.abar.as_ref(),
+            s_re.as_mut(),
+            s_im.as_mut(),
+            None,
+            Some(vectors.as_mut()),
+            Par::Seq,
+            MemStack::new(&mut buffer),
+            Default::default(),
+        )
+        .ok()?;
+        let (s_re, s_im) = (s_re.column_vector(), s_im.column_vector());
+        // Unstable columns of the real eigenvector matrix, with their eigenvalues; a
+        // conjugate pair is two columns (real and imaginary part of the eigenvector of
+        // re + i im), the second eigenvalue its conjugate.
+        let mut columns = Vec::with_capacity(n);
+        let mut lambdas = Vec::with_capacity(n);
+        let mut j = 0;
+        while j < n {
+            let width = if s_im[j] != 0.0 && j + 1 < n { 2 } else { 1 };
+            let modulus = s_re[j].hypot(s_im[j]);
+            if !modulus.is_finite() || (modulus - 1.0).abs() <= UNIT_CIRCLE_TOLERANCE {
+                return None;
+            }
+            if modulus > 1.0 {
+                columns.extend(j..j + width);
+                lambdas.push(C64::new(s_re[j], s_im[j]));
+                if width == 2 {
+                    lambdas.push(C64::new(s_re[j], -s_im[j]));
+                }
+            }
+            j += width;
+        }
+        let k = columns.len();
+        if k == 0 {
+            return Some(Mat::zeros(n, n));
+        }
+        let v = Mat::from_fn(n, k, |i, c| vectors[(i, columns[c])]);
+        let gv = &self.g * &v;
+        let h = v.transpose() * &gv;
+        let mut yr = if lambdas.iter().all(|l| l.im == 0.0) {
+            // Real eigenvalues: T = I and everything stays real.
+            Mat::from_fn(k, k, |i, j| h[(i, j)] / (lambdas[i].re * lambdas[j].re - 1.0))
+        } else {
+            // T (k x k, block diagonal): W_u = V_u T, with [[1, 1], [i, -i]] on a pair.
+            let mut t = Mat::<C64>::zeros(k, k);
+            let mut c = 0;
+            while c < k {
+                if lambdas[c].im != 0.0 {
+                    t[(c, c)] = C64::new(1.0, 0.0);
+                    t[(c, c + 1)] = C64::new(1.0, 0.0);
+                    t[(c + 1, c)] = C64::new(0.0, 1.0);
+                    t[(c + 1, c + 1)] = C64::new(0.0, -1.0);
+                    c += 2;
+                } else {
+                    t[(c, c)] = C64::new(1.0, 0.0);
+                    c += 1;
+                }
+            }
+            let h = Mat::<C64>::from_fn(k, k, |i, j| C64::new(h[(i, j)], 0.0));
+            let gt = t.adjoint() * &h * &t;
+            let y = Mat::<C64>::from_fn(k, k, |i, j| gt[(i, j)] / (lambdas[i].conj() * lambdas[j] - 1.0));
+            // P = W_u Y^{-1} W_u^* = V_u (T^{-*} Y T^{-1})^{-1} V_u', where T^{-1} = T^* / 2 on
+            // a pair and 1 on a real eigenvalue; T^{-*} Y T^{-1} is real up to rounding.
+            let t_inv = Mat::<C64>::from_fn(k, k, |i, j| {
+                let half = if lambdas[j].im != 0.0 { 0.5 } else { 1.0 };
+                t[(j, i)].conj() * half
+            });
+            let yr = t_inv.adjoint() * &y * &t_inv;
+            Mat::<f64>::from_fn(k, k, |i, j| yr[(i, j)].re)
+        };
+        symmetrize_in_place(&mut yr);
+        let llt = yr.llt(Side::Lower).ok()?;
+        let mut z = v.transpose().to_owned();
+        solve_lower_triangular_in_place(llt.L(), z.as_mut(), Par::Seq);
+        let mut p = z.transpose() * &z;
+        if !p.is_all_finite() {
+            return None;
+        }
+        symmetrize_in_place(&mut p);
+        Some(p)
+    }
+
+    /// The general case (`Qbar` not negligible) by the structured doubling algorithm of Chu,
+    /// Fan and Lin (2005) on the reduced equation in control form
+    /// `X = A' X (I + G X)^{-1} A + H` with `A = Abar'`, `H = Qbar`:
+    ///
+    /// ```text
+    /// W_k = I + G_k H_k,   A_{k+1} = A_k W_k^{-1} A_k,   G_{k+1} = G_k + A_k W_k^{-1} G_k A_k',
+    /// H_{k+1} = H_k + A_k' H_k W_k^{-1} A_k,
+    /// ```
+    ///
+    /// whose `H_k` converge quadratically to `P` when the stabilizing solutions of the
+    /// equation and of its dual exist (the dual needs the noise `Qbar` to reach every
+    /// unstable mode: the `Qbar = 0` case is exactly where it fails, and has its own path).
+    /// `None` when the iteration does not settle within [`MAX_SDA_STEPS`] or overflows.
+    fn doubling_solution(&self) -> Option<Mat<f64>> {
+        let n = self.abar.nrows();
+        let mut a = self.abar.transpose().to_owned();
+        let mut g = self.g.clone();
+        let mut h = self.qbar.clone();
+        let mut w = Mat::<f64>::zeros(n, n);
+        let mut ath = Mat::<f64>::zeros(n, n);
+        let mut dh = Mat::<f64>::zeros(n, n);
+        let mut av2 = Mat::<f64>::zeros(n, n);
+        let mut next_a = Mat::<f64>::zeros(n, n);
+        let mut rhs = Mat::<f64>::zeros(n, 2 * n);
+        let identity = Mat::<f64>::identity(n, n);
+        // The LU factorisation of W in place, with buffers allocated once for every step.
+        let (mut perm, mut perm_inv) = (vec![0usize; n], vec![0usize; n]);
+        let mut buffer = MemBuffer::new(
+            lu_in_place_scratch::<usize, f64>(n, n, Par::Seq, Default::default())
+                .or(lu_solve_in_place_scratch::<usize, f64>(n, 2 * n, Par::Seq)),
+        );
+        for _ in 0..MAX_SDA_STEPS {
+            w.copy_from(&identity);
+            matmul(&mut w, Accum::Add, &g, &h, 1.0, Par::Seq);
+            // [V1 V2] = W^{-1} [A G].
+            rhs.as_mut().subcols_mut(0, n).copy_from(&a);
+            rhs.as_mut().subcols_mut(n, n).copy_from(&g);
+            let (_, row_perm) = lu_in_place(
+                w.as_mut(),
+                &mut perm,
+                &mut perm_inv,
+                Par::Seq,
+                MemStack::new(&mut buffer),
+                Default::default(),
+            );
+            lu_solve_in_place(w.as_ref(), w.as_ref(), row_perm, rhs.as_mut(), Par::Seq, MemStack::new(&mut buffer));
+            let (v1, v2) = rhs.as_ref().split_at_col(n);
+            matmul(&mut ath, Accum::Replace, a.transpose(), &h, 1.0, Par::Seq);
+            matmul(&mut dh, Accum::Replace, &ath, v1, 1.0, Par::Seq);
+            matmul(&mut av2, Accum::Replace, &a, v2, 1.0, Par::Seq);
+            matmul(&mut g, Accum::Add, &av2, a.transpose(), 1.0, Par::Seq);
+            matmul(&mut next_a, Accum::Replace, &a, v1, 1.0, Par::Seq);
+            std::mem::swap(&mut a, &mut next_a);
+            h += &dh;
+            symmetrize_in_place(&mut h);
+            symmetrize_in_place(&mut g);
+            let (step, size) = (dh.norm_l2(), h.norm_l2());
+            if !(step.is_finite() && size.is_finite()) {
+                return None;
+            }
+            if step <= f64::EPSILON * size {
+                return Some(h);
+            }
+        }
+        None
     }
 
     /// `P = U2 U1^{-1}` from the eigenvectors of the `n` eigenvalues of the pencil inside
@@ -471,7 +704,7 @@ impl Workspace {
 /// Stops at the rounding level, when neither the residual nor the step shrinks any more,
 /// after [`MAX_NEWTON_STEPS`], or when the Lyapunov solve fails (closed loop not stable).
 /// Returns the iterate of least residual and that residual, with `ws` evaluated at it.
-fn polish(pr: &Problem<'_>, ws: &mut Workspace, doubling: &mut Doubling, p0: Mat<f64>) -> (Mat<f64>, f64) {
+fn polish(pr: &Problem<'_>, ws: &mut Workspace, doubling: &mut Option<Doubling>, p0: Mat<f64>) -> (Mat<f64>, f64) {
     let target = NEWTON_TARGET * p0.nrows() as f64 * f64::EPSILON;
     let mut residual = ws.evaluate(pr, p0.as_ref());
     let mut best = p0.clone();
@@ -481,7 +714,13 @@ fn polish(pr: &Problem<'_>, ws: &mut Workspace, doubling: &mut Doubling, p0: Mat
     let mut at_best = true;
     let mut last_step = f64::INFINITY;
     for _ in 0..MAX_NEWTON_STEPS {
-        if residual <= target || doubling.solve(ws.closed_loop.as_ref(), ws.res.as_ref()).is_err() {
+        if residual <= target {
+            break;
+        }
+        // The Lyapunov buffers are only allocated when a step is taken.
+        let n = ws.res.nrows();
+        let doubling = doubling.get_or_insert_with(|| Doubling::new(n));
+        if doubling.solve(ws.closed_loop.as_ref(), ws.res.as_ref()).is_err() {
             break;
         }
         let step = doubling.x.norm_l2();
@@ -517,12 +756,21 @@ fn verify(ws: &Workspace, p: Mat<f64>, residual: f64) -> Result<DareSolution> {
     if rho >= 1.0 {
         return Err(failed(format!("the closed loop A - L C is not stable: spectral radius {rho}")));
     }
-    let min_eigenvalue = symmetric_eigenvalues(p.as_ref())?.first().copied().unwrap_or(0.0);
     let bound = -PSD_TOLERANCE * p.norm_l2().max(1.0);
-    if min_eigenvalue < bound {
-        return Err(failed(format!(
-            "P is not positive semidefinite: smallest eigenvalue {min_eigenvalue:e} is below {bound:e}"
-        )));
+    // The smallest eigenvalue is above `bound` exactly when `P - bound I` is positive
+    // definite, which a Cholesky factorisation decides at a fraction of the cost of the
+    // eigenvalues; those are computed only to judge (and name) a failure.
+    let mut shifted = p.clone();
+    for i in 0..shifted.nrows() {
+        shifted[(i, i)] -= bound;
+    }
+    if shifted.llt(Side::Lower).is_err() {
+        let min_eigenvalue = symmetric_eigenvalues(p.as_ref())?.first().copied().unwrap_or(0.0);
+        if min_eigenvalue < bound {
+            return Err(failed(format!(
+                "P is not positive semidefinite: smallest eigenvalue {min_eigenvalue:e} is below {bound:e}"
+            )));
+        }
     }
     Ok(DareSolution {
         p,
@@ -864,6 +1112,43 @@ mod tests {
         let (q, s) = ce_noise(&k, &r);
         let sol = dare(a.as_ref(), c.as_ref(), q.as_ref(), r.as_ref(), Some(s.as_ref())).unwrap();
         check(&sol, &a, &c, &q, &r, Some(&s));
+    }
+
+    /// `P` by the pencil method alone (eigenvectors of the symplectic pencil, refined).
+    fn pencil_solution(a: &Mat<f64>, c: &Mat<f64>, q: &Mat<f64>, r: &Mat<f64>, s: &Mat<f64>) -> Mat<f64> {
+        let pr = Problem::validated(a.as_ref(), c.as_ref(), q.as_ref(), r.as_ref(), s.as_ref()).unwrap();
+        let reduced = Reduced::new(&pr).unwrap();
+        let p0 = reduced.stable_subspace_solution(reduced.qbar.as_ref()).unwrap().unwrap();
+        let mut ws = Workspace::new(a.nrows(), c.nrows());
+        polish(&pr, &mut ws, &mut None, p0).0
+    }
+
+    #[test]
+    fn fast_paths_agree_with_the_pencil_method() {
+        let mut cases = Vec::new();
+        for (n, m) in [(3, 1), (10, 2), (50, 3)] {
+            let (a, c, q, r, s) = noise_system(n, m);
+            cases.push((a.clone(), c.clone(), q, r.clone(), s, false));
+            let k = Mat::from_fn(n, m, |i, j| 0.8 * ((i + 3 * j + 1) as f64).sin());
+            let (q, s) = ce_noise(&k, &r);
+            cases.push((a, c, q, r, s, true));
+        }
+        let (a, c, r) = (paper_a(), paper_c(), scalar(10.6414));
+        let (q, s) = ce_noise(&mat(&[&[0.2], &[0.0], &[0.5]]), &r);
+        cases.push((a, c, q, r, s, true));
+        for (a, c, q, r, s, ce) in cases {
+            let pr = Problem::validated(a.as_ref(), c.as_ref(), q.as_ref(), r.as_ref(), s.as_ref()).unwrap();
+            let reduced = Reduced::new(&pr).unwrap();
+            let negligible = reduced.qbar.norm_l2() <= QBAR_NEGLIGIBLE * q.norm_l2();
+            assert_eq!(negligible, ce, "n = {}: the CE data take the Qbar = 0 path", a.nrows());
+            let fast = if ce { reduced.unstable_subspace_solution() } else { reduced.doubling_solution() };
+            assert!(fast.is_some(), "n = {}, ce = {ce}: the fast path gave no solution", a.nrows());
+            let sol = dare(a.as_ref(), c.as_ref(), q.as_ref(), r.as_ref(), Some(s.as_ref())).unwrap();
+            check(&sol, &a, &c, &q, &r, Some(&s));
+            let reference = pencil_solution(&a, &c, &q, &r, &s);
+            let diff = (&sol.p - &reference).norm_l2() / reference.norm_l2().max(1.0);
+            assert!(diff < 1e-10, "n = {}, ce = {ce}: fast and pencil P differ by {diff:e}", a.nrows());
+        }
     }
 
     #[test]

@@ -50,10 +50,12 @@ fn psd_factor(name: &str, m: MatRef<'_, f64>) -> Result<Mat<f64>> {
 
 /// Core loop: `x_{k+1} = A x_k + B w_k`, `y_k = C x_k + D w_k`, `w_k = L n_k`.
 ///
-/// The matrices are copied into row-major slices first, so that the inner products run over
-/// contiguous memory without index arithmetic; each is still summed in index order (the
-/// `C x` terms, then the `D w` terms), so the trajectory is the same for a seed whatever the
-/// layout of the inputs.
+/// One step is one product of the row-major `(m + n) x (n + q)` matrix `[[C, D], [A, B]]`
+/// with `[x_k; w_k]`, each row summed in index order (the `C x` or `A x` terms, then the
+/// `D w` or `B w` terms), exactly as separate products `C x_k + D w_k` and `A x_k + B w_k`
+/// summed term by term: the trajectory of a seed does not depend on how it is computed.
+/// Rows of up to [`MAX_FIXED_WIDTH`] entries run through a copy of the loop compiled for
+/// their length, which unrolls it.
 fn run(
     a: MatRef<'_, f64>,
     c: MatRef<'_, f64>,
@@ -64,56 +66,101 @@ fn run(
     keep_states: bool,
 ) -> Trajectory {
     let (n, m, q) = (a.nrows(), c.nrows(), b.ncols());
-    let rows = |x: MatRef<'_, f64>| -> Vec<f64> {
-        (0..x.nrows()).flat_map(|i| (0..x.ncols()).map(move |j| x[(i, j)])).collect()
-    };
-    let (a, c, b, d) = (rows(a), rows(c), rows(b), rows(d));
-    let mut rng = StdRng::seed_from_u64(seed);
+    let width = n + q;
+    let mut step = Vec::with_capacity((m + n) * width);
+    for (left, right) in [(c, d), (a, b)] {
+        for i in 0..left.nrows() {
+            step.extend((0..n).map(|j| left[(i, j)]));
+            step.extend((0..q).map(|j| right[(i, j)]));
+        }
+    }
+    let mut sim = Stepper { n, m, step, rng: StdRng::seed_from_u64(seed) };
     let mut outputs = Mat::zeros(samples, m);
     let mut states = keep_states.then(|| Mat::zeros(samples, n));
-    let mut x = vec![0.0; n];
-    let mut x_next = vec![0.0; n];
-    let mut w = vec![0.0; q];
-    let mut y = vec![0.0; m];
-    for k in 0..samples {
-        for wi in w.iter_mut() {
-            *wi = StandardNormal.sample(&mut rng);
-        }
-        if let Some(s) = states.as_mut() {
-            for i in 0..n {
-                s[(k, i)] = x[i];
-            }
-        }
-        for (i, yi) in y.iter_mut().enumerate() {
-            let mut acc = 0.0;
-            for (cij, xj) in c[i * n..(i + 1) * n].iter().zip(&x) {
-                acc += cij * xj;
-            }
-            for (dij, wj) in d[i * q..(i + 1) * q].iter().zip(&w) {
-                acc += dij * wj;
-            }
-            *yi = acc;
-        }
-        for (i, xi) in x_next.iter_mut().enumerate() {
-            let mut acc = 0.0;
-            for (aij, xj) in a[i * n..(i + 1) * n].iter().zip(&x) {
-                acc += aij * xj;
-            }
-            for (bij, wj) in b[i * q..(i + 1) * q].iter().zip(&w) {
-                acc += bij * wj;
-            }
-            *xi = acc;
-        }
-        if m == 1 {
-            outputs[(k, 0)] = y[0];
-        } else {
-            for i in 0..m {
-                outputs[(k, i)] = y[i];
-            }
-        }
-        std::mem::swap(&mut x, &mut x_next);
+    match width {
+        1 => sim.run::<1>(&mut outputs, states.as_mut()),
+        2 => sim.run::<2>(&mut outputs, states.as_mut()),
+        3 => sim.run::<3>(&mut outputs, states.as_mut()),
+        4 => sim.run::<4>(&mut outputs, states.as_mut()),
+        5 => sim.run::<5>(&mut outputs, states.as_mut()),
+        6 => sim.run::<6>(&mut outputs, states.as_mut()),
+        7 => sim.run::<7>(&mut outputs, states.as_mut()),
+        8 => sim.run::<8>(&mut outputs, states.as_mut()),
+        _ => sim.run_any_width(&mut outputs, states.as_mut()),
     }
     Trajectory { outputs, states }
+}
+
+/// Longest row `n + q` of `[[C, D], [A, B]]` with a loop compiled for its length.
+const MAX_FIXED_WIDTH: usize = 8;
+
+/// The state of [`run`]: the step matrix `[[C, D], [A, B]]` (row-major) and the generator.
+struct Stepper {
+    n: usize,
+    m: usize,
+    step: Vec<f64>,
+    rng: StdRng,
+}
+
+impl Stepper {
+    /// The loop for rows of `W = n + q` entries.
+    fn run<const W: usize>(&mut self, outputs: &mut Mat<f64>, mut states: Option<&mut Mat<f64>>) {
+        debug_assert!(W <= MAX_FIXED_WIDTH && self.step.len() % W == 0);
+        let (n, m) = (self.n, self.m);
+        let rows: Vec<[f64; W]> = self.step.chunks_exact(W).map(|r| r.try_into().expect("a row of W")).collect();
+        let mut v = [0.0; W];
+        let mut out = vec![0.0; m + n];
+        for k in 0..outputs.nrows() {
+            for wi in v[n..].iter_mut() {
+                *wi = StandardNormal.sample(&mut self.rng);
+            }
+            if let Some(s) = states.as_mut() {
+                for i in 0..n {
+                    s[(k, i)] = v[i];
+                }
+            }
+            for (o, row) in out.iter_mut().zip(&rows) {
+                let mut acc = 0.0;
+                for j in 0..W {
+                    acc += row[j] * v[j];
+                }
+                *o = acc;
+            }
+            for i in 0..m {
+                outputs[(k, i)] = out[i];
+            }
+            v[..n].copy_from_slice(&out[m..]);
+        }
+    }
+
+    /// The loop for rows of any length.
+    fn run_any_width(&mut self, outputs: &mut Mat<f64>, mut states: Option<&mut Mat<f64>>) {
+        let (n, m) = (self.n, self.m);
+        let width = self.step.len() / (m + n);
+        let mut v = vec![0.0; width];
+        let mut out = vec![0.0; m + n];
+        for k in 0..outputs.nrows() {
+            for wi in v[n..].iter_mut() {
+                *wi = StandardNormal.sample(&mut self.rng);
+            }
+            if let Some(s) = states.as_mut() {
+                for i in 0..n {
+                    s[(k, i)] = v[i];
+                }
+            }
+            for (o, row) in out.iter_mut().zip(self.step.chunks_exact(width)) {
+                let mut acc = 0.0;
+                for (g, x) in row.iter().zip(&v) {
+                    acc += g * x;
+                }
+                *o = acc;
+            }
+            for i in 0..m {
+                outputs[(k, i)] = out[i];
+            }
+            v[..n].copy_from_slice(&out[m..]);
+        }
+    }
 }
 
 /// Simulates the innovations form (2) for `samples` steps from `x_0 = 0`:
@@ -124,6 +171,7 @@ pub fn simulate_innovations(
     seed: u64,
     keep_states: bool,
 ) -> Result<Trajectory> {
+    check_size(samples, model.n().max(model.m()))?;
     let l = psd_factor("R", model.r())?;
     let b = model.k() * &l;
     Ok(run(model.a(), model.c(), b.as_ref(), l.as_ref(), samples, seed, keep_states))
@@ -132,6 +180,7 @@ pub fn simulate_innovations(
 /// Simulates the noise form (1) for `samples` steps from `z_0 = 0`:
 /// `[w; v] ~ N(0, [[Q, S], [S', R]])`. The states returned are the `z_k`.
 pub fn simulate_noise(model: &NoiseModel, samples: usize, seed: u64, keep_states: bool) -> Result<Trajectory> {
+    check_size(samples, model.n().max(model.m()))?;
     let (n, m) = (model.a().nrows(), model.c().nrows());
     let joint = Mat::from_fn(n + m, n + m, |i, j| match (i < n, j < n) {
         (true, true) => model.q()[(i, j)],
@@ -143,6 +192,15 @@ pub fn simulate_noise(model: &NoiseModel, samples: usize, seed: u64, keep_states
     let b = l.as_ref().subrows(0, n).to_owned();
     let d = l.as_ref().subrows(n, m).to_owned();
     Ok(run(model.a(), model.c(), b.as_ref(), d.as_ref(), samples, seed, keep_states))
+}
+
+/// Errors unless `samples x width` doubles fit in memory's address space (an absurd
+/// request must be an error, not an allocation panic).
+fn check_size(samples: usize, width: usize) -> Result<()> {
+    match samples.checked_mul(width.max(1)).and_then(|c| c.checked_mul(8)) {
+        Some(bytes) if bytes <= isize::MAX as usize => Ok(()),
+        _ => Err(Error::invalid("samples", samples, format!("a length whose {width}-column output fits in memory"))),
+    }
 }
 
 /// Simulates either form (see [`simulate_innovations`], [`simulate_noise`]).
@@ -157,6 +215,13 @@ pub fn simulate(model: &SystemModel, samples: usize, seed: u64, keep_states: boo
 mod tests {
     use super::*;
     use faer::mat;
+
+    #[test]
+    fn absurd_lengths_are_errors() {
+        let m =
+            InnovationsModel::new(faer::mat![[0.5]], faer::mat![[1.0]], faer::mat![[0.3]], faer::mat![[2.0]]).unwrap();
+        assert!(matches!(simulate_innovations(&m, 1 << 62, 0, false), Err(Error::InvalidOption { .. })));
+    }
 
     #[test]
     fn same_seed_same_trajectory_and_sample_covariance_matches() {
@@ -175,6 +240,69 @@ mod tests {
         let x = t1.states.unwrap();
         let e: f64 = (0..y.nrows()).map(|k| (y[k] - x[(k, 0)]).powi(2)).sum::<f64>() / y.nrows() as f64;
         assert!((e - 2.0).abs() < 0.03 * 2.0, "innovation variance {e}");
+    }
+
+    /// The loop as first written (separate `C x + D w` and `A x + B w`, summed term by term):
+    /// the trajectory of a seed must not depend on how [`run`] computes it.
+    fn reference_run(
+        a: MatRef<'_, f64>,
+        c: MatRef<'_, f64>,
+        b: MatRef<'_, f64>,
+        d: MatRef<'_, f64>,
+        samples: usize,
+        seed: u64,
+    ) -> (Mat<f64>, Mat<f64>) {
+        let (n, m, q) = (a.nrows(), c.nrows(), b.ncols());
+        let mut rng = StdRng::seed_from_u64(seed);
+        let (mut y, mut states) = (Mat::zeros(samples, m), Mat::zeros(samples, n));
+        let (mut x, mut w) = (vec![0.0; n], vec![0.0; q]);
+        for k in 0..samples {
+            for wi in w.iter_mut() {
+                *wi = StandardNormal.sample(&mut rng);
+            }
+            for i in 0..n {
+                states[(k, i)] = x[i];
+            }
+            for i in 0..m {
+                let mut acc = 0.0;
+                for j in 0..n {
+                    acc += c[(i, j)] * x[j];
+                }
+                for j in 0..q {
+                    acc += d[(i, j)] * w[j];
+                }
+                y[(k, i)] = acc;
+            }
+            let mut next = vec![0.0; n];
+            for i in 0..n {
+                let mut acc = 0.0;
+                for j in 0..n {
+                    acc += a[(i, j)] * x[j];
+                }
+                for j in 0..q {
+                    acc += b[(i, j)] * w[j];
+                }
+                next[i] = acc;
+            }
+            x = next;
+        }
+        (y, states)
+    }
+
+    #[test]
+    fn trajectories_are_those_of_the_term_by_term_loop() {
+        // Widths n + q from 2 to 11: the loops compiled per width and the general one.
+        for (n, m, q) in [(1, 1, 1), (3, 1, 1), (3, 2, 5), (4, 2, 4), (6, 3, 5), (2, 2, 2)] {
+            let a = Mat::from_fn(n, n, |i, j| 0.3 * ((i * 5 + j * 3 + 1) as f64).sin());
+            let c = Mat::from_fn(m, n, |i, j| ((i * 2 + j + 1) as f64).cos());
+            let b = Mat::from_fn(n, q, |i, j| 0.7 * ((i + 3 * j + 2) as f64).sin());
+            let d = Mat::from_fn(m, q, |i, j| ((2 * i + j) as f64 * 0.9).cos());
+            for seed in [0, 3, 99] {
+                let got = run(a.as_ref(), c.as_ref(), b.as_ref(), d.as_ref(), 500, seed, true);
+                let (y, x) = reference_run(a.as_ref(), c.as_ref(), b.as_ref(), d.as_ref(), 500, seed);
+                assert!(got.outputs == y && got.states == Some(x), "n = {n}, m = {m}, q = {q}, seed {seed}");
+            }
+        }
     }
 
     #[test]

@@ -43,6 +43,7 @@ use faer::{Mat, MatRef, Par};
 
 use crate::error::{Error, Result};
 use crate::linalg::{check_finite, check_shape};
+use crate::lyapunov::symmetrize_in_place;
 
 /// What [`design_robust`] does when problem (7) is infeasible, `C < C_min`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -538,11 +539,23 @@ impl<'a> Fir<'a> {
         Ok(LeastNorm { c_min: responses.response_norm(), responses })
     }
 
-    /// One Clarabel solve of problem (7) at the bound `regularization`, in `y`. Infeasibility
-    /// is reported with `c_min` NaN; the callers know or compute it.
+    /// One Clarabel solve of problem (7) at the bound `regularization`. Infeasibility is
+    /// reported with `c_min` NaN; the callers know or compute it.
+    ///
+    /// The program Clarabel sees is reduced further than `y` (module documentation): the
+    /// terminal constraint `E_w y_i = rhs_i` (`E_w = E R^{-1}`) is eliminated through the SVD
+    /// of `E_w`, `y_i = y0_i + Z z_i` with `y0_i` the least-norm solution and `Z` an orthonormal
+    /// basis of the null space, so `||y_i||^2 = ||y0_i||^2 + ||z_i||^2`; and the objective
+    /// `||W y_i + o_i||^2 = ||W Z z_i + a_i||^2` (`W = M R^{-1}`, `a_i = W y0_i + o_i`) is
+    /// diagonalised by the SVD `W Z = U S V'` in `u_i = V' z_i`, which keeps the norm:
+    /// `||S u_i + U' a_i||^2` plus a constant. Clarabel then solves, in the `n (mT - n)` entries
+    /// of `u`, a diagonal quadratic objective under one second-order cone `[C; C_min; u]`
+    /// (`C_min^2 = constant + sum_i ||y0_i||^2`, the least squared norm); no equality
+    /// constraints are left, and the terminal constraint holds to rounding whatever the
+    /// solver's tolerance. Its KKT system is the diagonal plus the cone's rank-2 expansion,
+    /// where the problem in `y` had `n` dense `mT x mT` blocks and `n^2` dense equality rows.
     fn solve(&self, k: MatRef<'_, f64>, regularization: f64) -> Result<SlsSolution> {
         let (n, m, big_t, len) = (self.n(), self.m(), self.horizon, self.row_len());
-        let vars = n * len;
 
         // Objective sum_i ||M phi_i + c_i||^2, with M block lower-triangular Toeplitz:
         // Phi_w,t K + Phi_v,t = A^{t-1} K + Phi_v,t + sum_{s<t} Phi_v,s C A^{t-1-s} K, transposed.
@@ -557,84 +570,101 @@ impl<'a> Fir<'a> {
         });
         let ak: Vec<Mat<f64>> = self.a_pow[..big_t].iter().map(|p| p * k).collect();
         let offsets = Mat::from_fn(len, n, |r, i| ak[r / m][(i, r % m)]);
-        // In y: M phi_i + c_i = W y_i + (c_i - W g_i) with W = M R^{-1}. Clarabel minimises
-        // x'Px / 2 + q'x: P = 2 W'W on every row block, q_i = 2 W' (c_i - W g_i).
+        // In y: M phi_i + c_i = W y_i + (c_i - W g_i) with W = M R^{-1}.
         let w_t = solve_rt(self.r.as_ref(), mmat.transpose().to_owned());
         let residual_offsets = offsets - w_t.transpose() * &self.g;
-        let hess = &w_t * w_t.transpose();
-        let lin = &w_t * &residual_offsets;
 
-        // P is block diagonal with n copies of 2 W'W; Clarabel reads the upper triangle.
-        let block_nnz = len * (len + 1) / 2;
-        let mut p_colptr = Vec::with_capacity(vars + 1);
-        let mut p_rowval = Vec::with_capacity(n * block_nnz);
-        let mut p_nzval = Vec::with_capacity(n * block_nnz);
-        p_colptr.push(0);
-        for i in 0..n {
-            for col in 0..len {
-                for r in 0..=col {
-                    p_rowval.push(i * len + r);
-                    p_nzval.push(2.0 * hess[(r, col)]);
-                }
-                p_colptr.push(p_rowval.len());
+        // E_w' = e_white_t (len x n) = U_e S_e V_e': its range is spanned by the first `rank`
+        // columns of U_e, the null space of E_w by the others.
+        let svd = self.e_white_t.svd().map_err(|_| Error::Decomposition {
+            what: "singular value decomposition of the FIR terminal map".into(),
+        })?;
+        let (u_e, v_e, s_e) = (svd.U(), svd.V(), svd.S().column_vector());
+        let s_max = (0..s_e.nrows()).map(|p| s_e[p]).fold(0.0, f64::max);
+        let tol = n.max(len) as f64 * f64::EPSILON * s_max;
+        let rank = (0..s_e.nrows()).filter(|&p| s_e[p] > tol).count();
+        // y0_i = U_r S_r^{-1} V_r' rhs_i.
+        let coef = v_e.subcols(0, rank).transpose() * &self.e_white_rhs;
+        let scaled = Mat::from_fn(rank, n, |p, i| coef[(p, i)] / s_e[p]);
+        let y0 = u_e.subcols(0, rank) * &scaled;
+        if rank < n {
+            // Dependent rows: the least-norm point must still meet the constraint, or no
+            // response does (Clarabel would report the equalities infeasible).
+            let miss = (self.e_white_t.transpose() * &y0 - &self.e_white_rhs).norm_l2();
+            let met = miss <= 1e-9 * (1.0 + self.e_white_rhs.norm_l2());
+            if !met {
+                return Err(Error::Infeasible { regularization, c_min: f64::NAN });
             }
         }
-        let p = CscMatrix::new(vars, vars, p_colptr, p_rowval, p_nzval);
-        let q: Vec<f64> = (0..vars).map(|x| 2.0 * lin[(x % len, x / len)]).collect();
+        let least_squared_norm = self.constant + y0.squared_norm_l2();
+        let z_basis = u_e.subcols(rank, len - rank);
+        let dim = len - rank;
+        let vars = n * dim;
 
-        // Constraints A x + s = b. Rows 0..n^2: the terminal equalities (zero cone). Then one
-        // second-order cone: C, sqrt(constant), y.
-        let n_zero = n * n;
-        let n_rows = n_zero + 2 + vars;
-        let mut colptr = Vec::with_capacity(vars + 1);
-        let mut rowval = Vec::with_capacity(vars * (n + 1));
-        let mut nzval = Vec::with_capacity(vars * (n + 1));
-        colptr.push(0);
-        for i in 0..n {
-            for r in 0..len {
-                for kk in 0..n {
-                    rowval.push(i * n + kk);
-                    nzval.push(self.e_white_t[(r, kk)]);
-                }
-                rowval.push(n_zero + 2 + i * len + r);
-                nzval.push(-1.0);
-                colptr.push(rowval.len());
-            }
-        }
-        let amat = CscMatrix::new(n_rows, vars, colptr, rowval, nzval);
+        // (W Z)'(W Z) = V_h diag(lambda) V_h' (symmetric eigendecomposition), and
+        // a_i = W y0_i + o_i.
+        let wz = w_t.transpose() * z_basis;
+        let mut hess = wz.transpose() * &wz;
+        symmetrize_in_place(&mut hess);
+        let evd = hess
+            .self_adjoint_eigen(faer::Side::Lower)
+            .map_err(|_| Error::Decomposition { what: "eigendecomposition of (W Z)'(W Z)".into() })?;
+        let (v_h, lambda) = (evd.U(), evd.S().column_vector());
+        let a_off = w_t.transpose() * &y0 + &residual_offsets;
+        let projected = v_h.transpose() * (wz.transpose() * &a_off); // dim x n: V_h' (W Z)' a_i
+
+        // Clarabel minimises x'Px / 2 + q'x:
+        // ||W Z V_h u_i + a_i||^2 = u_i' diag(lambda) u_i + 2 (V_h' (W Z)' a_i)' u_i + const.
+        let p = CscMatrix::new(
+            vars,
+            vars,
+            (0..=vars).collect(),
+            (0..vars).collect(),
+            (0..vars).map(|x| 2.0 * lambda[x % dim].max(0.0)).collect(),
+        );
+        let q: Vec<f64> = (0..vars).map(|x| 2.0 * projected[(x % dim, x / dim)]).collect();
+        // Constraints A x + s = b: one second-order cone s = [C; C_min; u].
+        let n_rows = vars + 2;
+        let amat = CscMatrix::new(n_rows, vars, (0..=vars).collect(), (2..n_rows).collect(), vec![-1.0; vars]);
         let mut b = vec![0.0; n_rows];
-        for i in 0..n {
-            for kk in 0..n {
-                b[i * n + kk] = self.e_white_rhs[(kk, i)];
+        b[0] = regularization;
+        b[1] = least_squared_norm.sqrt();
+        let (u, status, iterations, solve_time) = if vars == 0 {
+            // The horizon leaves a single response (the observability index): nothing to
+            // optimise, only the bound to check.
+            if b[1] > regularization {
+                return Err(Error::Infeasible { regularization, c_min: f64::NAN });
             }
-        }
-        b[n_zero] = regularization;
-        b[n_zero + 1] = self.constant.sqrt();
-        let cones = [SupportedConeT::ZeroConeT(n_zero), SupportedConeT::SecondOrderConeT(n_rows - n_zero)];
-
-        let settings = DefaultSettings { verbose: false, ..DefaultSettings::default() };
-        let mut solver = DefaultSolver::new(&p, &q, &amat, &b, &cones, settings)
-            .map_err(|e| Error::Solver { status: format!("setup failed: {e}"), iterations: 0 })?;
-        solver.solve();
-        let sol = &solver.solution;
-        let status = match sol.status {
-            SolverStatus::Solved => SolveStatus::Solved,
-            SolverStatus::AlmostSolved => SolveStatus::AlmostSolved,
-            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
-                return Err(Error::Infeasible { regularization, c_min: f64::NAN })
-            }
-            other => return Err(Error::Solver { status: format!("{other:?}"), iterations: sol.iterations }),
+            (Vec::new(), SolveStatus::Solved, 0, 0.0)
+        } else {
+            let cones = [SupportedConeT::SecondOrderConeT(n_rows)];
+            let settings = DefaultSettings { verbose: false, ..DefaultSettings::default() };
+            let mut solver = DefaultSolver::new(&p, &q, &amat, &b, &cones, settings)
+                .map_err(|e| Error::Solver { status: format!("setup failed: {e}"), iterations: 0 })?;
+            solver.solve();
+            let sol = &solver.solution;
+            let status = match sol.status {
+                SolverStatus::Solved => SolveStatus::Solved,
+                SolverStatus::AlmostSolved => SolveStatus::AlmostSolved,
+                SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
+                    return Err(Error::Infeasible { regularization, c_min: f64::NAN })
+                }
+                other => return Err(Error::Solver { status: format!("{other:?}"), iterations: sol.iterations }),
+            };
+            (sol.x.clone(), status, sol.iterations, sol.solve_time)
         };
-        let x = &sol.x;
-        let responses = self.responses(Mat::from_fn(len, n, |r, i| x[i * len + r]));
+        // u -> z_i = V_h u_i -> y_i = y0_i + Z z_i.
+        let u_mat = Mat::from_fn(dim, n, |r, i| u[i * dim + r]);
+        let y = y0 + z_basis * (v_h * &u_mat);
+        let responses = self.responses(y);
         Ok(SlsSolution {
             objective: responses.deviation_norm(k),
             response_norm: responses.response_norm(),
             responses,
             regularization,
             status,
-            iterations: sol.iterations,
-            solve_time: sol.solve_time,
+            iterations,
+            solve_time,
         })
     }
 }
