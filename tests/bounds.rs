@@ -299,14 +299,20 @@ fn constants_of_the_paper_system() {
     println!("{k:#?}");
 }
 
-#[test]
-fn c_id_is_basis_free_and_matches_the_scalar_case() {
-    let truth = paper();
+/// The model in the basis `x_moved = T x`, with `T^{-1}` (the alignment `S` back).
+fn in_another_basis(truth: &InnovationsModel) -> (InnovationsModel, Mat<f64>) {
     let t = mat![[2.0, 0.3, 0.0], [0.1, 1.0, -0.4], [0.0, 0.5, 0.7]];
     let t_inv = solve_left(t.as_ref(), Mat::<f64>::identity(3, 3).as_ref());
     let moved =
         InnovationsModel::new(&t * truth.a() * &t_inv, truth.c() * &t_inv, &t * truth.k(), truth.r().to_owned())
             .unwrap();
+    (moved, t_inv)
+}
+
+#[test]
+fn c_id_is_basis_free_and_matches_the_scalar_case() {
+    let truth = paper();
+    let (moved, _) = in_another_basis(&truth);
     for (p, f) in [(5, 5), (10, 10), (8, 4)] {
         let a = c_id(&truth, p, f).unwrap();
         let b = c_id(&moved, p, f).unwrap();
@@ -330,11 +336,7 @@ fn c_id_is_basis_free_and_matches_the_scalar_case() {
 #[test]
 fn parameter_errors_are_zero_for_the_truth_in_another_basis() {
     let truth = paper();
-    let t = mat![[2.0, 0.3, 0.0], [0.1, 1.0, -0.4], [0.0, 0.5, 0.7]];
-    let t_inv = solve_left(t.as_ref(), Mat::<f64>::identity(3, 3).as_ref());
-    let moved =
-        InnovationsModel::new(&t * truth.a() * &t_inv, truth.c() * &t_inv, &t * truth.k(), truth.r().to_owned())
-            .unwrap();
+    let (moved, t_inv) = in_another_basis(&truth);
     // x = T^{-1} x_moved: S = T^{-1}.
     let e = parameter_errors(&truth, &moved, t_inv.as_ref()).unwrap();
     assert!(e.a < 1e-13 && e.c < 1e-13 && e.k < 1e-13 && e.r == 0.0, "{e:?}");

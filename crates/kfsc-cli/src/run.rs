@@ -118,19 +118,16 @@ fn apply_flags(spec: &mut Spec, args: &RunArgs) -> CliResult<()> {
 /// A hash of the settings that determine the rows (not trials, lengths or threads), so that
 /// `--resume` refuses to mix rows of different experiments.
 pub fn settings_hash(spec: &Spec) -> String {
-    let key = json!({
+    let mut key = json!({
         "system": spec.system,
         "identification": spec.identification,
         "robust": spec.robust,
         "seed": spec.experiment.seed,
-        "sweep": spec.sweep,
     });
-    // Without a sweep the key is what it was before sweeps existed, so old runs resume.
-    let key = if spec.sweep.is_empty() {
-        json!({"system": key["system"], "identification": key["identification"], "robust": key["robust"], "seed": key["seed"]})
-    } else {
-        key
-    };
+    // Without a sweep the key is what it was before sweeps existed, so older runs resume.
+    if !spec.sweep.is_empty() {
+        key["sweep"] = json!(spec.sweep);
+    }
     fnv1a(&key.to_string())
 }
 

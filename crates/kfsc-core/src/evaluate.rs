@@ -24,7 +24,8 @@
 //!
 //! An unstable joint system gives `J = +inf` and `stable = false`, never a huge number.
 
-use faer::{Mat, MatRef};
+use faer::linalg::matmul::matmul;
+use faer::{Accum, Mat, MatRef, Par};
 
 use crate::error::{Error, Result};
 use crate::filter::{FirPredictor, Predictor, StaticPredictor};
@@ -208,37 +209,46 @@ fn evaluate_fir(truth: &InnovationsModel, p: &FirPredictor, s: MatRef<'_, f64>) 
     let Some(gamma) = discrete_lyapunov(a, (&kr * k.transpose()).as_ref())? else {
         return Ok(Evaluation::UNSTABLE);
     };
-    // Powers A^i, i = 0 .. T_h, and M_i = C A^{i-1} K.
-    let mut powers = Vec::with_capacity(th + 1);
-    powers.push(Mat::<f64>::identity(n, n));
-    for i in 0..th {
-        powers.push(a * &powers[i]);
+    // A^i K and C A^i (i = 0 .. T_h), and M_i = C A^{i-1} K (M_0 = I), computed once.
+    let mut a_pow = Mat::<f64>::identity(n, n);
+    let mut ak = Vec::with_capacity(th + 1);
+    let mut c_pow = Vec::with_capacity(th + 1);
+    for i in 0..=th {
+        ak.push(&a_pow * k);
+        c_pow.push(c * &a_pow);
+        if i < th {
+            a_pow = a * &a_pow;
+        }
     }
     let markov: Vec<Mat<f64>> =
-        (0..th).map(|i| if i == 0 { Mat::identity(m, m) } else { c * &powers[i - 1] * k }).collect();
+        (0..=th).map(|i| if i == 0 { Mat::identity(m, m) } else { &c_pow[i - 1] * k }).collect();
     let s_phi: Vec<Mat<f64>> = p.phi_v.iter().map(|ph| s * ph).collect();
     let c_phi: Vec<Mat<f64>> = p.phi_v.iter().map(|ph| &p.c * ph).collect();
 
+    // The O(T_h^2) sums accumulate into preallocated blocks.
+    let add = |acc: &mut Mat<f64>, lhs: &Mat<f64>, rhs: &Mat<f64>| {
+        matmul(acc.as_mut(), Accum::Add, lhs.as_ref(), rhs.as_ref(), 1.0, Par::Seq)
+    };
     let mut j_state2 = 0.0;
     let mut j_output2 = 0.0;
     let mut e_state = Mat::<f64>::zeros(n, m);
     let mut e_output = Mat::<f64>::zeros(m, m);
     for j in 1..=th {
-        e_state.copy_from(&powers[j - 1] * k);
-        e_output.copy_from(c * &powers[j - 1] * k);
+        e_state.copy_from(&ak[j - 1]);
+        e_output.copy_from(&markov[j]);
         for t in 1..=j {
-            e_state += &s_phi[t - 1] * &markov[j - t];
-            e_output += &c_phi[t - 1] * &markov[j - t];
+            add(&mut e_state, &s_phi[t - 1], &markov[j - t]);
+            add(&mut e_output, &c_phi[t - 1], &markov[j - t]);
         }
         j_state2 += trace_quadratic(e_state.as_ref(), r);
         j_output2 += trace_quadratic(e_output.as_ref(), r);
     }
-    let mut x_state = powers[th].clone();
-    let mut x_output = c * &powers[th];
+    // The tail: X = A^{T_h} + S sum_t Phi_v,t C A^{T_h - t} (a_pow is A^{T_h} here).
+    let mut x_state = a_pow;
+    let mut x_output = c_pow[th].clone();
     for t in 1..=th {
-        let tail = c * &powers[th - t];
-        x_state += &s_phi[t - 1] * &tail;
-        x_output += &c_phi[t - 1] * &tail;
+        add(&mut x_state, &s_phi[t - 1], &c_pow[th - t]);
+        add(&mut x_output, &c_phi[t - 1], &c_pow[th - t]);
     }
     j_state2 += trace_quadratic(x_state.as_ref(), gamma.as_ref());
     j_output2 += trace_quadratic(x_output.as_ref(), gamma.as_ref());
@@ -282,13 +292,16 @@ pub fn evaluate_empirical(
     Ok(Evaluation { j_state, j_output, stable })
 }
 
-/// `tr(E M E')`.
+/// `tr(E M E') = sum_i sum_{a,b} E_ia M_ab E_ib`, without a temporary.
 fn trace_quadratic(e: MatRef<'_, f64>, m: MatRef<'_, f64>) -> f64 {
-    let em = e * m;
     let mut acc = 0.0;
     for i in 0..e.nrows() {
-        for j in 0..e.ncols() {
-            acc += em[(i, j)] * e[(i, j)];
+        for b in 0..e.ncols() {
+            let mut row = 0.0;
+            for a in 0..e.ncols() {
+                row += e[(i, a)] * m[(a, b)];
+            }
+            acc += row * e[(i, b)];
         }
     }
     acc
