@@ -1,0 +1,90 @@
+//! The checks every returned response passes: the FIR equalities of problem (7), relative
+//! to the size of the responses, and the norm bound.
+
+use faer::MatRef;
+
+use crate::error::{Error, Result};
+
+use super::FirResponses;
+
+/// Largest accepted residual of the recursion and of the terminal constraint, relative to
+/// `||[Phi_w Phi_v]||_H2 (||A^||_F + ||C^||_F)`, the size of the terms that must cancel.
+/// The recursion itself produces residuals at rounding level (about 1e-16); the terminal
+/// constraint is met through gains that divide by singular values of at least `1e-11`
+/// relative, so a miss above this tolerance is a failure, not rounding.
+pub(super) const EQUALITY_TOL: f64 = 1e-9;
+
+/// Accepted relative excess of the response norm over the bound.
+pub(super) const NORM_TOL: f64 = 1e-9;
+
+/// The verified residuals of a set of responses.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ResponseChecks {
+    /// `max_t ||Phi_w,t+1 - Phi_w,t A^ - Phi_v,t C^||_F` and `||Phi_w,1 - I||_F`, relative to
+    /// `||[Phi_w Phi_v]||_H2 (||A^||_F + ||C^||_F)`.
+    pub recursion_residual: f64,
+    /// `||Phi_w,T A^ + Phi_v,T C^||_F`, relative to the same scale.
+    pub terminal_residual: f64,
+    /// `||[Phi_w Phi_v]||_H2 / C - 1` (negative when the bound is inactive); NaN when no bound applies.
+    pub norm_excess: f64,
+}
+
+/// Checks `responses` against the equalities of problem (7) and, when given, the bound;
+/// [`Error::Verification`] with the numbers when a check fails.
+pub(super) fn verify(
+    what: &str,
+    responses: &FirResponses,
+    a: MatRef<'_, f64>,
+    c: MatRef<'_, f64>,
+    bound: Option<f64>,
+) -> Result<ResponseChecks> {
+    let n = a.nrows();
+    let fail = |detail: String| Error::Verification { what: what.to_string(), detail };
+    let norm = responses.response_norm();
+    let finite = responses.phi_w.iter().chain(&responses.phi_v).all(|p| p.is_all_finite());
+    if !finite || !norm.is_finite() {
+        return Err(fail("the responses are not finite".into()));
+    }
+    let scale = norm * (a.norm_l2() + c.norm_l2());
+    let (phi_w, phi_v) = (&responses.phi_w, &responses.phi_v);
+    let horizon = phi_w.len();
+    if horizon == 0 || phi_v.len() != horizon {
+        return Err(fail(format!("{} Phi_w and {} Phi_v taps", horizon, phi_v.len())));
+    }
+    let mut first = phi_w[0].to_owned();
+    for i in 0..n {
+        first[(i, i)] -= 1.0;
+    }
+    let mut recursion = first.norm_l2();
+    for t in 1..horizon {
+        let miss = &phi_w[t] - (&phi_w[t - 1] * a + &phi_v[t - 1] * c);
+        recursion = recursion.max(miss.norm_l2());
+    }
+    let terminal = (&phi_w[horizon - 1] * a + &phi_v[horizon - 1] * c).norm_l2();
+    let (recursion, terminal) = (recursion / scale, terminal / scale);
+    if !(recursion <= EQUALITY_TOL) {
+        return Err(fail(format!(
+            "recursion residual {recursion:e} relative to the responses (tolerance {EQUALITY_TOL:e})"
+        )));
+    }
+    if !(terminal <= EQUALITY_TOL) {
+        return Err(fail(format!(
+            "terminal residual ||Phi_w,T A + Phi_v,T C||_F = {:e}, {terminal:e} relative to the responses \
+             (||[Phi_w Phi_v]||_H2 = {norm:e}; tolerance {EQUALITY_TOL:e})",
+            terminal * scale
+        )));
+    }
+    let norm_excess = match bound {
+        Some(bound) => {
+            let excess = norm / bound - 1.0;
+            if !(excess <= NORM_TOL) {
+                return Err(fail(format!(
+                    "||[Phi_w Phi_v]||_H2 = {norm} exceeds the bound C = {bound} by {excess:e} relative (tolerance {NORM_TOL:e})"
+                )));
+            }
+            excess
+        }
+        None => f64::NAN,
+    };
+    Ok(ResponseChecks { recursion_residual: recursion, terminal_residual: terminal, norm_excess })
+}
