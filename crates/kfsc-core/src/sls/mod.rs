@@ -80,7 +80,7 @@ mod tests;
 pub use fir::fir_predict_state;
 pub use verify::ResponseChecks;
 
-use lq::{LqSolution, Problem};
+use lq::{Problem, Workspace};
 
 /// What [`design_robust`] does when problem (7) is infeasible, `C < C_min`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -375,9 +375,9 @@ fn check_model(a: MatRef<'_, f64>, c: MatRef<'_, f64>, k: Option<MatRef<'_, f64>
 
 /// `C_min` and its minimiser: the Lagrangian with the norm alone, verified.
 fn least_norm(a: MatRef<'_, f64>, c: MatRef<'_, f64>, horizon: usize) -> Result<LeastNorm> {
-    let sol = Problem { a, c, k: None, horizon }.solve(0.0, 1.0)?;
-    let checks = verify::verify("C_min (least-norm problem of (7))", &sol.responses, a, c, None)?;
-    Ok(LeastNorm { c_min: sol.responses.response_norm(), responses: sol.responses, checks })
+    let responses = Problem { a, c, k: None, horizon }.solve(0.0, 1.0)?;
+    let checks = verify::verify("C_min (least-norm problem of (7))", &responses, a, c, None)?;
+    Ok(LeastNorm { c_min: responses.response_norm(), responses, checks })
 }
 
 /// Largest number of Lagrangians the multiplier search minimises.
@@ -394,32 +394,31 @@ fn solve_above(problem: Problem<'_>, least: &LeastNorm, bound: f64, start: Insta
     }
     let mut iterations = 1u32; // C_min's recursion
     let weights = |mu: f64| (1.0 / (1.0 + mu), mu / (1.0 + mu));
-    let unconstrained = problem.solve(1.0, 0.0)?;
+    let mut ws = Workspace::new(problem.a.nrows(), problem.c.nrows(), problem.horizon);
+    let unconstrained = problem.norm2(1.0, 0.0, &mut ws)?;
     iterations += 1;
-    let (point, mu, status) = if unconstrained.norm2.sqrt() <= bound {
-        (unconstrained, 0.0, SolveStatus::Solved)
+    let (point, mu, status) = if unconstrained.sqrt() <= bound {
+        (problem.responses(&ws), 0.0, SolveStatus::Solved)
     } else if bound * bound <= c_min * c_min {
         // Only the least-norm point has norm C = C_min.
-        let point = problem.solve(0.0, 1.0)?;
-        iterations += 1;
-        (point, f64::INFINITY, SolveStatus::Solved)
+        (least.responses.clone(), f64::INFINITY, SolveStatus::Solved)
     } else {
         let c_min2 = c_min * c_min;
         let psi = |norm2: f64| 1.0 / (norm2 - c_min2).max(f64::MIN_POSITIVE).sqrt();
         let target = psi(bound * bound);
         // f(mu) = psi(mu) - target: negative below the root (norm above C), positive above.
-        let mut lo = (0.0, psi(unconstrained.norm2) - target);
-        let mut hi: Option<(f64, f64, LqSolution)> = None;
+        let mut lo = (0.0, psi(unconstrained) - target);
+        let mut hi: Option<(f64, f64, f64)> = None; // (mu, f, norm2)
         let mut previous_lo: Option<(f64, f64)> = None;
-        let mut kept = 0i32; // Illinois: which endpoint was kept last (-1 lo, +1 hi)
+        let mut kept = 0i32; // Illinois: which endpoint moved last (+1 lo, -1 hi)
         let mut found = None;
         for _ in 0..MAX_SEARCH_STEPS {
-            let mu = match &hi {
+            let mu = match hi {
                 Some((mu_hi, f_hi, _)) => {
                     // Regula falsi on the (nearly linear) secular function, inside the bracket.
                     let (mu_lo, f_lo) = lo;
                     let x = mu_lo - f_lo * (mu_hi - mu_lo) / (f_hi - f_lo);
-                    if x > mu_lo && x < *mu_hi {
+                    if x > mu_lo && x < mu_hi {
                         x
                     } else {
                         0.5 * (mu_lo + mu_hi)
@@ -436,12 +435,12 @@ fn solve_above(problem: Problem<'_>, least: &LeastNorm, bound: f64, start: Insta
                 },
             };
             let (wo, wn) = weights(mu);
-            let sol = problem.solve(wo, wn)?;
+            let norm2 = problem.norm2(wo, wn, &mut ws)?;
             iterations += 1;
-            let norm = sol.norm2.sqrt();
-            let f = psi(sol.norm2) - target;
+            let norm = norm2.sqrt();
+            let f = psi(norm2) - target;
             if (norm / bound - 1.0).abs() <= SEARCH_TOL {
-                found = Some((sol, mu, SolveStatus::Solved));
+                found = Some(mu);
                 break;
             }
             if norm > bound {
@@ -458,9 +457,9 @@ fn solve_above(problem: Problem<'_>, least: &LeastNorm, bound: f64, start: Insta
                     lo.1 *= 0.5;
                 }
                 kept = -1;
-                hi = Some((mu, f, sol));
+                hi = Some((mu, f, norm2));
             }
-            if let Some((mu_hi, _, _)) = &hi {
+            if let Some((mu_hi, _, _)) = hi {
                 if mu_hi - lo.0 <= 4.0 * f64::EPSILON * mu_hi {
                     break;
                 }
@@ -469,45 +468,43 @@ fn solve_above(problem: Problem<'_>, least: &LeastNorm, bound: f64, start: Insta
                 break;
             }
         }
-        match found {
-            Some(found) => found,
-            None => match hi {
-                // The bracket closed (or the limit was hit) on the feasible side.
-                Some((mu, _, sol)) => {
-                    let gap = 1.0 - sol.norm2.sqrt() / bound;
-                    let status = if gap <= SEARCH_TOL { SolveStatus::Solved } else { SolveStatus::AlmostSolved };
-                    if gap > 1e-6 {
-                        return Err(Error::Solver {
-                            status: format!(
-                                "multiplier search stopped at mu = {mu:e} with ||Phi|| = {} below C = {bound} by {gap:e} relative",
-                                sol.norm2.sqrt()
-                            ),
-                            iterations,
-                        });
-                    }
-                    (sol, mu, status)
+        match (found, hi) {
+            // The gains of the last Lagrangian are still in the work space.
+            (Some(mu), _) => (problem.responses(&ws), mu, SolveStatus::Solved),
+            // The bracket closed (or the limit was hit) on the feasible side.
+            (None, Some((mu, _, norm2))) => {
+                let gap = 1.0 - norm2.sqrt() / bound;
+                if gap > 1e-6 {
+                    return Err(Error::Solver {
+                        status: format!(
+                            "multiplier search stopped at mu = {mu:e} with ||[Phi_w Phi_v]||_H2 = {} below C = {bound} \
+                             by {gap:e} relative",
+                            norm2.sqrt()
+                        ),
+                        iterations,
+                    });
                 }
-                None => {
-                    // mu beyond 1e15: the least-norm point, to within 1e-15 of the optimum.
-                    let point = problem.solve(0.0, 1.0)?;
-                    iterations += 1;
-                    (point, f64::INFINITY, SolveStatus::AlmostSolved)
-                }
-            },
+                let status = if gap <= SEARCH_TOL { SolveStatus::Solved } else { SolveStatus::AlmostSolved };
+                let (wo, wn) = weights(mu);
+                iterations += 1;
+                (problem.solve(wo, wn)?, mu, status)
+            }
+            // mu beyond 1e15: the least-norm point, within 1e-15 of the optimum.
+            (None, None) => (least.responses.clone(), f64::INFINITY, SolveStatus::AlmostSolved),
         }
     };
     let k = problem.k.expect("problem (7) has an objective");
-    let checks = verify::verify("problem (7)", &point.responses, problem.a, problem.c, Some(bound))?;
-    let response_norm = point.responses.response_norm();
+    let checks = verify::verify("problem (7)", &point, problem.a, problem.c, Some(bound))?;
+    let response_norm = point.response_norm();
     let duality_gap = if mu == 0.0 || mu.is_infinite() {
         0.0
     } else {
         (mu * (bound * bound - response_norm * response_norm)).max(0.0)
     };
     Ok(SlsSolution {
-        objective: point.responses.deviation_norm(k),
+        objective: point.deviation_norm(k),
         response_norm,
-        responses: point.responses,
+        responses: point,
         regularization: bound,
         status,
         iterations,
