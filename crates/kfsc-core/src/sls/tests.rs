@@ -604,3 +604,29 @@ fn issue_model_at_2_9_has_no_fir_response() {
     let least = c_min(a.as_ref(), c.as_ref(), 30).unwrap();
     assert!(least.c_min > 100.0, "C_min {}", least.c_min);
 }
+
+/// Times the explicit formulation in Clarabel against the recursion on the bench model
+/// (`benches/sls.rs`: n = 50, m = 10, rho(A^) = 1.2): the measurement behind the choice of
+/// formulation. Slow; run with `--ignored --nocapture`.
+#[test]
+#[ignore]
+fn explicit_formulation_timing() {
+    let (n, m) = (50, 10);
+    let entry = |i: usize, j: usize, s: f64| ((i as f64 * 1.618 + j as f64 * 2.718 + s) * 12.9898).sin();
+    let a = Mat::from_fn(n, n, |i, j| entry(i, j, 0.1));
+    let a = &a * faer::Scale(1.2 / spectral_radius(a.as_ref()).unwrap());
+    let c = Mat::from_fn(m, n, |i, j| entry(i, j, 0.5));
+    let k = Mat::from_fn(n, m, |i, j| 0.1 * entry(i, j, 0.9));
+    for horizon in [30, 60] {
+        let opts = RobustOptions { horizon, ..RobustOptions::default() };
+        let start = std::time::Instant::now();
+        let ours = design_robust(a.as_ref(), c.as_ref(), k.as_ref(), &opts).unwrap().solution.unwrap();
+        let t_ours = start.elapsed();
+        let start = std::time::Instant::now();
+        let reference = explicit_reference(&a, &c, Some(&k), ours.regularization, horizon);
+        let t_ref = start.elapsed();
+        let ref_obj = reference.deviation_norm(k.as_ref());
+        eprintln!("T = {horizon}: recursion {t_ours:?} (objective {}), explicit Clarabel {t_ref:?} (objective {ref_obj})", ours.objective);
+        assert!((ours.objective - ref_obj).abs() < 1e-6 * ref_obj);
+    }
+}
