@@ -158,7 +158,11 @@ fn check(a: &Mat<f64>, c: &Mat<f64>, k: &Mat<f64>, horizon: usize) {
     let d = distance(&sol.responses, &reference);
     assert!(d < 1e-8 * size, "{label}: responses differ from the KKT solution by {d:e} (mu = {mu})");
     let ref_obj = reference.deviation_norm(k.as_ref());
-    assert!((sol.objective - ref_obj).abs() < 1e-9 * ref_obj.max(1e-6), "{label}: objective {} vs {ref_obj}", sol.objective);
+    assert!(
+        (sol.objective - ref_obj).abs() < 1e-9 * ref_obj.max(1e-6),
+        "{label}: objective {} vs {ref_obj}",
+        sol.objective
+    );
     let (ours, theirs) = (terminal(&sol.responses, a, c), terminal(&reference, a, c));
     assert!(ours < 1e-12 * scale * size, "{label}: terminal residual {ours:e} (reference {theirs:e})");
     assert!(sol.checks.terminal_residual < 1e-12 && sol.checks.recursion_residual < 1e-12, "{label}: {:?}", sol.checks);

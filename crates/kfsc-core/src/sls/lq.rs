@@ -320,7 +320,8 @@ fn split_constraint(
     let h_next = if rest.nrows() == 0 {
         Mat::zeros(0, n)
     } else {
-        let svd = rest.thin_svd().map_err(|_| Error::Decomposition { what: "SVD of the SLS state constraint".into() })?;
+        let svd =
+            rest.thin_svd().map_err(|_| Error::Decomposition { what: "SVD of the SLS state constraint".into() })?;
         let sv = svd.S().column_vector();
         let keep = (0..sv.nrows()).filter(|&p| sv[p] > tol_e).count();
         svd.V().subcols(0, keep).transpose().to_owned()

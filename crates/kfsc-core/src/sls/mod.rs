@@ -34,7 +34,7 @@
 //! from the right, so row `i` of all the `Phi`s is an LQ trajectory with state
 //! `x_t = Phi_w,t[i, :]'`, input `u_t = Phi_v,t[i, :]'`, dynamics `x_{t+1} = A^' x_t + C^' u_t`,
 //! `x_1 = e_i` and terminal state `x_{T+1} = 0`; the rows share all matrices and differ only
-//! in `x_1`. One constrained Riccati recursion per multiplier ([`lq`]) minimises `L_mu` for
+//! in `x_1`. One constrained Riccati recursion per multiplier (`sls/lq.rs`) minimises `L_mu` for
 //! all rows together, exactly (no tolerance), in `O(T (n^3 + n^2 m))` operations: linear in
 //! `T`. It works with cost-to-go matrices and gains of bounded optimal trajectories, never
 //! with powers of `A^`, so its numbers stay bounded for any `A^` (the previous elimination of
@@ -51,7 +51,7 @@
 //! from its value at `mu = 0` to `C_min`. The search stops when the norm is within `1e-10`
 //! of `C` relative; the duality gap of that point, `mu (C^2 - ||Phi||^2)`, is reported.
 //!
-//! Every solution is verified after the solve ([`verify`]): the recursion and terminal
+//! Every solution is verified after the solve (`sls/verify.rs`): the recursion and terminal
 //! residuals relative to the size of the responses, and the norm bound; a failed check is an
 //! [`Error::Verification`] with its numbers. The same holds for `C_min`'s minimiser.
 //!

@@ -64,12 +64,7 @@ fn assert_solution_identities(sol: &SlsSolution, a: &Mat<f64>, c: &Mat<f64>, k: 
     let (recursion, terminal) = equality_residuals(&sol.responses, a, c);
     assert!(recursion < 1e-12, "recursion residual {recursion:e}");
     assert!(terminal < 1e-8, "terminal residual {terminal:e}");
-    assert!(
-        sol.response_norm <= sol.regularization * (1.0 + 1e-7),
-        "{} > {}",
-        sol.response_norm,
-        sol.regularization
-    );
+    assert!(sol.response_norm <= sol.regularization * (1.0 + 1e-7), "{} > {}", sol.response_norm, sol.regularization);
     assert!((sol.response_norm - sol.responses.response_norm()).abs() < 1e-12 * sol.response_norm);
     assert!((sol.objective - sol.responses.deviation_norm(k.as_ref())).abs() < 1e-12 * (1.0 + sol.objective));
 }
@@ -114,8 +109,7 @@ fn active_bound_is_met_with_equality() {
     assert!((reference.response_norm() - bound).abs() < 1e-12 * bound);
     let best = reference.deviation_norm(k.as_ref());
     assert!(sol.objective >= best * (1.0 - 1e-12) && sol.objective - best < 1e-6, "{} vs {best}", sol.objective);
-    let worst =
-        reference.phi_v.iter().zip(&sol.responses.phi_v).map(|(p, q)| (p - q).norm_l2()).fold(0.0, f64::max);
+    let worst = reference.phi_v.iter().zip(&sol.responses.phi_v).map(|(p, q)| (p - q).norm_l2()).fold(0.0, f64::max);
     assert!(worst < 1e-5, "Phi_v differs from the Lagrangian reference by {worst:e}");
 }
 
@@ -368,10 +362,7 @@ fn options_are_validated() {
     let (a, c, k) = paper();
     let bad = RobustOptions { regularization: -1.0, ..base.clone() };
     assert!(matches!(design_robust(a.as_ref(), c.as_ref(), k.as_ref(), &bad), Err(Error::InvalidOption { .. })));
-    assert!(matches!(
-        solve_sls(a.as_ref(), c.as_ref(), k.as_ref(), f64::NAN, 30),
-        Err(Error::InvalidOption { .. })
-    ));
+    assert!(matches!(solve_sls(a.as_ref(), c.as_ref(), k.as_ref(), f64::NAN, 30), Err(Error::InvalidOption { .. })));
     assert!(matches!(c_min(a.as_ref(), c.as_ref(), 0), Err(Error::InvalidOption { .. })));
     let k_wrong = Mat::<f64>::zeros(3, 2);
     assert!(matches!(
@@ -510,7 +501,11 @@ fn explicit_reference(a: &Mat<f64>, c: &Mat<f64>, k: Option<&Mat<f64>>, bound: f
 
 /// The issue's model: `rho(A^) = l`, `rho(A^ - K^ C^)` close to it.
 fn issue_model(l: f64) -> (Mat<f64>, Mat<f64>, Mat<f64>) {
-    (mat(&[&[l, 1.0, 0.0], &[0.0, 0.9, 1.0], &[0.0, 0.0, 0.5]]), mat(&[&[1.0, 0.5, 0.2]]), mat(&[&[0.3], &[0.2], &[0.1]]))
+    (
+        mat(&[&[l, 1.0, 0.0], &[0.0, 0.9, 1.0], &[0.0, 0.0, 0.5]]),
+        mat(&[&[1.0, 0.5, 0.2]]),
+        mat(&[&[0.3], &[0.2], &[0.1]]),
+    )
 }
 
 /// A two-output model with `rho(A^) = l`.
@@ -584,7 +579,6 @@ fn stable_models_agree_with_the_explicit_formulation() {
     check_against_explicit(&a, &c, &k, 30);
 }
 
-
 #[test]
 fn issue_model_at_2_9_has_no_fir_response() {
     // At l = 2.9 the mode 0.9 of A^ is unobservable: v = (1, -(l - 0.9), 0) has A v = 0.9 v
@@ -612,7 +606,7 @@ fn issue_model_at_2_9_has_no_fir_response() {
 #[ignore]
 fn explicit_formulation_timing() {
     let (n, m) = (50, 10);
-    let entry = |i: usize, j: usize, s: f64| ((i as f64 * 1.618 + j as f64 * 2.718 + s) * 12.9898).sin();
+    let entry = |i: usize, j: usize, s: f64| ((i as f64 * 1.618 + j as f64 * 2.913 + s) * 12.9898).sin();
     let a = Mat::from_fn(n, n, |i, j| entry(i, j, 0.1));
     let a = &a * faer::Scale(1.2 / spectral_radius(a.as_ref()).unwrap());
     let c = Mat::from_fn(m, n, |i, j| entry(i, j, 0.5));
@@ -626,7 +620,10 @@ fn explicit_formulation_timing() {
         let reference = explicit_reference(&a, &c, Some(&k), ours.regularization, horizon);
         let t_ref = start.elapsed();
         let ref_obj = reference.deviation_norm(k.as_ref());
-        eprintln!("T = {horizon}: recursion {t_ours:?} (objective {}), explicit Clarabel {t_ref:?} (objective {ref_obj})", ours.objective);
+        eprintln!(
+            "T = {horizon}: recursion {t_ours:?} (objective {}), explicit Clarabel {t_ref:?} (objective {ref_obj})",
+            ours.objective
+        );
         assert!((ours.objective - ref_obj).abs() < 1e-6 * ref_obj);
     }
 }

@@ -62,12 +62,12 @@ pub(super) fn verify(
     }
     let terminal = (&phi_w[horizon - 1] * a + &phi_v[horizon - 1] * c).norm_l2();
     let (recursion, terminal) = (recursion / scale, terminal / scale);
-    if !(recursion <= EQUALITY_TOL) {
+    if recursion.is_nan() || recursion > EQUALITY_TOL {
         return Err(fail(format!(
             "recursion residual {recursion:e} relative to the responses (tolerance {EQUALITY_TOL:e})"
         )));
     }
-    if !(terminal <= EQUALITY_TOL) {
+    if terminal.is_nan() || terminal > EQUALITY_TOL {
         return Err(fail(format!(
             "terminal residual ||Phi_w,T A + Phi_v,T C||_F = {:e}, {terminal:e} relative to the responses \
              (||[Phi_w Phi_v]||_H2 = {norm:e}; tolerance {EQUALITY_TOL:e})",
@@ -77,7 +77,7 @@ pub(super) fn verify(
     let norm_excess = match bound {
         Some(bound) => {
             let excess = norm / bound - 1.0;
-            if !(excess <= NORM_TOL) {
+            if excess.is_nan() || excess > NORM_TOL {
                 return Err(fail(format!(
                     "||[Phi_w Phi_v]||_H2 = {norm} exceeds the bound C = {bound} by {excess:e} relative (tolerance {NORM_TOL:e})"
                 )));
