@@ -16,9 +16,11 @@ use faer::Mat;
 use kfsc_core::linalg::spectral_radius;
 use kfsc_core::sls::{design_robust, solve_sls, RobustOptions};
 
-/// A deterministic n x m model: smooth pseudo-random entries, `A` scaled to `rho(A) = rho`.
+/// A deterministic n x m model: pseudo-random entries in (-1, 1) (the fractional part of a
+/// scaled sine, a common hash; a plain sine of i and j would give rank-2 matrices), `A`
+/// scaled to `rho(A) = rho`.
 fn synthetic(n: usize, m: usize, rho: f64) -> (Mat<f64>, Mat<f64>, Mat<f64>) {
-    let entry = |i: usize, j: usize, s: f64| ((i as f64 * 1.618 + j as f64 * 2.913 + s) * 12.9898).sin();
+    let entry = |i: usize, j: usize, s: f64| ((i as f64 * 12.9898 + j as f64 * 78.233 + s).sin() * 43758.5453).fract();
     let a = Mat::from_fn(n, n, |i, j| entry(i, j, 0.1));
     let scale = rho / spectral_radius(a.as_ref()).expect("eigenvalues");
     let a = a * faer::Scale(scale);

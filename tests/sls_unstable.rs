@@ -198,3 +198,25 @@ fn unobservable_mode_has_no_fir_response() {
         assert!(matches!(got, Err(kfsc_core::Error::HorizonTooShort { .. })), "T = {horizon}: {got:?}");
     }
 }
+
+#[test]
+fn a_paper_trial_the_old_formulation_failed_on_matches_the_dense_reference() {
+    // Sample length 500, trial seed 2 (p = f = 5, MOESP): rho(A^) = 4.77. The eliminated
+    // formulation reported "blocks overflow" at T_h = 30 and 60.
+    use kfsc_core::{identify, simulate, IdentifyOptions, InnovationsModel, Order, SystemModel, Weighting};
+    let paper = InnovationsModel::new(
+        mat![[0.8, 1.0, 0.0], [0.0, 0.9, 1.0], [0.0, 0.0, 0.9]],
+        mat![[1.0, 0.0, 0.0]],
+        mat![[1.5320], [0.9401], [0.1923]],
+        mat![[10.6414]],
+    )
+    .unwrap();
+    let y = simulate::simulate(&SystemModel::Innovations(paper), 500, 2, false).unwrap().outputs;
+    let opts = IdentifyOptions { order: Order::Fixed(3), past: 5, future: 5, weighting: Weighting::Moesp };
+    let model = identify(&[y.as_ref()], &opts).unwrap().model;
+    let (a, c, k) = (model.a().to_owned(), model.c().to_owned(), model.k().to_owned());
+    assert!(spectral_radius(a.as_ref()).unwrap() > 4.0);
+    for horizon in [30, 60] {
+        check(&a, &c, &k, horizon);
+    }
+}

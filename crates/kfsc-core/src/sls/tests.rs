@@ -606,7 +606,7 @@ fn issue_model_at_2_9_has_no_fir_response() {
 #[ignore]
 fn explicit_formulation_timing() {
     let (n, m) = (50, 10);
-    let entry = |i: usize, j: usize, s: f64| ((i as f64 * 1.618 + j as f64 * 2.913 + s) * 12.9898).sin();
+    let entry = |i: usize, j: usize, s: f64| ((i as f64 * 12.9898 + j as f64 * 78.233 + s).sin() * 43758.5453).fract();
     let a = Mat::from_fn(n, n, |i, j| entry(i, j, 0.1));
     let a = &a * faer::Scale(1.2 / spectral_radius(a.as_ref()).unwrap());
     let c = Mat::from_fn(m, n, |i, j| entry(i, j, 0.5));
