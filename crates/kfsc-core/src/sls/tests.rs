@@ -627,3 +627,26 @@ fn explicit_formulation_timing() {
         assert!((ours.objective - ref_obj).abs() < 1e-6 * ref_obj);
     }
 }
+
+#[test]
+fn multiplier_search_converges_from_the_boundary_to_an_inactive_bound() {
+    // Bounds from just above C_min to beyond the unconstrained optimum's norm, on a stable,
+    // a mildly and a strongly unstable model: always solved, the norm at the bound when the
+    // multiplier is positive, the objective decreasing in C, few recursions.
+    for (a, c, k) in [paper(), issue_model(2.5), issue_model(10.0), two_output_model(4.0)] {
+        let least = c_min(a.as_ref(), c.as_ref(), 30).unwrap().c_min;
+        let mut previous = f64::INFINITY;
+        for factor in [1.0, 1.0 + 1e-12, 1.0 + 1e-8, 1.0 + 1e-4, 1.01, 1.1, 1.5, 2.0, 5.0, 20.0, 100.0] {
+            let bound = least * factor;
+            let sol = solve_sls(a.as_ref(), c.as_ref(), k.as_ref(), bound, 30).unwrap();
+            assert_solution_identities(&sol, &a, &c, &k);
+            assert_eq!(sol.status, SolveStatus::Solved, "factor {factor}");
+            assert!(sol.iterations <= 40, "factor {factor}: {} recursions", sol.iterations);
+            if sol.multiplier > 0.0 {
+                assert!((sol.response_norm / bound - 1.0).abs() <= 1e-10, "factor {factor}: {}", sol.response_norm);
+            }
+            assert!(sol.objective <= previous * (1.0 + 1e-9), "factor {factor}: objective rose");
+            previous = sol.objective;
+        }
+    }
+}
