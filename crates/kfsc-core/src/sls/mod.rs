@@ -201,6 +201,7 @@ pub struct LeastNorm {
 pub fn c_min(a: MatRef<'_, f64>, c: MatRef<'_, f64>, horizon: usize) -> Result<LeastNorm> {
     check_horizon(horizon)?;
     check_model(a, c, None)?;
+    check_size(horizon, a.nrows(), c.nrows())?;
     least_norm(a, c, horizon)
 }
 
@@ -266,6 +267,7 @@ pub fn solve_sls(
     check_regularization(regularization)?;
     check_horizon(horizon)?;
     check_model(a, c, Some(k))?;
+    check_size(horizon, a.nrows(), c.nrows())?;
     let start = Instant::now();
     let least = least_norm(a, c, horizon)?;
     solve_above(Problem { a, c, k: Some(k), horizon }, &least, regularization, start)
@@ -315,6 +317,7 @@ pub fn design_robust(
 ) -> Result<RobustDesign> {
     opts.validate()?;
     check_model(a, c, Some(k))?;
+    check_size(opts.horizon, a.nrows(), c.nrows())?;
     let start = Instant::now();
     let least = least_norm(a, c, opts.horizon)?;
     let c_min = least.c_min;
@@ -351,6 +354,22 @@ fn check_horizon(horizon: usize) -> Result<()> {
         return Err(Error::invalid("horizon", horizon, "an integer of at least 1"));
     }
     Ok(())
+}
+
+/// The responses of `horizon` taps (`T n (n + m)` numbers, and as many for the gains and the
+/// least-norm copy) must have a size that can be allocated.
+fn check_size(horizon: usize, n: usize, m: usize) -> Result<()> {
+    let bytes = n
+        .checked_add(m)
+        .and_then(|w| w.checked_mul(n))
+        .and_then(|b| b.checked_mul(horizon))
+        .and_then(|b| b.checked_mul(8 * 4));
+    match bytes {
+        Some(bytes) if bytes <= isize::MAX as usize => Ok(()),
+        _ => {
+            Err(Error::invalid("horizon", horizon, format!("a horizon whose {n} x {} responses fit in memory", n + m)))
+        }
+    }
 }
 
 /// Shapes `A^` n x n, `C^` m x n, `K^` n x m with `n, m >= 1`, and finite entries.

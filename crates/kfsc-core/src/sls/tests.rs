@@ -364,6 +364,18 @@ fn options_are_validated() {
     assert!(matches!(design_robust(a.as_ref(), c.as_ref(), k.as_ref(), &bad), Err(Error::InvalidOption { .. })));
     assert!(matches!(solve_sls(a.as_ref(), c.as_ref(), k.as_ref(), f64::NAN, 30), Err(Error::InvalidOption { .. })));
     assert!(matches!(c_min(a.as_ref(), c.as_ref(), 0), Err(Error::InvalidOption { .. })));
+    // A horizon whose responses cannot be allocated is an error, not an abort.
+    for horizon in [usize::MAX, usize::MAX / 16] {
+        assert!(matches!(
+            c_min(a.as_ref(), c.as_ref(), horizon),
+            Err(Error::InvalidOption { name, .. }) if name == "horizon"
+        ));
+        let opts = RobustOptions { horizon, ..base.clone() };
+        assert!(matches!(
+            design_robust(a.as_ref(), c.as_ref(), k.as_ref(), &opts),
+            Err(Error::InvalidOption { name, .. }) if name == "horizon"
+        ));
+    }
     let k_wrong = Mat::<f64>::zeros(3, 2);
     assert!(matches!(
         design_robust(a.as_ref(), c.as_ref(), k_wrong.as_ref(), &base),
