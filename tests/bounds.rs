@@ -238,9 +238,96 @@ fn min_tau_over_gap_is_below_a_scan_of_rho() {
         }
         assert!(best.value <= scan * (1.0 + 1e-9), "{name}: search {} above scan {scan}", best.value);
         close(&format!("{name}: tau / (1 - rho) at the minimiser"), best.value, best.tau / (1.0 - best.rho), 1e-15);
+        // The definition (powers of M / rho, one decomposition each) at the minimiser.
+        let (want, peak) = reference_tau(&m, best.rho, usize::MAX);
+        close(&format!("{name}: tau at the minimiser against the definition"), best.tau, want, 1e-12);
+        assert_eq!(best.peak, peak, "{name}");
         let (v, r, t, p) = (best.value, best.rho, best.tau, best.peak);
         println!("{name}: inf tau/(1-rho) = {v:.6} at rho = {r:.6} (tau = {t:.6}, peak t = {p})");
     }
+}
+
+/// `tau(M, rho)` by the definition, independently of `kfsc_core::norms`: powers of `M / rho`
+/// until the first `t >= 1` with `||(M / rho)^t||_2 <= 1`, or `horizon`, the maximum before.
+fn reference_tau(m: &Mat<f64>, rho: f64, horizon: usize) -> (f64, usize) {
+    let n = m.nrows();
+    let scaled = Mat::from_fn(n, n, |i, j| m[(i, j)] / rho);
+    let mut power = scaled.clone();
+    let (mut best, mut peak) = (1.0, 0);
+    for t in 1..=horizon {
+        let norm = spectral_norm(power.as_ref()).unwrap();
+        if norm <= 1.0 {
+            break;
+        }
+        if norm > best {
+            (best, peak) = (norm, t);
+        }
+        power = &power * &scaled;
+    }
+    (best, peak)
+}
+
+/// A deterministic 20-state, 10-output innovations model with `rho(A - KC) = 0.99` and
+/// `rho(A) < 1`: `A - KC = M` dense and non-normal (a Jordan-like chain on top of a dense
+/// part), `K` small so that `A = M + K C` stays stable.
+fn twenty_state_system() -> InnovationsModel {
+    let (n, m) = (20, 10);
+    let dense = Mat::from_fn(n, n, |i, j| {
+        let chain = if j == i + 1 { 0.5 } else { 0.0 };
+        chain + 0.05 * ((i * 7 + j * 3 + 1) as f64).sin()
+    });
+    let rho = spectral_radius(dense.as_ref()).unwrap();
+    let closed = Mat::from_fn(n, n, |i, j| dense[(i, j)] * 0.99 / rho);
+    let c = Mat::from_fn(m, n, |i, j| ((2 * i + 5 * j + 3) as f64).cos());
+    let k = Mat::from_fn(n, m, |i, j| 0.002 * ((i + 3 * j + 1) as f64).sin());
+    let a = &closed + &k * &c;
+    InnovationsModel::new(a, c, k, Mat::<f64>::identity(m, m)).unwrap()
+}
+
+/// Issue 12 item 3: on an n = 20, m = 10 system with `rho(A - KC) = 0.99`, the constants
+/// (with the search over `rho`) run on powers computed once (this took minutes when every
+/// evaluation recomputed its powers, with a decomposition each). The minimiser is checked
+/// against the definition, and against a scan of `rho`.
+#[test]
+fn min_tau_over_gap_on_a_twenty_state_system_with_a_slow_closed_loop() {
+    let truth = twenty_state_system();
+    let cl = truth.closed_loop();
+    close("rho(A - KC)", truth.rho_closed_loop().unwrap(), 0.99, 1e-12);
+    assert!(truth.rho_a().unwrap() < 1.0, "rho(A) = {}", truth.rho_a().unwrap());
+    let k = constants(&truth).unwrap();
+    let best = k.tau_gap;
+    assert!(!best.truncated, "{best:?}");
+    // The settling point is some 1e5 powers away; the peak is early, and the definition over
+    // the first 2000 powers must give it exactly (the settling argument is checked on the
+    // Jordan blocks above, where the closed form is known).
+    assert!(best.peak < 1000, "{best:?}");
+    let (want, peak) = reference_tau(&cl, best.rho, 2000);
+    close("tau at the minimiser against the definition", best.tau, want, 1e-10);
+    assert_eq!(best.peak, peak);
+    assert!(best.tau > 1.5, "the closed loop should have a transient: tau = {}", best.tau);
+    let rho_m = 0.99;
+    for i in 1..40 {
+        let rho = rho_m + (1.0 - rho_m) * i as f64 / 40.0;
+        let v = tau(cl.as_ref(), rho).unwrap().value / (1.0 - rho);
+        assert!(best.value <= v * (1.0 + 1e-9), "search {} above tau/(1-rho) = {v} at rho = {rho}", best.value);
+    }
+    println!("n = 20, rho(A - KC) = 0.99: {best:?}");
+}
+
+/// The power limit: a transient longer than `MAX_POWERS` steps is an error for `tau` and a
+/// truncated search for `min_tau_over_gap`, never a hang.
+#[test]
+fn tau_reports_a_transient_beyond_the_power_limit() {
+    // J(l) with a huge off-diagonal: ||J^t|| ~ t b l^(t-1); at rho = l (1 + 1e-9) the transient
+    // outlasts a million powers.
+    let l = 0.5;
+    let j = mat![[l, 1e6], [0.0, l]];
+    let e = tau(j.as_ref(), l * (1.0 + 1e-9)).unwrap_err();
+    assert!(matches!(&e, Error::InvalidOption { name, .. } if name == "rho"), "{e}");
+    let best = min_tau_over_gap(j.as_ref()).unwrap();
+    let (want, peak) = reference_tau(&j, best.rho, usize::MAX);
+    close("tau at the minimiser", best.tau, want, 1e-10);
+    assert_eq!(best.peak, peak);
 }
 
 // ---------------------------------------------------------------- constants
