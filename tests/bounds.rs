@@ -542,6 +542,43 @@ fn theorem_3_conditions_imply_feasibility_and_its_bound_on_synthetic_perturbatio
     assert!((16..total).contains(&held), "the sizes should straddle condition (8): {held} of {total}");
 }
 
+/// `theorem3_on_aligned_model` (issue 12 item 6): a perturbation of the truth moved to another
+/// basis. The function must see through the basis: its errors are the perturbation's, and the
+/// filter it evaluates is (7) on the aligned model, which is the perturbed model in the true
+/// basis, so its `J` is the one designed there directly, and below (9). The filter designed
+/// in the moved basis need not be that one (the norm in (7) depends on the state
+/// coordinates); its `J` is printed beside.
+#[test]
+fn theorem_3_is_evaluated_on_the_aligned_model() {
+    let truth = paper();
+    let k = constants(&truth).unwrap();
+    let mut stream = Stream(0x5EED_0012_0006_000C);
+    let model = perturbed(&truth, &mut stream, [3e-3, 2e-3, 4e-3]);
+    let (moved, s) = in_another_basis(&model);
+    let options = robust_options(k.c_admissible);
+    let got = kfsc_core::bounds::theorem3_on_aligned_model(&k, &truth, &moved, s.as_ref(), &options).unwrap();
+    let eps = parameter_errors(&truth, &model, identity(3).as_ref()).unwrap();
+    for (what, x, y) in [("eps_A", got.errors.a, eps.a), ("eps_C", got.errors.c, eps.c), ("eps_K", got.errors.k, eps.k)] {
+        close(what, x, y, 1e-10);
+    }
+    assert!(got.theorem.holds, "{:?}", got.theorem);
+    let j = got.evaluation.expect("the conditions hold, so the filter is evaluated");
+    let direct = design_robust(&model, &options).unwrap();
+    let j_direct = evaluate(&truth, &direct.predictor, identity(3).as_ref()).unwrap();
+    close("J of (7) on the aligned model", j.j_state, j_direct.j_state, 1e-6);
+    assert!(j.j_state <= got.theorem.bound, "J = {} above (9) = {}", j.j_state, got.theorem.bound);
+    let in_moved_basis = design_robust(&moved, &options).unwrap();
+    let j_moved = evaluate(&truth, &in_moved_basis.predictor, s.as_ref()).unwrap();
+    println!(
+        "Theorem 3: bound {:.4}, J on the aligned model {:.12}, J of (7) in the moved basis {:.12}",
+        got.theorem.bound, j.j_state, j_moved.j_state
+    );
+    // Conditions that do not hold: nothing designed.
+    let far = perturbed(&truth, &mut stream, [0.3, 0.3, 0.3]);
+    let got = kfsc_core::bounds::theorem3_on_aligned_model(&k, &truth, &far, identity(3).as_ref(), &options).unwrap();
+    assert!(!got.theorem.holds && got.evaluation.is_none());
+}
+
 /// Identified models, in the true basis through `S = O_f^+ O^_f`: Theorem 1 applies to the CE
 /// filter designed in the identified basis (the CE filter is basis-covariant), Theorem 3 to
 /// problem (7) posed on the aligned model. The conditions rarely hold at these lengths; the

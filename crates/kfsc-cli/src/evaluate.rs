@@ -52,7 +52,7 @@ fn evaluate_one(truth: &InnovationsModel, doc: &FilterDoc, origin: &str) -> CliR
         Basis::Model => "model (no O^_f in the file)",
         other => other.name(),
     };
-    let Evaluation { j_state, j_output, stable } = evaluate(truth, &predictor, s.as_ref()).map_err(core)?;
+    let Evaluation { j_state, j_output, stable, .. } = evaluate(truth, &predictor, s.as_ref()).map_err(core)?;
     Ok(json!({
         "kind": doc.kind(),
         "j_state": number(j_state),

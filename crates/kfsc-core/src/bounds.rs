@@ -37,7 +37,9 @@
 //! the aligned model `(S A^ S^{-1}, C^ S^{-1}, S K^, R^)` ([`aligned_model`],
 //! [`parameter_errors`]). The CE filter is basis-covariant, so Theorem 1 applies to the
 //! filter designed in any basis. Problem (7) is not basis-invariant: Theorem 3 speaks of
-//! (7) posed on the aligned model.
+//! (7) posed on the aligned model, and [`theorem3_on_aligned_model`] evaluates it there (the
+//! robust filter designed in the identified basis is another filter, which (9) does not
+//! bound).
 
 use faer::{Mat, MatRef};
 
@@ -46,12 +48,15 @@ use crate::linalg::{
     check_finite, check_shape, observability_matrix, pseudo_inverse, solve_left, spectral_norm, symmetric_eigenvalues,
     symmetric_function, symmetrize,
 };
+use crate::evaluate::{evaluate, Evaluation};
+use crate::filter::design_robust;
 use crate::model::InnovationsModel;
 use crate::norms::{h2_norm, hinf_norm, min_tau_over_gap, StateSpace, TauGap};
 use crate::sls::{c_min, RobustOptions};
 
 /// Spectral radius of `A^ - K^ C^` from which [`auto_regularization`] no longer uses
-/// Theorem 3's formula: the threshold of the CE design's `L = K^` branch.
+/// Theorem 3's formula: `||R_{A^-K^C^}||_H2` grows without bound as the spectral radius
+/// approaches 1 (and the Lyapunov solve behind it stops at `1 - 1e-12`).
 const STABLE_CLOSED_LOOP: f64 = 1.0 - 1e-8;
 
 /// Reciprocal condition number below which an alignment `S` counts as singular.
@@ -333,6 +338,52 @@ pub fn theorem3(constants: &Constants, eps: &ParameterErrors, regularization: f6
     })
 }
 
+/// Theorem 3 checked where it applies: on problem (7) posed on the aligned model.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AlignedTheorem3 {
+    /// The parameter errors of the aligned model (Problem 2).
+    pub errors: ParameterErrors,
+    /// Theorem 3 at those errors and the regularization of the options.
+    pub theorem: Theorem3,
+    /// When the theorem's conditions hold: the exact error of the robust filter designed on
+    /// the aligned model `(S A^ S^{-1}, C^ S^{-1}, S K^, R^)`, evaluated in the true basis
+    /// (`S = I`): the `J` that (9) bounds. `None` when the conditions do not hold (nothing is
+    /// claimed, and no design is spent on it).
+    pub evaluation: Option<Evaluation>,
+}
+
+/// Theorem 3 for an identified `model` with alignment `s` (`x ~ S x^`, (28)), evaluated on the
+/// right object. The theorem concerns problem (7) *posed on the aligned model*: (7) is not
+/// basis-invariant (its objective weighs `Phi_w` in the model's state coordinates), so the
+/// robust filter designed in the identified basis is a different filter, and its `J` is not
+/// what (9) bounds. This function aligns the model, takes its parameter errors, evaluates
+/// the conditions at `options.regularization`, and, when they hold, designs (7) on the
+/// aligned model with `options` and evaluates it against `truth` with `S = I`. The bound
+/// [`Theorem3::bound`] is then to be compared with [`AlignedTheorem3::evaluation`]'s
+/// `j_state`.
+///
+/// Errors: as [`parameter_errors`], [`theorem3`], [`crate::filter::design_robust`] and
+/// [`crate::evaluate::evaluate`].
+pub fn theorem3_on_aligned_model(
+    constants: &Constants,
+    truth: &InnovationsModel,
+    model: &InnovationsModel,
+    s: MatRef<'_, f64>,
+    options: &RobustOptions,
+) -> Result<AlignedTheorem3> {
+    let errors = parameter_errors(truth, model, s)?;
+    let theorem = theorem3(constants, &errors, options.regularization)?;
+    let evaluation = if theorem.holds {
+        let aligned = aligned_model(model, s)?;
+        let robust = design_robust(&aligned, options)?;
+        let identity = Mat::<f64>::identity(truth.n(), truth.n());
+        Some(evaluate(truth, &robust.predictor, identity.as_ref())?)
+    } else {
+        None
+    };
+    Ok(AlignedTheorem3 { errors, theorem, evaluation })
+}
+
 /// `C_ID` of (31) and its factors, for horizons `p` and `f`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct IdentificationConstant {
@@ -479,8 +530,8 @@ pub struct AutoRegularization {
 }
 
 /// `regularization = "auto"`: Theorem 3's admissible `C = 2 (1 + ||K^||) ||R_{A^-K^C^}||_H2`
-/// evaluated on the model in its own basis when `rho(A^ - K^ C^) < 1 - 1e-8` (the CE
-/// design's `L = K^` threshold). Otherwise the norm is infinite and the rule is method.md
+/// evaluated on the model in its own basis when `rho(A^ - K^ C^) < 1 - 1e-8`. Otherwise the
+/// norm is infinite (or, just below 1, too large to mean anything) and the rule is method.md
 /// section 4's: `C = relax_factor * C_min` with the relax factor and FIR horizon of
 /// `options` (its `regularization` is not used).
 ///

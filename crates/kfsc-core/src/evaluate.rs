@@ -23,6 +23,8 @@
 //! ```
 //!
 //! An unstable joint system gives `J = +inf` and `stable = false`, never a huge number.
+//! Every result says how it was computed ([`Method`]), in particular when a static filter's
+//! `J` had to use the direct coordinates `[x; x~]` (orders differ, or `S` ill-conditioned).
 
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatRef, Par};
@@ -44,10 +46,51 @@ pub struct Evaluation {
     pub j_output: f64,
     /// Whether the joint system is stable (both J finite).
     pub stable: bool,
+    /// How the numbers were computed; [`Method::DirectCoordinates`] says that the static
+    /// filter's `J` came from the form that loses digits when `J` is small.
+    pub method: Method,
+}
+
+/// How an [`Evaluation`] was computed (method.md section 5).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Method {
+    /// Static filter: one Lyapunov solve in the error coordinates `[x; x - S x~]`, so that the
+    /// error covariance is computed directly (cancellation-free).
+    ErrorCoordinates,
+    /// Static filter: the Lyapunov solve in the direct coordinates `[x; x~]`, because `S`
+    /// cannot be inverted: the orders differ (`rcond = None`) or its reciprocal condition
+    /// number `rcond` is at most `1e-10`. `J^2 = tr(E Sigma E')` is then a difference of
+    /// state covariances and loses digits when `J` is small next to them.
+    DirectCoordinates {
+        /// `sigma_min(S) / sigma_max(S)` for a square `S`.
+        rcond: Option<f64>,
+    },
+    /// FIR filter: the cancellation-free impulse-response closed form.
+    FirClosedForm,
+    /// A simulated validation run ([`evaluate_empirical`]).
+    Empirical,
+    /// Nothing computed: the true system or the joint system is unstable and both `J` are
+    /// infinite.
+    Unstable,
+}
+
+impl Method {
+    /// The name used in reports: `error_coordinates`, `direct_coordinates`,
+    /// `fir_closed_form`, `empirical` or `unstable`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Method::ErrorCoordinates => "error_coordinates",
+            Method::DirectCoordinates { .. } => "direct_coordinates",
+            Method::FirClosedForm => "fir_closed_form",
+            Method::Empirical => "empirical",
+            Method::Unstable => "unstable",
+        }
+    }
 }
 
 impl Evaluation {
-    const UNSTABLE: Evaluation = Evaluation { j_state: f64::INFINITY, j_output: f64::INFINITY, stable: false };
+    const UNSTABLE: Evaluation =
+        Evaluation { j_state: f64::INFINITY, j_output: f64::INFINITY, stable: false, method: Method::Unstable };
 }
 
 /// `S = O_f^+ O^_f` (28): maps the identified basis to the true one, from the
@@ -154,18 +197,26 @@ fn evaluate_static(truth: &InnovationsModel, p: &StaticPredictor, s: MatRef<'_, 
     if spectral_radius(f_hat.as_ref())? >= 1.0 {
         return Ok(Evaluation::UNSTABLE);
     }
-    let s_inv = (n == nh).then(|| invert_if_well_conditioned(s)).flatten();
-    static_joint_error(truth, p, s, &f_hat, s_inv)
+    let (s_inv, method) = if n == nh {
+        match invert_if_well_conditioned(s) {
+            (Some(s_inv), _) => (Some(s_inv), Method::ErrorCoordinates),
+            (None, rcond) => (None, Method::DirectCoordinates { rcond: Some(rcond) }),
+        }
+    } else {
+        (None, Method::DirectCoordinates { rcond: None })
+    };
+    static_joint_error(truth, p, s, &f_hat, s_inv, method)
 }
 
 /// The Lyapunov solve of [`evaluate_static`], in error coordinates when `s_inv` is given
-/// and in direct coordinates otherwise.
+/// and in direct coordinates otherwise; `method` says which, for the result.
 fn static_joint_error(
     truth: &InnovationsModel,
     p: &StaticPredictor,
     s: MatRef<'_, f64>,
     f_hat: &Mat<f64>,
     s_inv: Option<Mat<f64>>,
+    method: Method,
 ) -> Result<Evaluation> {
     let (a, c, k, r) = (truth.a(), truth.c(), truth.k(), truth.r());
     let (n, nh) = (truth.n(), p.a.nrows());
@@ -198,7 +249,7 @@ fn static_joint_error(
         return Ok(Evaluation::UNSTABLE);
     };
     let j = |e: &Mat<f64>| trace_quadratic(e.as_ref(), sigma.as_ref()).max(0.0).sqrt();
-    Ok(Evaluation { j_state: j(&e_state), j_output: j(&e_output), stable: true })
+    Ok(Evaluation { j_state: j(&e_state), j_output: j(&e_output), stable: true, method })
 }
 
 fn evaluate_fir(truth: &InnovationsModel, p: &FirPredictor, s: MatRef<'_, f64>) -> Result<Evaluation> {
@@ -252,7 +303,12 @@ fn evaluate_fir(truth: &InnovationsModel, p: &FirPredictor, s: MatRef<'_, f64>) 
     }
     j_state2 += trace_quadratic(x_state.as_ref(), gamma.as_ref());
     j_output2 += trace_quadratic(x_output.as_ref(), gamma.as_ref());
-    Ok(Evaluation { j_state: j_state2.max(0.0).sqrt(), j_output: j_output2.max(0.0).sqrt(), stable: true })
+    Ok(Evaluation {
+        j_state: j_state2.max(0.0).sqrt(),
+        j_output: j_output2.max(0.0).sqrt(),
+        stable: true,
+        method: Method::FirClosedForm,
+    })
 }
 
 /// Empirical `J` from one simulated validation run of the true system: the mean of
@@ -289,7 +345,7 @@ pub fn evaluate_empirical(
     let j_state = mse(x.as_ref(), aligned.as_ref()).sqrt();
     let j_output = mse(y_true.as_ref(), y_hat.as_ref()).sqrt();
     let stable = j_state.is_finite() && j_output.is_finite();
-    Ok(Evaluation { j_state, j_output, stable })
+    Ok(Evaluation { j_state, j_output, stable, method: Method::Empirical })
 }
 
 /// `tr(E M E') = sum_i sum_{a,b} E_ia M_ab E_ib`, without a temporary.
@@ -307,12 +363,17 @@ fn trace_quadratic(e: MatRef<'_, f64>, m: MatRef<'_, f64>) -> f64 {
     acc
 }
 
-/// `S^{-1}` when `S` is square with reciprocal condition number above `1e-10`.
-fn invert_if_well_conditioned(s: MatRef<'_, f64>) -> Option<Mat<f64>> {
-    let sv = s.singular_values().ok()?;
+/// `S^{-1}` for a square `S` when its reciprocal condition number is above `1e-10`, and that
+/// number (0 when the singular values cannot be computed).
+fn invert_if_well_conditioned(s: MatRef<'_, f64>) -> (Option<Mat<f64>>, f64) {
+    let Ok(sv) = s.singular_values() else {
+        return (None, 0.0);
+    };
     let max = sv.iter().copied().fold(0.0, f64::max);
     let min = sv.iter().copied().fold(f64::INFINITY, f64::min);
-    (min > 1e-10 * max).then(|| solve_left(s, Mat::<f64>::identity(s.nrows(), s.nrows()).as_ref()))
+    let rcond = if max > 0.0 { min / max } else { 0.0 };
+    let inverse = (rcond > 1e-10).then(|| solve_left(s, Mat::<f64>::identity(s.nrows(), s.nrows()).as_ref()));
+    (inverse, rcond)
 }
 
 fn block2x2(a: MatRef<'_, f64>, b: MatRef<'_, f64>, c: MatRef<'_, f64>, d: MatRef<'_, f64>) -> Mat<f64> {
@@ -384,9 +445,31 @@ mod tests {
         // The direct coordinates [x; x~] agree with the error coordinates.
         let Predictor::Static(sp) = &p else { unreachable!() };
         let f_hat = &sp.a - &sp.gain * &sp.c;
-        let direct = static_joint_error(&truth, sp, id.as_ref(), &f_hat, None).unwrap();
+        let direct =
+            static_joint_error(&truth, sp, id.as_ref(), &f_hat, None, Method::DirectCoordinates { rcond: None })
+                .unwrap();
+        assert_eq!(exact.method, Method::ErrorCoordinates);
         assert!((direct.j_state - exact.j_state).abs() < 1e-8 * exact.j_state);
         assert!((direct.j_output - exact.j_output).abs() < 1e-8 * exact.j_output);
+    }
+
+    #[test]
+    fn an_ill_conditioned_alignment_is_reported_as_direct_coordinates() {
+        let truth = paper();
+        let ce = design_ce(&truth).unwrap();
+        let p = Predictor::Static(ce.predictor);
+        // S = diag(1, 1, 1e-12): invertible in exact arithmetic, rcond 1e-12 (issue 12 item 6).
+        let s = mat![[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1e-12]];
+        let e = evaluate(&truth, &p, s.as_ref()).unwrap();
+        match e.method {
+            Method::DirectCoordinates { rcond: Some(rcond) } => assert!((rcond - 1e-12).abs() < 1e-24, "{rcond}"),
+            other => panic!("expected direct coordinates, got {other:?}"),
+        }
+        assert!(e.stable && e.j_state > 1.0, "{e:?}");
+        // A well-conditioned S uses the error coordinates.
+        let e = evaluate(&truth, &p, Mat::<f64>::identity(3, 3).as_ref()).unwrap();
+        assert_eq!(e.method, Method::ErrorCoordinates);
+        assert_eq!(Method::DirectCoordinates { rcond: None }.name(), "direct_coordinates");
     }
 
     #[test]
@@ -395,5 +478,6 @@ mod tests {
         let ce = design_ce(&truth).unwrap();
         let e = evaluate(&truth, &Predictor::Static(ce.predictor), Mat::identity(1, 1).as_ref()).unwrap();
         assert!(!e.stable && e.j_state == f64::INFINITY && e.j_output == f64::INFINITY);
+        assert_eq!(e.method, Method::Unstable);
     }
 }

@@ -127,15 +127,18 @@ pub struct CeFilter {
     pub riccati_solution: Mat<f64>,
 }
 
-/// Designs the CE filter of Sec. 3 from an innovations model `(A^, C^, K^, R^)`.
+/// Designs the CE filter of Sec. 3 from an innovations model `(A^, C^, K^, R^)`: `L = K^`
+/// whenever `rho(A^ - K^ C^) < 1` (then `P = 0` is the stabilizing solution, however close
+/// the spectral radius is to 1), otherwise the Riccati equation (4).
 ///
 /// Errors with [`Error::NoStabilizingSolution`] when `A^ - K^ C^` has an eigenvalue on the
-/// unit circle (Lemma 5), and [`Error::NotDetectable`] when `(A^, C^)` is not detectable;
+/// unit circle or within `1e-8` outside it (`1 <= |lambda| <= 1 + 1e-8`: Lemma 5, and
+/// method.md section 3), and [`Error::NotDetectable`] when `(A^, C^)` is not detectable;
 /// there is no silent fallback.
 pub fn design_ce(model: &InnovationsModel) -> Result<CeFilter> {
     let (a, c, k, r) = (model.a(), model.c(), model.k(), model.r());
     let rho_model = model.rho_closed_loop()?;
-    if rho_model < 1.0 - 1e-8 {
+    if rho_model < 1.0 {
         return Ok(CeFilter {
             predictor: StaticPredictor { a: a.to_owned(), c: c.to_owned(), gain: k.to_owned() },
             used_riccati: false,
