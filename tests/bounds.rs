@@ -558,7 +558,8 @@ fn theorem_3_is_evaluated_on_the_aligned_model() {
     let options = robust_options(k.c_admissible);
     let got = kfsc_core::bounds::theorem3_on_aligned_model(&k, &truth, &moved, s.as_ref(), &options).unwrap();
     let eps = parameter_errors(&truth, &model, identity(3).as_ref()).unwrap();
-    for (what, x, y) in [("eps_A", got.errors.a, eps.a), ("eps_C", got.errors.c, eps.c), ("eps_K", got.errors.k, eps.k)] {
+    for (what, x, y) in [("eps_A", got.errors.a, eps.a), ("eps_C", got.errors.c, eps.c), ("eps_K", got.errors.k, eps.k)]
+    {
         close(what, x, y, 1e-10);
     }
     assert!(got.theorem.holds, "{:?}", got.theorem);

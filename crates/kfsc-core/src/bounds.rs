@@ -44,12 +44,12 @@
 use faer::{Mat, MatRef};
 
 use crate::error::{Error, Result};
+use crate::evaluate::{evaluate, Evaluation};
+use crate::filter::design_robust;
 use crate::linalg::{
     check_finite, check_shape, observability_matrix, pseudo_inverse, solve_left, spectral_norm, symmetric_eigenvalues,
     symmetric_function, symmetrize,
 };
-use crate::evaluate::{evaluate, Evaluation};
-use crate::filter::design_robust;
 use crate::model::InnovationsModel;
 use crate::norms::{h2_norm, hinf_norm, min_tau_over_gap, StateSpace, TauGap};
 use crate::sls::{c_min, RobustOptions};
