@@ -173,6 +173,36 @@ pub enum Error {
         /// The least achievable bound.
         c_min: f64,
     },
+    /// A request needs more memory than the budget ([`crate::budget`]).
+    #[error(
+        "{what} would need {needed}, over the memory budget of {budget} ({origin}); reduce {argument}, \
+         or set KFSC_MEMORY_LIMIT (bytes, or 64G) if the machine has more"
+    )]
+    OverBudget {
+        /// What was asked for.
+        what: String,
+        /// What it would need, in words.
+        needed: String,
+        /// The budget, in words.
+        budget: String,
+        /// Where the budget came from.
+        origin: String,
+        /// Which argument to change.
+        argument: String,
+    },
+    /// A simulation left the finite numbers (an unstable `A`, or an absurd scale).
+    #[error(
+        "the simulation of `{name}` produced a non-finite value at step {step} (rho(A) = {rho:.6}); \
+         an unstable system grows without bound: simulate fewer samples or a stable system"
+    )]
+    Diverged {
+        /// What was simulated.
+        name: String,
+        /// The first step with a non-finite value.
+        step: usize,
+        /// Spectral radius of `A`.
+        rho: f64,
+    },
     /// The conic solver stopped with a status other than solved or almost solved.
     #[error("the SOCP solver stopped with status {status} after {iterations} iterations")]
     Solver {
@@ -198,6 +228,8 @@ impl Error {
                 | Error::TooFewSamples { .. }
                 | Error::OrderTooLarge { .. }
                 | Error::SingularCovariance { .. }
+                | Error::OverBudget { .. }
+                | Error::Diverged { .. }
         )
     }
 

@@ -21,7 +21,8 @@
 //!
 //! Modules: [`model`] (both model forms), [`simulate`](mod@simulate) (seeded
 //! simulation), [`identify`](mod@identify), [`riccati`], [`lyapunov`], [`filter`],
-//! [`sls`], [`evaluate`](mod@evaluate), [`linalg`] (small dense helpers), [`error`].
+//! [`sls`], [`evaluate`](mod@evaluate), [`linalg`] (small dense helpers), [`budget`] (what a request costs, refused over
+//! the memory budget before allocating), [`error`].
 //! Matrices are `faer::Mat<f64>`; functions take `MatRef` views. With the `nalgebra`
 //! feature, the `interop` module converts to and from `nalgebra::DMatrix`.
 //!
@@ -48,6 +49,7 @@
 //! ```
 
 pub mod bounds;
+pub mod budget;
 pub mod error;
 pub mod evaluate;
 pub mod experiment;

@@ -3,15 +3,20 @@
 //! Noise is drawn as `e_k = L_R n_k` with `L_R` the Cholesky factor of `R` (or of the joint
 //! covariance `[[Q, S], [S', R]]` in noise form) and `n_k` standard normal from a
 //! `ChaCha`-based `StdRng` seeded with the caller's seed. The inner loop does not allocate.
-//! The simulator runs for any `A`, also when `rho(A) >= 1` (finite horizons).
+//! The simulator runs for any `A`, also when `rho(A) >= 1` (finite horizons), but a
+//! trajectory that leaves the finite numbers stops with [`Error::Diverged`], naming the
+//! step and `rho(A)`; whether an unstable system may be simulated at all is the front ends'
+//! policy (`[system] allow_unstable`). The output's size is checked against the memory
+//! budget ([`crate::budget`]) before it is allocated.
 
 use faer::{Mat, MatRef};
 use rand::rngs::StdRng;
 use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
 
+use crate::budget::check_trajectory;
 use crate::error::{Error, Result};
-use crate::linalg::{symmetric_eigenvalues, symmetrize};
+use crate::linalg::{spectral_radius, symmetric_eigenvalues, symmetrize};
 use crate::model::{InnovationsModel, NoiseModel, SystemModel};
 
 /// A simulated trajectory: outputs `y` (`T x m`, row k is `y_k`) and, on request, the
@@ -64,7 +69,7 @@ fn run(
     samples: usize,
     seed: u64,
     keep_states: bool,
-) -> Trajectory {
+) -> Result<Trajectory> {
     let (n, m, q) = (a.nrows(), c.nrows(), b.ncols());
     let width = n + q;
     let mut step = Vec::with_capacity((m + n) * width);
@@ -77,7 +82,7 @@ fn run(
     let mut sim = Stepper { n, m, step, rng: StdRng::seed_from_u64(seed) };
     let mut outputs = Mat::zeros(samples, m);
     let mut states = keep_states.then(|| Mat::zeros(samples, n));
-    match width {
+    let finished = match width {
         1 => sim.run::<1>(&mut outputs, states.as_mut()),
         2 => sim.run::<2>(&mut outputs, states.as_mut()),
         3 => sim.run::<3>(&mut outputs, states.as_mut()),
@@ -87,8 +92,11 @@ fn run(
         7 => sim.run::<7>(&mut outputs, states.as_mut()),
         8 => sim.run::<8>(&mut outputs, states.as_mut()),
         _ => sim.run_any_width(&mut outputs, states.as_mut()),
+    };
+    match finished {
+        Ok(()) => Ok(Trajectory { outputs, states }),
+        Err(step) => Err(Error::Diverged { name: "A".into(), step, rho: spectral_radius(a)? }),
     }
-    Trajectory { outputs, states }
 }
 
 /// Longest row `n + q` of `[[C, D], [A, B]]` with a loop compiled for its length.
@@ -103,8 +111,12 @@ struct Stepper {
 }
 
 impl Stepper {
-    /// The loop for rows of `W = n + q` entries.
-    fn run<const W: usize>(&mut self, outputs: &mut Mat<f64>, mut states: Option<&mut Mat<f64>>) {
+    /// The loop for rows of `W = n + q` entries; `Err(k)` when step `k` is not finite.
+    fn run<const W: usize>(
+        &mut self,
+        outputs: &mut Mat<f64>,
+        mut states: Option<&mut Mat<f64>>,
+    ) -> std::result::Result<(), usize> {
         debug_assert!(W <= MAX_FIXED_WIDTH && self.step.len() % W == 0);
         let (n, m) = (self.n, self.m);
         let rows: Vec<[f64; W]> = self.step.chunks_exact(W).map(|r| r.try_into().expect("a row of W")).collect();
@@ -126,15 +138,23 @@ impl Stepper {
                 }
                 *o = acc;
             }
+            if !out.iter().all(|x| x.is_finite()) {
+                return Err(k);
+            }
             for i in 0..m {
                 outputs[(k, i)] = out[i];
             }
             v[..n].copy_from_slice(&out[m..]);
         }
+        Ok(())
     }
 
-    /// The loop for rows of any length.
-    fn run_any_width(&mut self, outputs: &mut Mat<f64>, mut states: Option<&mut Mat<f64>>) {
+    /// The loop for rows of any length; `Err(k)` when step `k` is not finite.
+    fn run_any_width(
+        &mut self,
+        outputs: &mut Mat<f64>,
+        mut states: Option<&mut Mat<f64>>,
+    ) -> std::result::Result<(), usize> {
         let (n, m) = (self.n, self.m);
         let width = self.step.len() / (m + n);
         let mut v = vec![0.0; width];
@@ -155,11 +175,15 @@ impl Stepper {
                 }
                 *o = acc;
             }
+            if !out.iter().all(|x| x.is_finite()) {
+                return Err(k);
+            }
             for i in 0..m {
                 outputs[(k, i)] = out[i];
             }
             v[..n].copy_from_slice(&out[m..]);
         }
+        Ok(())
     }
 }
 
@@ -171,16 +195,16 @@ pub fn simulate_innovations(
     seed: u64,
     keep_states: bool,
 ) -> Result<Trajectory> {
-    check_size(samples, model.n().max(model.m()))?;
+    check_trajectory(samples, model.m() + if keep_states { model.n() } else { 0 }, "samples")?;
     let l = psd_factor("R", model.r())?;
     let b = model.k() * &l;
-    Ok(run(model.a(), model.c(), b.as_ref(), l.as_ref(), samples, seed, keep_states))
+    run(model.a(), model.c(), b.as_ref(), l.as_ref(), samples, seed, keep_states)
 }
 
 /// Simulates the noise form (1) for `samples` steps from `z_0 = 0`:
 /// `[w; v] ~ N(0, [[Q, S], [S', R]])`. The states returned are the `z_k`.
 pub fn simulate_noise(model: &NoiseModel, samples: usize, seed: u64, keep_states: bool) -> Result<Trajectory> {
-    check_size(samples, model.n().max(model.m()))?;
+    check_trajectory(samples, model.m() + if keep_states { model.n() } else { 0 }, "samples")?;
     let (n, m) = (model.a().nrows(), model.c().nrows());
     let joint = Mat::from_fn(n + m, n + m, |i, j| match (i < n, j < n) {
         (true, true) => model.q()[(i, j)],
@@ -191,16 +215,7 @@ pub fn simulate_noise(model: &NoiseModel, samples: usize, seed: u64, keep_states
     let l = psd_factor("[[Q, S], [S', R]]", joint.as_ref())?;
     let b = l.as_ref().subrows(0, n).to_owned();
     let d = l.as_ref().subrows(n, m).to_owned();
-    Ok(run(model.a(), model.c(), b.as_ref(), d.as_ref(), samples, seed, keep_states))
-}
-
-/// Errors unless `samples x width` doubles fit in memory's address space (an absurd
-/// request must be an error, not an allocation panic).
-fn check_size(samples: usize, width: usize) -> Result<()> {
-    match samples.checked_mul(width.max(1)).and_then(|c| c.checked_mul(8)) {
-        Some(bytes) if bytes <= isize::MAX as usize => Ok(()),
-        _ => Err(Error::invalid("samples", samples, format!("a length whose {width}-column output fits in memory"))),
-    }
+    run(model.a(), model.c(), b.as_ref(), d.as_ref(), samples, seed, keep_states)
 }
 
 /// Simulates either form (see [`simulate_innovations`], [`simulate_noise`]).
@@ -220,7 +235,7 @@ mod tests {
     fn absurd_lengths_are_errors() {
         let m =
             InnovationsModel::new(faer::mat![[0.5]], faer::mat![[1.0]], faer::mat![[0.3]], faer::mat![[2.0]]).unwrap();
-        assert!(matches!(simulate_innovations(&m, 1 << 62, 0, false), Err(Error::InvalidOption { .. })));
+        assert!(matches!(simulate_innovations(&m, 1 << 62, 0, false), Err(Error::OverBudget { .. })));
     }
 
     #[test]
@@ -298,7 +313,7 @@ mod tests {
             let b = Mat::from_fn(n, q, |i, j| 0.7 * ((i + 3 * j + 2) as f64).sin());
             let d = Mat::from_fn(m, q, |i, j| ((2 * i + j) as f64 * 0.9).cos());
             for seed in [0, 3, 99] {
-                let got = run(a.as_ref(), c.as_ref(), b.as_ref(), d.as_ref(), 500, seed, true);
+                let got = run(a.as_ref(), c.as_ref(), b.as_ref(), d.as_ref(), 500, seed, true).unwrap();
                 let (y, x) = reference_run(a.as_ref(), c.as_ref(), b.as_ref(), d.as_ref(), 500, seed);
                 assert!(got.outputs == y && got.states == Some(x), "n = {n}, m = {m}, q = {q}, seed {seed}");
             }
@@ -310,5 +325,18 @@ mod tests {
         let m = InnovationsModel::new(mat![[1.01]], mat![[1.0]], mat![[1.0]], mat![[1.0]]).unwrap();
         let t = simulate_innovations(&m, 100, 1, false).unwrap();
         assert!(t.outputs.col(0).iter().all(|v| v.is_finite()));
+    }
+
+    #[test]
+    fn a_diverging_simulation_names_the_step_and_rho() {
+        // x_k grows like 10^k: past f64's range (1.8e308) near step 308.
+        let m = InnovationsModel::new(mat![[10.0]], mat![[1.0]], mat![[1.0]], mat![[1.0]]).unwrap();
+        match simulate_innovations(&m, 2000, 1, false) {
+            Err(Error::Diverged { step, rho, .. }) => {
+                assert!((300..320).contains(&step), "step {step}");
+                assert!((rho - 10.0).abs() < 1e-12);
+            }
+            other => panic!("expected a divergence, got {other:?}"),
+        }
     }
 }

@@ -8,6 +8,8 @@
 //! K = [[1.5320], [0.9401], [0.1923]]
 //! R = [[10.6414]]
 //!
+//! allow_unstable = false   # true: let `kfsc simulate` run a system with rho(A) >= 1
+//!
 //! [identification]         # all optional
 //! order = 3                # or "auto"; default: the true order when [system] is given
 //! past = 5
@@ -146,11 +148,27 @@ pub struct ExperimentSpec {
     /// Trials per work unit (default 25): a unit is (sweep point, sample length, block of
     /// `block` trials), so unit indices depend on the spec only, never on threads or machines.
     pub block: usize,
+    /// Evaluate Theorems 1 and 3 at every trial's parameter errors (default true); their
+    /// constants (`tau`, the system norms) are computed once per run, when first needed.
+    #[serde(skip_serializing_if = "is_true")]
+    pub guarantees: bool,
+}
+
+fn is_true(b: &bool) -> bool {
+    *b
 }
 
 impl Default for ExperimentSpec {
     fn default() -> Self {
-        Self { samples: SamplesSpec::One(5000), trials: 1, seed: 0, condition_rho: 0.97, threads: 0, block: 25 }
+        Self {
+            samples: SamplesSpec::One(5000),
+            trials: 1,
+            seed: 0,
+            condition_rho: 0.97,
+            threads: 0,
+            block: 25,
+            guarantees: true,
+        }
     }
 }
 
@@ -173,6 +191,7 @@ impl ExperimentSpec {
         if !(self.condition_rho.is_finite() && self.condition_rho > 0.0) {
             return Err(Error::invalid("experiment.condition_rho", self.condition_rho, "a positive number (0.97)"));
         }
+        crate::budget::check_threads(self.threads, "experiment.threads (--threads)")?;
         Ok(())
     }
 }
@@ -271,8 +290,9 @@ impl Spec {
             }
             (Some(sys), None) => {
                 let model = sys.to_model()?;
-                let n = model.to_innovations().map(|m| m.n()).map_err(|e| in_table("system", e))?;
-                self.identification.to_options(Some(n))?;
+                let truth = model.to_innovations().map_err(|e| in_table("system", e))?;
+                assumption_1(&truth)?;
+                self.identification.to_options(Some(truth.n()))?;
             }
             (None, Some(d)) => {
                 d.validate()?;
@@ -282,6 +302,37 @@ impl Spec {
         self.robust.to_options()?;
         self.experiment.validate()
     }
+}
+
+/// Assumption 1 on the true system of a Monte Carlo run: `rho(A) < 1`, `rho(A - K C) < 1`
+/// and `(A, C)` observable. The run evaluates `J` against the truth (it exists only for a
+/// stable `A`) in the true basis, aligned through the observability matrix.
+fn assumption_1(truth: &InnovationsModel) -> Result<()> {
+    let rho = truth.rho_a()?;
+    if rho >= 1.0 {
+        return Err(Error::invalid(
+            "system.A",
+            format!("a matrix with rho(A) = {rho:.6}"),
+            "rho(A) < 1 (Assumption 1: the exact error J of a trial exists only for a stable true system; \
+             `[system] allow_unstable = true` lets `kfsc simulate` run it, not `kfsc run`)",
+        ));
+    }
+    let rho = truth.rho_closed_loop()?;
+    if rho >= 1.0 {
+        return Err(Error::invalid(
+            "system.K",
+            format!("a gain with rho(A - K C) = {rho:.6}"),
+            "rho(A - K C) < 1 (Assumption 1: K is the Kalman gain of a stable innovations form)",
+        ));
+    }
+    if !truth.is_observable()? {
+        return Err(Error::invalid(
+            "system.C",
+            "an output matrix with (A, C) unobservable",
+            "(A, C) observable (Assumption 1: the identified model is aligned to the truth through O_f)",
+        ));
+    }
+    Ok(())
 }
 
 /// Sets the dotted `key` of `spec` to `value` (a sweep point's entry).
@@ -344,6 +395,11 @@ pub struct SystemSpec {
     /// Cross covariance `E[w v']` (noise form; default 0).
     #[serde(rename = "S")]
     pub s: Option<Rows>,
+    /// Let `kfsc simulate` run a system with `rho(A) >= 1` (default false: an error). The
+    /// Monte Carlo run needs `rho(A) < 1` whatever this says (Assumption 1: `J` against an
+    /// unstable truth does not exist).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub allow_unstable: bool,
 }
 
 /// The order key: a number or `"auto"`.
@@ -503,6 +559,7 @@ impl RobustSpec {
             let o =
                 RobustOptions { regularization, horizon: self.horizon, on_infeasible, relax_factor: self.relax_factor };
             o.validate()?;
+            crate::budget::check_horizon(self.horizon, "horizon")?;
             Ok((o, auto))
         };
         build().map_err(|e| in_table("robust", e))
@@ -514,7 +571,7 @@ mod tests {
     use super::*;
 
     fn sys(k: Option<Rows>, q: Option<Rows>) -> SystemSpec {
-        SystemSpec { a: vec![vec![0.5]], c: vec![vec![1.0]], k, r: vec![vec![1.0]], q, s: None }
+        SystemSpec { a: vec![vec![0.5]], c: vec![vec![1.0]], k, r: vec![vec![1.0]], q, s: None, allow_unstable: false }
     }
 
     #[test]
