@@ -62,11 +62,19 @@ pub struct RunArgs {
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Continue a killed run in --out, skipping the trials already in trials.jsonl.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "force")]
     pub resume: bool,
-    /// A recorded trajectory (CSV) in place of the spec's [system].
+    /// Start afresh in an --out that holds another run: remove that run's files (those in
+    /// its manifest.json, and only those) first.
+    #[arg(long)]
+    pub force: bool,
+    /// A recorded trajectory (CSV) in place of the spec's [system]; needs the model order
+    /// (--order, or [identification] order in SPEC).
     #[arg(long)]
     pub data: Option<PathBuf>,
+    /// Model order n or `auto` (overrides [identification] order).
+    #[arg(long)]
+    pub order: Option<String>,
     /// Compute only the work units with index i modulo k (i/k, 0 <= i < k), writing their
     /// rows; combine the shards with `kfsc merge` (default --out: ./kfsc-out/<spec name>-shard-i-of-k/).
     #[arg(long, value_name = "i/k")]
@@ -79,9 +87,12 @@ pub struct MergeArgs {
     /// Shard folders written by `kfsc run --shard i/k` (of one spec).
     #[arg(required = true)]
     pub dirs: Vec<PathBuf>,
-    /// Output folder (default ./kfsc-out/<spec name>/).
+    /// Output folder (default ./kfsc-out/<spec name>/); must not be one of the DIRs.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Replace another run in --out (its manifest's files only).
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// `kfsc check`.
@@ -119,6 +130,10 @@ pub struct SimulateArgs {
     /// Seed of the noise generator.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Simulate a system with rho(A) >= 1 (otherwise an error); the run still stops if the
+    /// outputs leave the finite numbers.
+    #[arg(long)]
+    pub allow_unstable: bool,
     /// Output CSV (stdout when absent).
     #[arg(short, long)]
     pub output: Option<PathBuf>,
@@ -187,20 +202,21 @@ pub struct DesignArgs {
     /// Which filter.
     #[arg(long, value_enum, default_value_t = Method::Ce)]
     pub method: Method,
-    /// Bound C on ||[Phi_w Phi_v]||_H2 (robust), or `auto`: Theorem 3's admissible
-    /// C = 2 (1 + ||K^||) ||(zI - A^ + K^ C^)^-1||_H2 on the model (relax_factor * C_min when
-    /// rho(A^ - K^ C^) >= 1).
-    #[arg(long, default_value = "10")]
-    pub regularization: String,
-    /// FIR horizon T_h (robust).
-    #[arg(long, default_value_t = 30)]
-    pub horizon: usize,
-    /// Policy when C < C_min (robust).
-    #[arg(long, value_enum, default_value_t = PolicyArg::Relax)]
-    pub on_infeasible: PolicyArg,
-    /// Factor applied to C_min by the relax policy.
-    #[arg(long, default_value_t = 2.0)]
-    pub relax_factor: f64,
+    /// Bound C on ||[Phi_w Phi_v]||_H2 (robust; default 10), or `auto`: Theorem 3's
+    /// admissible C = 2 (1 + ||K^||) ||(zI - A^ + K^ C^)^-1||_H2 on the model
+    /// (relax_factor * C_min when rho(A^ - K^ C^) >= 1).
+    #[arg(long)]
+    pub regularization: Option<String>,
+    /// FIR horizon T_h (robust; default 30, at most 100000).
+    #[arg(long)]
+    pub horizon: Option<usize>,
+    /// Policy when C < C_min (robust; default relax). With `ce` the file holds the CE filter
+    /// (kind "ce") when the fallback is taken.
+    #[arg(long, value_enum)]
+    pub on_infeasible: Option<PolicyArg>,
+    /// Factor applied to C_min by the relax policy (default 2).
+    #[arg(long)]
+    pub relax_factor: Option<f64>,
     /// Write the filter JSON here instead of stdout.
     #[arg(short, long)]
     pub output: Option<PathBuf>,

@@ -83,6 +83,8 @@ fn compute(args: &BoundsArgs) -> CliResult<Report> {
     }
     let past = args.past.unwrap_or(spec.identification.past);
     let future = args.future.unwrap_or(spec.identification.future);
+    kfsc_core::budget::check_c_id(truth.m(), past, future, "--past / --future")
+        .map_err(|e| CliError::core(&origin, e))?;
     let k = constants(&truth).map_err(core("the true system's constants"))?;
     let id = c_id(&truth, past, future).map_err(core("C_ID (31)"))?;
     let (spec_options, spec_auto) = spec.robust.to_options().map_err(core("[robust]"))?;

@@ -11,8 +11,9 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use faer::{Mat, MatRef};
+use kfsc_core::budget;
 use kfsc_core::filter::{design_ce, design_robust, Predictor};
-use kfsc_core::identify;
+use kfsc_core::{identify, Order};
 use serde_json::json;
 
 use crate::error::{CliError, CliResult};
@@ -27,10 +28,28 @@ fn mse(y: MatRef<'_, f64>, y_hat: MatRef<'_, f64>, from: usize) -> Vec<f64> {
         .collect()
 }
 
-pub fn run(loaded: &Loaded, out: &Path) -> CliResult<()> {
+/// A recording read and checked, with the run's options: everything `kfsc run` checks
+/// before it writes anything (and all that `kfsc check` does).
+pub struct DataRun {
+    /// The recording.
+    pub y: Mat<f64>,
+    /// Rows used for identification.
+    pub train: usize,
+    path: std::path::PathBuf,
+    spec: kfsc_core::spec::Spec,
+    options: kfsc_core::IdentifyOptions,
+}
+
+/// Reads the recording of a `[data]` spec and checks the split, the options and the memory
+/// budget of identification and of problem (7).
+pub fn prepare(loaded: &Loaded) -> CliResult<DataRun> {
     let spec = &loaded.spec;
     let data = spec.data.as_ref().ok_or_else(|| CliError::input("missing [data]"))?;
     let path = loaded.base.join(&data.path);
+    let origin = path.display().to_string();
+    let core = |e| CliError::core(&origin, e);
+    let options = spec.identification.to_options(None).map_err(|e| CliError::core("[identification]", e))?;
+    spec.robust.to_options().map_err(|e| CliError::core("[robust]", e))?;
     let y = read_csv(&path)?;
     let (t, m) = (y.nrows(), y.ncols());
     let train = ((t as f64) * data.train_fraction).floor() as usize;
@@ -42,12 +61,28 @@ pub fn run(loaded: &Loaded, out: &Path) -> CliResult<()> {
             data.train_fraction
         )));
     }
+    let (p, f) = (options.past, options.future);
+    budget::check_identification(m, p, f, "identification.past / identification.future").map_err(core)?;
+    let n = match options.order {
+        Order::Fixed(n) => n,
+        Order::Auto => m * p.min(f.saturating_sub(1)).max(1),
+    };
+    budget::check_sls(n, m, spec.robust.horizon, "robust.horizon").map_err(core)?;
+    Ok(DataRun { y, train, path, spec: spec.clone(), options })
+}
+
+/// Identifies, designs both filters and scores them on the held-out part; writes
+/// `report.json` and `predictions.csv` to `out`.
+pub fn run(prepared: &DataRun, out: &Path) -> CliResult<()> {
+    let DataRun { y, train, path, spec, options } = prepared;
+    let (y, train) = (y, *train);
+    let data = spec.data.as_ref().ok_or_else(|| CliError::input("missing [data]"))?;
+    let (t, m) = (y.nrows(), y.ncols());
     let origin = path.display().to_string();
     let core = |e| CliError::core(&origin, e);
     let mean: Vec<f64> = (0..m).map(|j| (0..train).map(|k| y[(k, j)]).sum::<f64>() / train as f64).collect();
     let centred = Mat::from_fn(t, m, |k, j| y[(k, j)] - mean[j]);
-    let options = spec.identification.to_options(None).map_err(core)?;
-    let id = identify(&[centred.as_ref().subrows(0, train)], &options).map_err(core)?;
+    let id = identify(&[centred.as_ref().subrows(0, train)], options).map_err(core)?;
     let ce = design_ce(&id.model).map_err(core)?;
     let (mut robust_options, auto) = spec.robust.to_options().map_err(core)?;
     if auto {

@@ -1,38 +1,63 @@
 //! `kfsc design MODEL --method ce|robust|both`: the CE filter, the robust filter of
 //! problem (7), or both, each embedding the model it was designed on.
+//!
+//! A filter's `kind` says what was designed: when `--on-infeasible ce` falls back, the file
+//! holds the CE filter (`kind = "ce"`) with `robust_fallback` saying why. The robust flags
+//! with `--method ce` are errors (they would be ignored), and problem (7)'s size is checked
+//! against the memory budget before it is built.
 
 use kfsc_core::bounds::auto_regularization;
+use kfsc_core::budget::check_sls;
 use kfsc_core::filter::{design_ce, design_robust, CeFilter, RobustFilter};
 use kfsc_core::linalg::mat_to_rows;
 use kfsc_core::sls::{InfeasiblePolicy, PolicyApplied, RobustOptions, SolveStatus};
 
 use crate::args::{DesignArgs, Method, PolicyArg};
 use crate::error::{CliError, CliResult};
-use crate::files::{json_text, read_model, write_output, CeDoc, FilterDoc, FilterFile, ModelDoc, RobustDoc};
+use crate::files::{
+    json_text, read_model, write_output, CeDoc, FilterDoc, FilterFile, ModelDoc, RobustDoc, RobustFallbackDoc,
+};
 
 pub fn run(args: &DesignArgs) -> CliResult<()> {
     let origin = args.model.display().to_string();
     let doc = read_model(&args.model)?;
     let model = doc.to_model(&origin)?;
-    let auto = args.regularization == "auto";
+    if args.method == Method::Ce {
+        let given = [
+            ("--regularization", args.regularization.is_some()),
+            ("--horizon", args.horizon.is_some()),
+            ("--on-infeasible", args.on_infeasible.is_some()),
+            ("--relax-factor", args.relax_factor.is_some()),
+        ];
+        if let Some((flag, _)) = given.iter().find(|(_, g)| *g) {
+            return Err(CliError::input(format!(
+                "{flag}: a robust design option, but --method ce designs only the CE filter; use --method robust or both"
+            )));
+        }
+    }
+    let defaults = RobustOptions::default();
+    let text = args.regularization.as_deref().unwrap_or("10");
+    let auto = text == "auto";
     let regularization = if auto {
-        RobustOptions::default().regularization
+        defaults.regularization
     } else {
-        args.regularization.parse::<f64>().map_err(|_| {
-            CliError::input(format!("--regularization {:?}: expected a positive number or `auto`", args.regularization))
-        })?
+        text.parse::<f64>()
+            .map_err(|_| CliError::input(format!("--regularization {text:?}: expected a positive number or `auto`")))?
     };
     let mut options = RobustOptions {
         regularization,
-        horizon: args.horizon,
-        on_infeasible: match args.on_infeasible {
+        horizon: args.horizon.unwrap_or(defaults.horizon),
+        on_infeasible: match args.on_infeasible.unwrap_or(PolicyArg::Relax) {
             PolicyArg::Error => InfeasiblePolicy::Error,
             PolicyArg::Relax => InfeasiblePolicy::Relax,
             PolicyArg::Ce => InfeasiblePolicy::Ce,
         },
-        relax_factor: args.relax_factor,
+        relax_factor: args.relax_factor.unwrap_or(defaults.relax_factor),
     };
     options.validate().map_err(|e| CliError::core("options", e))?;
+    if args.method != Method::Ce {
+        check_sls(model.n(), model.m(), options.horizon, "--horizon").map_err(|e| CliError::core(&origin, e))?;
+    }
     let mut rule = "fixed";
     if auto && args.method != Method::Ce {
         let a = auto_regularization(&model, &options)
@@ -57,11 +82,27 @@ pub fn ce_doc(f: &CeFilter, model: &ModelDoc) -> FilterDoc {
         used_riccati: f.used_riccati,
         rho_closed_loop: f.rho_closed_loop,
         model: model.clone(),
+        robust_fallback: None,
     })
 }
 
-/// The file form of a robust filter.
+/// The file form of a robust design: the robust filter, or the CE filter it fell back to
+/// (`kind = "ce"`, with `robust_fallback` saying why).
 pub fn robust_doc(f: &RobustFilter, model: &ModelDoc, regularization_rule: &str) -> FilterDoc {
+    if let (PolicyApplied::FellBackToCe, Some(ce)) = (&f.policy_applied, f.fallback.as_ref()) {
+        let FilterDoc::Ce(mut doc) = ce_doc(ce, model) else { unreachable!("ce_doc gives a CE filter") };
+        doc.robust_fallback = Some(RobustFallbackDoc {
+            c_min: f.c_min,
+            regularization: f.options.regularization,
+            regularization_rule: regularization_rule.into(),
+            horizon: f.options.horizon,
+            reason: format!(
+                "problem (7) is infeasible at C = {} (C_min = {}); --on-infeasible ce designed the CE filter",
+                f.options.regularization, f.c_min
+            ),
+        });
+        return FilterDoc::Ce(doc);
+    }
     let sol = f.solution.as_ref();
     let rows = |v: &[faer::Mat<f64>]| v.iter().map(|m| mat_to_rows(m.as_ref())).collect::<Vec<_>>();
     FilterDoc::Robust(RobustDoc {

@@ -2,6 +2,7 @@
 //! Every error names the file, and the line, key or value where it can.
 
 use std::fmt::Write as _;
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use faer::{Mat, MatRef};
@@ -93,28 +94,48 @@ pub fn read_csv(path: &Path) -> CliResult<Mat<f64>> {
     mat_from_rows("data", &rows).map_err(|e| CliError::core(path.display(), e))
 }
 
-/// CSV text of a matrix, one row per line, in shortest round-trip form.
-pub fn csv_text(m: MatRef<'_, f64>) -> String {
-    let mut s = String::with_capacity(m.nrows() * m.ncols() * 20);
-    for i in 0..m.nrows() {
-        for j in 0..m.ncols() {
-            if j > 0 {
-                s.push(',');
+/// Writes a matrix as CSV, one row per line in shortest round-trip form, to `path` or to
+/// stdout, streamed through a buffer (the text of a long trajectory is never held whole).
+pub fn write_csv(path: Option<&PathBuf>, m: MatRef<'_, f64>) -> CliResult<()> {
+    write_with(path, |w| {
+        let mut line = String::with_capacity(24 * m.ncols());
+        for i in 0..m.nrows() {
+            line.clear();
+            for j in 0..m.ncols() {
+                if j > 0 {
+                    line.push(',');
+                }
+                let _ = write!(line, "{}", m[(i, j)]);
             }
-            let _ = write!(s, "{}", m[(i, j)]);
+            line.push('\n');
+            w.write_all(line.as_bytes())?;
         }
-        s.push('\n');
-    }
-    s
+        Ok(())
+    })
 }
 
 /// Writes `text` to `path`, or to stdout when `path` is `None`.
 pub fn write_output(path: Option<&PathBuf>, text: &str) -> CliResult<()> {
+    write_with(path, |w| w.write_all(text.as_bytes()))
+}
+
+/// Runs `body` on a buffered writer to `path` or stdout. A closed stdout (`kfsc ... | head`)
+/// ends the process quietly with status 0, as `rg` does; any other failure names the file.
+fn write_with(path: Option<&PathBuf>, body: impl FnOnce(&mut dyn Write) -> std::io::Result<()>) -> CliResult<()> {
     match path {
-        Some(p) => std::fs::write(p, text).map_err(|e| CliError::input(format!("{}: cannot write: {e}", p.display()))),
+        Some(p) => {
+            let fail = |e: std::io::Error| CliError::input(format!("{}: cannot write: {e}", p.display()));
+            let mut w = std::io::BufWriter::new(std::fs::File::create(p).map_err(fail)?);
+            body(&mut w).and_then(|_| w.flush()).map_err(fail)
+        }
         None => {
-            print!("{text}");
-            Ok(())
+            let stdout = std::io::stdout();
+            let mut w = std::io::BufWriter::new(stdout.lock());
+            match body(&mut w).and_then(|_| w.flush()) {
+                Ok(()) => Ok(()),
+                Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => std::process::exit(0),
+                Err(e) => Err(CliError::input(format!("stdout: cannot write: {e}"))),
+            }
         }
     }
 }
@@ -267,6 +288,24 @@ pub struct CeDoc {
     pub rho_closed_loop: f64,
     /// The model the filter was designed on.
     pub model: ModelDoc,
+    /// Present when a robust design fell back to this filter (`--on-infeasible ce`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robust_fallback: Option<RobustFallbackDoc>,
+}
+
+/// Why a robust design gave the CE filter.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RobustFallbackDoc {
+    /// Least achievable bound of problem (7).
+    pub c_min: f64,
+    /// The requested bound C.
+    pub regularization: f64,
+    /// `fixed`, `theorem3` or `relaxed_c_min`.
+    pub regularization_rule: String,
+    /// FIR horizon.
+    pub horizon: usize,
+    /// In words.
+    pub reason: String,
 }
 
 /// The robust filter's file form.

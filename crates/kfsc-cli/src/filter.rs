@@ -3,7 +3,7 @@
 
 use crate::args::{FilterArgs, KindArg};
 use crate::error::{CliError, CliResult};
-use crate::files::{csv_text, read_csv, read_filters, write_output};
+use crate::files::{read_csv, read_filters, write_csv};
 
 pub fn run(args: &FilterArgs) -> CliResult<()> {
     let origin = args.filter.display().to_string();
@@ -34,5 +34,5 @@ pub fn run(args: &FilterArgs) -> CliResult<()> {
         )));
     }
     let y_hat = predictor.predict_outputs(y.as_ref()).map_err(|e| CliError::core(args.data.display(), e))?;
-    write_output(args.output.as_ref(), &csv_text(y_hat.as_ref()))
+    write_csv(args.output.as_ref(), y_hat.as_ref())
 }

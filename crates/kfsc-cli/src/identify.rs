@@ -13,6 +13,8 @@ pub fn run(args: &IdentifyArgs) -> CliResult<()> {
     let order: Order = args.order.parse().map_err(|e| CliError::core("--order", e))?;
     let data = args.data.iter().map(|p| read_csv(p)).collect::<CliResult<Vec<_>>>()?;
     let views: Vec<MatRef<'_, f64>> = data.iter().map(|m| m.as_ref()).collect();
+    kfsc_core::budget::check_identification(views[0].ncols(), args.past, args.future, "--past / --future")
+        .map_err(|e| CliError::core("--past / --future", e))?;
     let opts = IdentifyOptions {
         order,
         past: args.past,

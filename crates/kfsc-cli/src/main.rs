@@ -14,6 +14,7 @@ mod filter;
 mod identify;
 mod inspect;
 mod merge;
+mod outdir;
 mod plot;
 mod run;
 mod simulate;
@@ -42,7 +43,27 @@ fn run(cli: Cli) -> CliResult<()> {
     }
 }
 
+/// A closed stdout (`kfsc run ... | head -1`) ends the process quietly with status 0, as
+/// `rg` does: `println!` reports it by panicking, which this hook turns into that exit.
+/// (The data verbs write through [`files::write_output`], which handles it without a panic.)
+fn quiet_broken_pipe() {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let text = info
+            .payload()
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| info.payload().downcast_ref::<&str>().copied())
+            .unwrap_or("");
+        if text.contains("failed printing to stdout") && text.contains("Broken pipe") {
+            std::process::exit(0);
+        }
+        default(info);
+    }));
+}
+
 fn main() -> ExitCode {
+    quiet_broken_pipe();
     match run(Cli::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

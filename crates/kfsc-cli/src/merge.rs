@@ -80,7 +80,15 @@ pub fn run(args: &MergeArgs) -> CliResult<()> {
     // The shards' compute time, summed (they may have run at the same time).
     let wall: f64 = run_docs.iter().filter_map(|v| v["wall_seconds"].as_f64()).sum();
     let out = args.out.clone().unwrap_or_else(|| PathBuf::from("kfsc-out").join(&name));
-    std::fs::create_dir_all(&out).map_err(|e| CliError::input(format!("{}: cannot create: {e}", out.display())))?;
+    if let Some(d) = args.dirs.iter().find(|d| crate::outdir::same_dir(d, &out)) {
+        return Err(CliError::input(format!(
+            "--out {}: is the input {}; merging into one of the shards would overwrite its rows; choose another --out",
+            out.display(),
+            d.display()
+        )));
+    }
+    crate::outdir::claim(&out, false, args.force)?;
+    crate::outdir::write_manifest(&out, "merge", crate::outdir::RUN_FILES)?;
     let text: String = rows.iter().map(|r| format!("{}\n", serde_json::to_string(r).unwrap_or_default())).collect();
     write_output(Some(&out.join("trials.jsonl")), &text)?;
     write_spec(&out, &spec)?;

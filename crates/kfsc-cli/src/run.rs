@@ -13,8 +13,15 @@
 //! `--shard i/k` computes only the work units with index `i` modulo `k` (rows, `spec.json`
 //! and `run.json`, no report); `kfsc merge` ([`crate::merge`]) combines the shards.
 //!
+//! - `manifest.json`: the files of the run (see [`crate::outdir`]): a new run into a
+//!   folder holding another one is refused unless `--force` (which removes that run's files
+//!   and only those) or `--resume`.
+//!
 //! With `[data]` (or `--data`) instead of `[system]`, the recording is split into a
-//! training and a held-out part (see [`crate::data_run`]).
+//! training and a held-out part (see [`crate::data_run`]); the flags of a Monte Carlo run
+//! (`--samples`, `--trials`, `--seed`, `--threads`, `--resume`, `--shard`) are errors there.
+//!
+//! A run in which every trial failed exits with status 1 and the most common reasons.
 
 use std::collections::HashSet;
 use std::fs::{File, OpenOptions};
@@ -50,8 +57,13 @@ pub struct Loaded {
     pub base: PathBuf,
 }
 
-/// Reads (or embeds) and validates a spec.
+/// Reads (or embeds) a spec.
 pub fn load(path: Option<&Path>) -> CliResult<Loaded> {
+    load_or(path, PAPER_SPEC, "paper")
+}
+
+/// Reads the spec at `path`, or without one the text `fallback` named `name`.
+fn load_or(path: Option<&Path>, fallback: &str, fallback_name: &str) -> CliResult<Loaded> {
     let (text, name, base, origin): (String, String, PathBuf, String) = match path {
         Some(p) => (
             std::fs::read_to_string(p).map_err(|e| CliError::input(format!("{}: cannot read: {e}", p.display())))?,
@@ -59,16 +71,34 @@ pub fn load(path: Option<&Path>) -> CliResult<Loaded> {
             p.parent().map(Path::to_path_buf).unwrap_or_default(),
             p.display().to_string(),
         ),
-        None => (PAPER_SPEC.to_string(), "paper".into(), PathBuf::from("."), "the embedded paper example".into()),
+        None => (
+            fallback.to_string(),
+            fallback_name.into(),
+            PathBuf::from("."),
+            format!("the embedded {fallback_name} example"),
+        ),
     };
     let spec: Spec = toml::from_str(&text).map_err(|e| CliError::input(format!("{origin}: invalid spec: {e}")))?;
     Ok(Loaded { spec, name, base })
 }
 
-/// `kfsc check SPEC`: validates without running.
+/// `kfsc check SPEC`: validates without running, with the checks `kfsc run` makes before
+/// it starts (the spec, Assumption 1 on the system, the memory budget of the plan; for
+/// `[data]`, the recording and the budget of its identification and design).
 pub fn check(args: &CheckArgs) -> CliResult<()> {
     let loaded = load(Some(&args.spec))?;
     loaded.spec.validate().map_err(|e| CliError::core(args.spec.display(), e))?;
+    if loaded.spec.data.is_some() {
+        let data = crate::data_run::prepare(&loaded)?;
+        println!(
+            "{}: ok, recorded data ([data]): {} samples x {} outputs, {} for training",
+            args.spec.display(),
+            data.y.nrows(),
+            data.y.ncols(),
+            data.train
+        );
+        return Ok(());
+    }
     if loaded.spec.system.is_some() {
         let p = plan(&loaded.spec).map_err(|e| CliError::core(args.spec.display(), e))?;
         println!(
@@ -86,8 +116,31 @@ pub fn check(args: &CheckArgs) -> CliResult<()> {
     Ok(())
 }
 
-/// Applies the flags to the spec (flags win over the file).
+/// Applies the flags to the spec (flags win over the file). With a recording, the flags of
+/// a Monte Carlo run are errors, not silently ignored.
 fn apply_flags(spec: &mut Spec, args: &RunArgs) -> CliResult<()> {
+    if args.data.is_some() || spec.data.is_some() {
+        let ignored = [
+            ("--samples", args.samples.is_some()),
+            ("--trials", args.trials.is_some()),
+            ("--seed", args.seed.is_some()),
+            ("--threads", args.threads.is_some()),
+            ("--resume", args.resume),
+            ("--shard", args.shard.is_some()),
+        ];
+        if let Some((flag, _)) = ignored.iter().find(|(_, given)| *given) {
+            return Err(CliError::input(format!(
+                "{flag}: a Monte Carlo option, but this run scores a recording ([data] or --data), \
+                 which has no trials, lengths, seeds or shards; drop {flag}"
+            )));
+        }
+    }
+    if let Some(o) = &args.order {
+        spec.identification.order = Some(match o.parse::<usize>() {
+            Ok(n) => kfsc_core::spec::OrderSpec::Fixed(n),
+            Err(_) => kfsc_core::spec::OrderSpec::Named(o.clone()),
+        });
+    }
     if let Some(s) = &args.samples {
         let lengths = s.split(',').map(|t| t.trim().parse::<usize>()).collect::<Result<Vec<_>, _>>().map_err(|_| {
             CliError::input(format!("--samples {s:?}: expected comma-separated whole numbers, e.g. 1000,2000,5000"))
@@ -186,8 +239,22 @@ pub fn read_rows(path: &Path) -> CliResult<Vec<TrialRow>> {
 
 /// `kfsc run`.
 pub fn run(args: &RunArgs) -> CliResult<()> {
-    let mut loaded = load(args.spec.as_deref())?;
+    // `--data` without a spec starts from the defaults, not from the paper's example: its
+    // order and horizons belong to the paper's system, not to the recording.
+    let mut loaded = match (&args.spec, &args.data) {
+        (None, Some(d)) => {
+            let name = d.file_stem().map_or("data".into(), |s| s.to_string_lossy().into_owned());
+            load_or(None, "", &name)?
+        }
+        _ => load(args.spec.as_deref())?,
+    };
     apply_flags(&mut loaded.spec, args)?;
+    if loaded.spec.data.is_some() && loaded.spec.identification.order.is_none() {
+        return Err(CliError::input(
+            "[identification] order: missing; a recording has no true order to take it from: \
+             pass --order n (or --order auto) or set [identification] order in the spec",
+        ));
+    }
     let shard = args.shard.as_deref().map(Shard::parse).transpose()?;
     let origin = args.spec.as_ref().map_or("the embedded paper example".to_string(), |p| p.display().to_string());
     loaded.spec.validate().map_err(|e| CliError::core(&origin, e))?;
@@ -196,14 +263,21 @@ pub fn run(args: &RunArgs) -> CliResult<()> {
         None => loaded.name.clone(),
     };
     let out = args.out.clone().unwrap_or_else(|| PathBuf::from("kfsc-out").join(default_out));
-    std::fs::create_dir_all(&out).map_err(|e| CliError::input(format!("{}: cannot create: {e}", out.display())))?;
     if loaded.spec.data.is_some() {
-        if shard.is_some() {
-            return Err(CliError::input("--shard: a recording ([data]) is one job, not a Monte Carlo run to split"));
-        }
-        return crate::data_run::run(&loaded, &out);
+        // Read and check the recording before the folder is touched.
+        let data = crate::data_run::prepare(&loaded)?;
+        crate::outdir::claim(&out, false, args.force)?;
+        crate::outdir::write_manifest(&out, "data", crate::outdir::DATA_FILES)?;
+        return crate::data_run::run(&data, &out);
     }
-    monte_carlo(&loaded, &out, args.resume, shard, &origin)
+    let plan = plan(&loaded.spec).map_err(|e| CliError::core(&origin, e))?;
+    crate::outdir::claim(&out, args.resume, args.force)?;
+    crate::outdir::write_manifest(
+        &out,
+        if shard.is_some() { "shard" } else { "experiment" },
+        crate::outdir::RUN_FILES,
+    )?;
+    monte_carlo(&loaded, &plan, &out, args.resume, shard, &origin)
 }
 
 /// The true system of a simulation spec, in innovations form.
@@ -219,11 +293,17 @@ pub fn truth(spec: &Spec, origin: &str) -> CliResult<InnovationsModel> {
     system.to_innovations().map_err(core)
 }
 
-fn monte_carlo(loaded: &Loaded, out: &Path, resume: bool, shard: Option<Shard>, origin: &str) -> CliResult<()> {
+fn monte_carlo(
+    loaded: &Loaded,
+    plan: &kfsc_core::experiment::Plan,
+    out: &Path,
+    resume: bool,
+    shard: Option<Shard>,
+    origin: &str,
+) -> CliResult<()> {
     let spec = &loaded.spec;
     let core = |e| CliError::core(origin, e);
     let truth = truth(spec, origin)?;
-    let plan = plan(spec).map_err(core)?;
     let exp = &spec.experiment;
     let hash = settings_hash(spec);
     let shard_text = shard.map(|s| s.to_string());
@@ -254,7 +334,7 @@ fn monte_carlo(loaded: &Loaded, out: &Path, resume: bool, shard: Option<Shard>, 
             previous.iter().map(|r| format!("{}\n", serde_json::to_string(r).unwrap_or_default())).collect();
         std::fs::write(&trials_path, text).map_err(|e| CliError::input(format!("{}: {e}", trials_path.display())))?;
     } else if trials_path.exists() {
-        eprintln!("kfsc: starting afresh in {} (pass --resume to continue the rows already there)", out.display());
+        // Only a folder `outdir::claim` emptied of an earlier run gets here (--force).
         std::fs::write(&trials_path, "").map_err(|e| CliError::input(format!("{}: {e}", trials_path.display())))?;
     }
     let units: Vec<&Unit> = plan.units.iter().filter(|u| shard.is_none_or(|s| s.holds(u))).collect();
@@ -288,7 +368,7 @@ fn monte_carlo(loaded: &Loaded, out: &Path, resume: bool, shard: Option<Shard>, 
         }
         bar.inc(1);
     };
-    let new_rows = run_trials(spec, &plan, &keys, exp.threads, &cancel, &on_row).map_err(core)?;
+    let new_rows = run_trials(spec, plan, &keys, exp.threads, &cancel, &on_row).map_err(core)?;
     bar.finish_and_clear();
     if let Some(e) = write_error.into_inner().ok().flatten() {
         return Err(CliError::input(format!("{}: cannot write: {e}", trials_path.display())));
@@ -354,7 +434,28 @@ pub fn finish(
         RunReport::Single(r) => crate::summary::print(rows, r, truth, out, wall),
         RunReport::Sweep(r) => crate::summary::print_sweep(rows.len(), r, out, wall),
     }
-    Ok(())
+    all_failed(rows)
+}
+
+/// An error (exit 1) when every trial failed, with the most common reasons.
+fn all_failed(rows: &[TrialRow]) -> CliResult<()> {
+    if rows.is_empty() || rows.iter().any(|r| r.failure.is_none()) {
+        return Ok(());
+    }
+    let mut counts: std::collections::BTreeMap<String, usize> = std::collections::BTreeMap::new();
+    for r in rows {
+        if let Some(f) = &r.failure {
+            *counts.entry(f.split(':').take(2).collect::<Vec<_>>().join(":")).or_insert(0) += 1;
+        }
+    }
+    let mut common: Vec<(String, usize)> = counts.into_iter().collect();
+    common.sort_by(|a, b| b.1.cmp(&a.1).then_with(|| a.0.cmp(&b.0)));
+    let listed: Vec<String> = common.iter().take(3).map(|(why, n)| format!("{n}x {why}")).collect();
+    Err(CliError::Failure(format!(
+        "every one of the {} trials failed; most common reasons: {}",
+        rows.len(),
+        listed.join("; ")
+    )))
 }
 
 /// Writes `spec.json`: the spec the rows come from (what `kfsc merge` and `kfsc plot` read).
@@ -378,7 +479,7 @@ fn rayon_threads() -> usize {
 }
 
 /// The statistics columns of `summary.csv`, after the leading ones.
-const STATS_HEADER: &str = "trials,failed,ce_mean,ce_median,ce_p95,ce_p97_5,ce_max,robust_mean,robust_median,robust_p95,robust_p97_5,robust_max,\
+const STATS_HEADER: &str = "trials,failed,robust_failed,ce_mean,ce_median,ce_p95,ce_p97_5,ce_max,robust_mean,robust_median,robust_p95,robust_p97_5,robust_max,\
          conditioned_frequency,cond_ce_max,cond_robust_max,worst_case_reduction,max_robust_over_ce,relaxed,fell_back";
 
 fn stats_columns(s: &SampleStats) -> String {
@@ -389,9 +490,10 @@ fn stats_columns(s: &SampleStats) -> String {
     };
     let cmax = |o: Option<Summary>| o.map_or(String::new(), |v| f(v.max));
     format!(
-        "{},{},{},{},{},{},{},{},{},{},{}",
+        "{},{},{},{},{},{},{},{},{},{},{},{}",
         s.trials,
         s.failed,
+        s.robust_failed,
         stats(s.all.ce_j_state),
         stats(s.all.robust_j_state),
         f(s.conditioned_frequency),

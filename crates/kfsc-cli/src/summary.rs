@@ -15,6 +15,14 @@ fn num(x: f64) -> String {
     }
 }
 
+fn percent(x: f64) -> String {
+    if x.is_finite() {
+        format!("{:.1}%", 100.0 * x)
+    } else {
+        "-".into()
+    }
+}
+
 fn opt(x: Option<f64>) -> String {
     x.map_or("-".into(), num)
 }
@@ -26,6 +34,12 @@ pub fn print(rows: &[TrialRow], rep: &Report, truth: &InnovationsModel, out: &Pa
         println!("kfsc run: one trial, T = {} samples (seed {})", row.samples, row.seed);
         if let Some(f) = &row.failure {
             println!("  the trial failed: {f}");
+        }
+        if let Some(f) = &row.ce_failure {
+            println!("  the CE filter failed: {f}");
+        }
+        if let Some(f) = &row.robust_failure {
+            println!("  the robust filter failed: {f}");
         }
         println!("  identified model:  rho(A^ - K^ C^) = {}", opt(row.rho_a_minus_kc));
         println!(
@@ -41,8 +55,10 @@ pub fn print(rows: &[TrialRow], rep: &Report, truth: &InnovationsModel, out: &Pa
             row.robust_policy.as_deref().unwrap_or("-")
         );
         println!("  {:<28}{:>12}{:>12}", "", "J_state", "J_output");
-        if let (Some(ce), Some(rb)) = (&row.ce, &row.robust) {
+        if let Some(ce) = &row.ce {
             println!("  {:<28}{:>12}{:>12}", "CE filter", num(ce.j_state), num(ce.j_output));
+        }
+        if let Some(rb) = &row.robust {
             println!("  {:<28}{:>12}{:>12}", "robust filter", num(rb.j_state), num(rb.j_output));
         }
         println!("  {:<28}{:>12}{:>12}", "optimal Kalman filter", num(0.0), num(0.0));
@@ -53,10 +69,11 @@ pub fn print(rows: &[TrialRow], rep: &Report, truth: &InnovationsModel, out: &Pa
     } else {
         println!("kfsc run: {} trials in {:.1} s; J_state (excess over the optimal filter)", rows.len(), wall);
         println!(
-            "  {:>7} {:>6} {:>5} | {:>8} {:>8} {:>8} {:>8} | {:>8} {:>8} {:>8} {:>8} | {:>6} {:>8}",
+            "  {:>7} {:>6} {:>5} {:>5} | {:>8} {:>8} {:>8} {:>8} | {:>8} {:>8} {:>8} {:>8} | {:>6} {:>8}",
             "T",
             "trials",
             "fail",
+            "r.fail",
             "CE med",
             "mean",
             "p97.5",
@@ -77,10 +94,11 @@ pub fn print(rows: &[TrialRow], rep: &Report, truth: &InnovationsModel, out: &Pa
             let c = cols(s.all.ce_j_state);
             let r = cols(s.all.robust_j_state);
             println!(
-                "  {:>7} {:>6} {:>5} | {:>8} {:>8} {:>8} {:>8} | {:>8} {:>8} {:>8} {:>8} | {:>5.1}% {:>8}",
+                "  {:>7} {:>6} {:>5} {:>5} | {:>8} {:>8} {:>8} {:>8} | {:>8} {:>8} {:>8} {:>8} | {:>6} {:>8}",
                 s.samples,
                 s.trials,
                 s.failed,
+                s.robust_failed,
                 c[0],
                 c[1],
                 c[2],
@@ -89,9 +107,17 @@ pub fn print(rows: &[TrialRow], rep: &Report, truth: &InnovationsModel, out: &Pa
                 r[1],
                 r[2],
                 r[3],
-                100.0 * s.conditioned_frequency,
+                percent(s.conditioned_frequency),
                 num(s.worst_case_reduction)
             );
+        }
+        println!("  fail: no filter could be designed (left out); r.fail: the robust design failed (CE kept)");
+        for s in &rep.per_samples {
+            for (what, reasons) in [("failed trials", &s.failures), ("robust failures", &s.robust_failures)] {
+                if let Some((why, count)) = reasons.iter().max_by_key(|(_, c)| **c) {
+                    println!("  T = {:>7}: {what}: most often ({count}x) {why}", s.samples);
+                }
+            }
         }
         println!(
             "  slope of log median J against log T: CE {}, robust {} (theory: -0.5)",

@@ -124,9 +124,11 @@ fn resume_refuses_rows_of_other_settings() {
 }
 
 #[test]
-fn a_failing_trial_is_recorded_and_counted() {
+fn a_failing_robust_design_is_recorded_and_counted_and_keeps_the_ce_row() {
     let d = scratch("failing");
-    // Horizon 1 is below the observability index (3): every robust design fails.
+    // Horizon 1 is below the observability index (3): every robust design fails, and the
+    // CE filter of every trial stays in the statistics (method.md section 6: a trial is left
+    // out only when no filter could be designed).
     let spec = d.join("short.toml");
     std::fs::write(&spec, read(Path::new(&paper())).replace("horizon = 30", "horizon = 1")).unwrap();
     let out = d.join("out");
@@ -134,14 +136,19 @@ fn a_failing_trial_is_recorded_and_counted() {
     let rows: Vec<Value> = read(&out.join("trials.jsonl")).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
     assert_eq!(rows.len(), 4);
     for r in &rows {
-        assert!(r["failure"].as_str().unwrap().contains("horizon 1 too short"), "{r}");
+        assert!(r["robust_failure"].as_str().unwrap().contains("horizon 1 too short"), "{r}");
+        assert!(r["failure"].is_null() && r["robust"].is_null(), "{r}");
+        assert!(r["ce"]["j_state"].as_f64().unwrap() > 0.0, "{r}");
     }
     let rep: Value = serde_json::from_str(&read(&out.join("report.json"))).unwrap();
-    assert_eq!(rep["per_samples"][0]["failed"], 4);
-    assert_eq!(
-        rep["per_samples"][0]["failures"].as_object().unwrap().values().map(|v| v.as_u64().unwrap()).sum::<u64>(),
-        4
-    );
+    let s = &rep["per_samples"][0];
+    assert_eq!((s["failed"].as_u64(), s["robust_failed"].as_u64()), (Some(0), Some(4)));
+    assert_eq!(s["robust_failures"].as_object().unwrap().values().map(|v| v.as_u64().unwrap()).sum::<u64>(), 4);
+    assert_eq!(s["all"]["ce_j_state"]["count"], 4);
+    assert!(s["all"]["robust_j_state"].is_null());
+    let summary = read(&out.join("summary.csv"));
+    assert!(summary.starts_with("samples,trials,failed,robust_failed,"), "{summary}");
+    assert!(summary.lines().nth(1).unwrap().starts_with("500,4,0,4,"), "{summary}");
 }
 
 #[test]
