@@ -139,6 +139,7 @@ pub fn run(prepared: &DataRun, out: &Path) -> CliResult<()> {
         csv.push('\n');
     }
     write_output(Some(&out.join("predictions.csv")), &csv)?;
+    crate::outdir::settle(out)?;
     let total = |v: &serde_json::Value| v["mse"]["total"].as_f64().unwrap_or(f64::NAN);
     println!(
         "kfsc run on {}: {t} samples, identified on the first {train}, scored on the last {}",

@@ -105,3 +105,13 @@ pub fn same_dir(a: &Path, b: &Path) -> bool {
     let canon = |p: &Path| -> PathBuf { std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf()) };
     canon(a) == canon(b)
 }
+
+/// Rewrites `manifest.json` at the end of a run to list only the files it wrote.
+pub fn settle(out: &Path) -> CliResult<()> {
+    let Some((kind, files)) = existing_run(out)? else {
+        return Ok(());
+    };
+    let present: Vec<&str> =
+        files.iter().map(String::as_str).filter(|f| *f == MANIFEST || out.join(f).is_file()).collect();
+    write_manifest(out, &kind, &present)
+}

@@ -412,7 +412,7 @@ fn monte_carlo(
                 out.display()
             );
             println!("  combine the shards with: kfsc merge DIR... --out DIR");
-            Ok(())
+            crate::outdir::settle(out)
         }
         _ => finish(out, spec, &rows, &truth, wall, origin),
     }
@@ -430,6 +430,7 @@ pub fn finish(
     let rep = report_for(spec, rows).map_err(|e| CliError::core(origin, e))?;
     write_reports(out, &rep)?;
     plot::figures(out, rows, &rep)?;
+    crate::outdir::settle(out)?;
     match &rep {
         RunReport::Single(r) => crate::summary::print(rows, r, truth, out, wall),
         RunReport::Sweep(r) => crate::summary::print_sweep(rows.len(), r, out, wall),

@@ -261,8 +261,6 @@ pub fn check_threads(threads: usize, argument: &str) -> Result<usize> {
 pub struct RunSize {
     /// Outputs `m` of the true system.
     pub outputs: usize,
-    /// States of the true system.
-    pub states: usize,
     /// Largest identified order.
     pub order: usize,
     /// Largest sample length.
@@ -284,9 +282,9 @@ pub fn check_run(size: &RunSize) -> Result<()> {
     let m = size.outputs;
     check_identification(m, size.past, size.future, "identification.past / identification.future")?;
     check_sls(size.order, m, size.horizon, "robust.horizon")?;
-    check_trajectory(size.samples, m.max(size.states), "experiment.samples (--samples)")?;
+    check_trajectory(size.samples, m, "experiment.samples (--samples)")?;
     let per_trial = [
-        trajectory_bytes(size.samples, m.max(size.states)),
+        trajectory_bytes(size.samples, m),
         identification_bytes(m, size.past, size.future),
         sls_bytes(size.order, m, size.horizon),
     ]
@@ -345,7 +343,6 @@ mod tests {
     fn a_run_counts_its_kept_rows_and_workers() {
         let size = RunSize {
             outputs: 1,
-            states: 3,
             order: 3,
             samples: 1000,
             past: 5,

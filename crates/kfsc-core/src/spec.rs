@@ -8,7 +8,7 @@
 //! K = [[1.5320], [0.9401], [0.1923]]
 //! R = [[10.6414]]
 //!
-//! allow_unstable = false   # true: let `kfsc simulate` run a system with rho(A) >= 1
+//! allow_unstable = false   # true: simulate and run a system with rho(A) >= 1
 //!
 //! [identification]         # all optional
 //! order = 3                # or "auto"; default: the true order when [system] is given
@@ -291,7 +291,7 @@ impl Spec {
             (Some(sys), None) => {
                 let model = sys.to_model()?;
                 let truth = model.to_innovations().map_err(|e| in_table("system", e))?;
-                assumption_1(&truth)?;
+                assumption_1(&truth, sys.allow_unstable)?;
                 self.identification.to_options(Some(truth.n()))?;
             }
             (None, Some(d)) => {
@@ -304,17 +304,18 @@ impl Spec {
     }
 }
 
-/// Assumption 1 on the true system of a Monte Carlo run: `rho(A) < 1`, `rho(A - K C) < 1`
-/// and `(A, C)` observable. The run evaluates `J` against the truth (it exists only for a
-/// stable `A`) in the true basis, aligned through the observability matrix.
-fn assumption_1(truth: &InnovationsModel) -> Result<()> {
+/// Assumption 1 on the true system of a Monte Carlo run: `rho(A) < 1` (unless
+/// `allow_unstable`: then the trials' `J` is infinite and the simulation may diverge),
+/// `rho(A - K C) < 1` and `(A, C)` observable (the identified model is evaluated in the true
+/// basis, aligned through the observability matrix).
+fn assumption_1(truth: &InnovationsModel, allow_unstable: bool) -> Result<()> {
     let rho = truth.rho_a()?;
-    if rho >= 1.0 {
+    if rho >= 1.0 && !allow_unstable {
         return Err(Error::invalid(
             "system.A",
             format!("a matrix with rho(A) = {rho:.6}"),
-            "rho(A) < 1 (Assumption 1: the exact error J of a trial exists only for a stable true system; \
-             `[system] allow_unstable = true` lets `kfsc simulate` run it, not `kfsc run`)",
+            "rho(A) < 1 (Assumption 1: the outputs of an unstable system grow without bound and no filter has a \
+             finite error J); set `[system] allow_unstable = true` to run it anyway",
         ));
     }
     let rho = truth.rho_closed_loop()?;
@@ -395,9 +396,9 @@ pub struct SystemSpec {
     /// Cross covariance `E[w v']` (noise form; default 0).
     #[serde(rename = "S")]
     pub s: Option<Rows>,
-    /// Let `kfsc simulate` run a system with `rho(A) >= 1` (default false: an error). The
-    /// Monte Carlo run needs `rho(A) < 1` whatever this says (Assumption 1: `J` against an
-    /// unstable truth does not exist).
+    /// Simulate (and run the experiment on) a system with `rho(A) >= 1` (default false: an
+    /// error, Assumption 1). Its trials' `J` is infinite, and a simulation that leaves the
+    /// finite numbers still stops with an error.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub allow_unstable: bool,
 }

@@ -139,18 +139,49 @@ pub(crate) fn array3<'py>(py: Python<'py>, ms: &[Mat<f64>]) -> Bound<'py, PyArra
     Array3::from_shape_fn((ms.len(), rows, cols), |(t, i, j)| ms[t][(i, j)]).into_pyarray(py)
 }
 
-/// A whole-number argument of at least `min`; `ValueError` naming it otherwise.
-pub(crate) fn count(name: &str, value: i64, min: usize) -> PyResult<usize> {
+/// A Python integer (an `int`, a numpy integer, anything with `__index__`; not a bool, a
+/// float or a string) as `i128`; `TypeError` naming the argument otherwise, `ValueError` when
+/// it is beyond `i128` (so never `OverflowError`).
+fn integer(name: &str, obj: &Bound<'_, PyAny>, expected: &str) -> PyResult<i128> {
+    let kind = || obj.get_type().name().map(|n| n.to_string()).unwrap_or_else(|_| "?".into());
+    if obj.is_instance_of::<PyBool>() || !obj.hasattr("__index__").unwrap_or(false) {
+        return Err(PyTypeError::new_err(format!("`{name}` must be {expected}, not {}", kind())));
+    }
+    let index = obj.call_method0("__index__")?;
+    index.extract::<i128>().map_err(|_| {
+        PyValueError::new_err(format!(
+            "`{name}` must be {expected}, got {}",
+            index.repr().map_or("?".into(), |r| r.to_string())
+        ))
+    })
+}
+
+/// A whole-number argument of at least `min`: `TypeError` for another type, `ValueError`
+/// for a value out of range, each naming it.
+pub(crate) fn count(name: &str, obj: &Bound<'_, PyAny>, min: usize) -> PyResult<usize> {
+    let expected = format!("a whole number >= {min}");
+    let value = integer(name, obj, &expected)?;
     usize::try_from(value)
         .ok()
         .filter(|v| *v >= min)
-        .ok_or_else(|| PyValueError::new_err(format!("`{name}` must be a whole number >= {min}, got {value}")))
+        .ok_or_else(|| PyValueError::new_err(format!("`{name}` must be {expected}, got {value}")))
 }
 
 /// A seed in `[0, 2^64)`.
-pub(crate) fn seed(value: i128) -> PyResult<u64> {
-    u64::try_from(value)
-        .map_err(|_| PyValueError::new_err(format!("`seed` must be a whole number in [0, 2**64), got {value}")))
+pub(crate) fn seed(obj: &Bound<'_, PyAny>) -> PyResult<u64> {
+    let expected = "a whole number in [0, 2**64)";
+    let value = integer("seed", obj, expected)?;
+    u64::try_from(value).map_err(|_| PyValueError::new_err(format!("`seed` must be {expected}, got {value}")))
+}
+
+/// A real-number argument (an `int`, a `float` or a numpy scalar; not a bool or a string);
+/// `TypeError` naming it otherwise. Finiteness and range are the core's checks.
+pub(crate) fn real(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<f64> {
+    let kind = || obj.get_type().name().map(|n| n.to_string()).unwrap_or_else(|_| "?".into());
+    if obj.is_instance_of::<PyBool>() || obj.is_instance_of::<pyo3::types::PyString>() {
+        return Err(PyTypeError::new_err(format!("`{name}` must be a number, not {}", kind())));
+    }
+    obj.extract::<f64>().map_err(|_| PyTypeError::new_err(format!("`{name}` must be a number, not {}", kind())))
 }
 
 /// The identification order: a whole number `n >= 1` or the string `"auto"`.
@@ -161,11 +192,11 @@ pub(crate) fn order(obj: &Bound<'_, PyAny>) -> PyResult<kfsc_core::Order> {
     if obj.is_instance_of::<PyBool>() {
         return Err(PyValueError::new_err("`order` must be a whole number >= 1 or \"auto\", not a bool"));
     }
-    match obj.extract::<i64>() {
-        Ok(n) => Ok(kfsc_core::Order::Fixed(count("order", n, 1)?)),
-        Err(_) => Err(PyTypeError::new_err(format!(
+    if !obj.hasattr("__index__").unwrap_or(false) {
+        return Err(PyTypeError::new_err(format!(
             "`order` must be a whole number >= 1 or \"auto\", not {}",
             obj.get_type().name()?
-        ))),
+        )));
     }
+    Ok(kfsc_core::Order::Fixed(count("order", obj, 1)?))
 }

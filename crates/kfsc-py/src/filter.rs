@@ -10,7 +10,7 @@ use kfsc_core::filter::{design_ce, design_robust, CeFilter, RobustFilter};
 use kfsc_core::sls::{InfeasiblePolicy, RobustOptions, SolveStatus};
 use kfsc_core::{InnovationsModel, Predictor};
 
-use crate::convert::{array2, array3, count, trajectory};
+use crate::convert::{array2, array3, count, real, trajectory};
 use crate::errors::{core_call, to_py};
 use crate::identify::PyIdentifiedModel;
 use crate::model::PyInnovationsModel;
@@ -94,10 +94,12 @@ pub(crate) fn ce_filter(py: Python<'_>, model: &Bound<'_, PyAny>) -> PyResult<Py
 /// ----------
 /// model : InnovationsModel or IdentifiedModel
 ///     The model ``(A^, C^, K^, R^)``.
-/// regularization : float, default 10.0
-///     The bound ``C`` (the paper's 10).
+/// regularization : float or "auto", default 10.0
+///     The bound ``C`` (the paper's 10), or ``"auto"``: Theorem 3's admissible ``C`` on the
+///     model (``relax_factor * C_min`` when ``rho(A^ - K^ C^) >= 1``), as in the CLI.
 /// horizon : int, default 30
-///     The FIR horizon ``T_h`` (the paper's 30).
+///     The FIR horizon ``T_h`` (the paper's 30; at most 100000, and within the memory
+///     budget of ``kfsc_core::budget``).
 /// on_infeasible : {"relax", "error", "ce"}, default "relax"
 ///     When ``C < C_min``: solve at ``relax_factor * C_min`` (``"relax"``), raise
 ///     :class:`SolverError` (``"error"``), or return the CE filter (``"ce"``, with
@@ -108,7 +110,9 @@ pub(crate) fn ce_filter(py: Python<'_>, model: &Bound<'_, PyAny>) -> PyResult<Py
 /// Returns
 /// -------
 /// Filter
-///     ``kind == "robust"``, with ``phi_v``, ``phi_w`` and the design report.
+///     ``kind == "robust"``, with ``phi_v``, ``phi_w`` and the design report; after a
+///     fallback of ``on_infeasible="ce"``, ``kind == "ce"`` (what was designed) with
+///     ``policy_applied == "ce"``.
 ///
 /// Raises
 /// ------
@@ -120,30 +124,55 @@ pub(crate) fn ce_filter(py: Python<'_>, model: &Bound<'_, PyAny>) -> PyResult<Py
 ///     horizon is below the observability index of ``(A^, C^)`` (``C_min`` infinite),
 ///     under every policy.
 #[pyfunction]
-#[pyo3(signature = (model, regularization = 10.0, horizon = 30, on_infeasible = "relax", relax_factor = 2.0))]
+#[pyo3(
+    signature = (model, regularization = None, horizon = None, on_infeasible = "relax", relax_factor = None),
+    text_signature = "(model, regularization=10.0, horizon=30, on_infeasible='relax', relax_factor=2.0)"
+)]
 pub(crate) fn robust_filter(
     py: Python<'_>,
     model: &Bound<'_, PyAny>,
-    regularization: f64,
-    horizon: i64,
+    regularization: Option<&Bound<'_, PyAny>>,
+    horizon: Option<&Bound<'_, PyAny>>,
     on_infeasible: &str,
-    relax_factor: f64,
+    relax_factor: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PyFilter> {
     let source = design_model(model)?;
-    let options = RobustOptions {
-        regularization,
-        horizon: count("horizon", horizon, 1)?,
-        on_infeasible: on_infeasible.parse::<InfeasiblePolicy>().map_err(to_py)?,
-        relax_factor,
+    let defaults = RobustOptions::default();
+    let auto = match regularization {
+        Some(r) if r.is_instance_of::<pyo3::types::PyString>() => {
+            let text: String = r.extract()?;
+            if text != "auto" {
+                return Err(PyValueError::new_err(format!(
+                    "`regularization` must be a positive number or \"auto\", got {text:?}"
+                )));
+            }
+            true
+        }
+        _ => false,
     };
+    let mut options = RobustOptions {
+        regularization: match regularization {
+            Some(r) if !auto => real("regularization", r)?,
+            _ => defaults.regularization,
+        },
+        horizon: horizon.map_or(Ok(defaults.horizon), |h| count("horizon", h, 1))?,
+        on_infeasible: on_infeasible.parse::<InfeasiblePolicy>().map_err(to_py)?,
+        relax_factor: relax_factor.map_or(Ok(defaults.relax_factor), |f| real("relax_factor", f))?,
+    };
+    options.validate().map_err(to_py)?;
+    kfsc_core::budget::check_sls(source.model.n(), source.model.m(), options.horizon, "horizon").map_err(to_py)?;
+    if auto {
+        options.regularization =
+            core_call(py, || kfsc_core::bounds::auto_regularization(&source.model, &options))?.value;
+    }
     let robust = core_call(py, || design_robust(&source.model, &options))?;
     Ok(PyFilter { predictor: robust.predictor.clone(), design: Design::Robust(Box::new(robust)), source })
 }
 
 /// A one-step output predictor designed by :func:`ce_filter` or :func:`robust_filter`.
 ///
-/// ``kind`` is ``"ce"`` (static gain) or ``"robust"`` (FIR responses of problem (7), or the
-/// CE filter when ``on_infeasible="ce"`` acted). The design report's attributes that do not
+/// ``kind`` is what was designed: ``"ce"`` (static gain; also when ``on_infeasible="ce"``
+/// acted, with ``policy_applied == "ce"``) or ``"robust"`` (FIR responses of problem (7)). The design report's attributes that do not
 /// apply to a filter are ``None``. Immutable.
 #[pyclass(frozen, module = "kfsc", name = "Filter")]
 pub(crate) struct PyFilter {
@@ -208,8 +237,10 @@ impl PyFilter {
     /// ``"ce"`` or ``"robust"``.
     #[getter]
     fn kind(&self) -> &'static str {
-        match self.design {
+        match &self.design {
             Design::Ce(_) => "ce",
+            // What was designed: a fallback of `on_infeasible="ce"` is the CE filter.
+            Design::Robust(r) if r.fallback.is_some() => "ce",
             Design::Robust(_) => "robust",
         }
     }

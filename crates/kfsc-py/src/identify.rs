@@ -64,22 +64,27 @@ use crate::model::PyInnovationsModel;
 /// >>> kfsc.identify(y, order=1).A.shape
 /// (1, 1)
 #[pyfunction]
-#[pyo3(signature = (y, order, past = 5, future = 5, weighting = "moesp"))]
+#[pyo3(
+    signature = (y, order, past = None, future = None, weighting = "moesp"),
+    text_signature = "(y, order, past=5, future=5, weighting='moesp')"
+)]
 pub(crate) fn identify(
     py: Python<'_>,
     y: &Bound<'_, PyAny>,
     order: &Bound<'_, PyAny>,
-    past: i64,
-    future: i64,
+    past: Option<&Bound<'_, PyAny>>,
+    future: Option<&Bound<'_, PyAny>>,
     weighting: &str,
 ) -> PyResult<PyIdentifiedModel> {
     let data = trajectories("y", y)?;
     let options = IdentifyOptions {
         order: crate::convert::order(order)?,
-        past: count("past", past, 1)?,
-        future: count("future", future, 1)?,
+        past: past.map_or(Ok(5), |p| count("past", p, 1))?,
+        future: future.map_or(Ok(5), |f| count("future", f, 1))?,
         weighting: weighting.parse().map_err(to_py)?,
     };
+    let m = data.first().map_or(1, |y| y.ncols());
+    kfsc_core::budget::check_identification(m, options.past, options.future, "past / future").map_err(to_py)?;
     let views: Vec<MatRef<'_, f64>> = data.iter().map(|m| m.as_ref()).collect();
     let inner = core_call(py, || kfsc_core::identify(&views, &options))?;
     Ok(PyIdentifiedModel { inner })

@@ -146,9 +146,14 @@ impl PyInnovationsModel {
     /// -------
     /// numpy.ndarray, shape (T, m)
     ///     Row ``k`` is ``y_k``.
-    #[pyo3(signature = (samples, seed = 0))]
-    fn simulate<'py>(&self, py: Python<'py>, samples: i64, seed: i128) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let (samples, seed) = (count("samples", samples, 0)?, crate::convert::seed(seed)?);
+    #[pyo3(signature = (samples, seed = None), text_signature = "($self, samples, seed=0)")]
+    fn simulate<'py>(
+        &self,
+        py: Python<'py>,
+        samples: &Bound<'py, PyAny>,
+        seed: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let (samples, seed) = (count("samples", samples, 0)?, seed.map_or(Ok(0), crate::convert::seed)?);
         let trajectory = core_call(py, || simulate_innovations(&self.inner, samples, seed, false))?;
         Ok(array2(py, trajectory.outputs.as_ref()))
     }
@@ -324,9 +329,14 @@ impl PyNoiseModel {
     /// -------
     /// numpy.ndarray, shape (T, m)
     ///     Row ``k`` is ``y_k``.
-    #[pyo3(signature = (samples, seed = 0))]
-    fn simulate<'py>(&self, py: Python<'py>, samples: i64, seed: i128) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let (samples, seed) = (count("samples", samples, 0)?, crate::convert::seed(seed)?);
+    #[pyo3(signature = (samples, seed = None), text_signature = "($self, samples, seed=0)")]
+    fn simulate<'py>(
+        &self,
+        py: Python<'py>,
+        samples: &Bound<'py, PyAny>,
+        seed: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let (samples, seed) = (count("samples", samples, 0)?, seed.map_or(Ok(0), crate::convert::seed)?);
         let trajectory = core_call(py, || simulate_noise(&self.inner, samples, seed, false))?;
         Ok(array2(py, trajectory.outputs.as_ref()))
     }

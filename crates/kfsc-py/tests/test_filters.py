@@ -96,7 +96,8 @@ def test_robust_policies(paper_id: kfsc.IdentifiedModel) -> None:
         kfsc.robust_filter(paper_id, regularization=low, on_infeasible="error")
     assert isinstance(info.value, RuntimeError)
     ce = kfsc.robust_filter(paper_id, regularization=low, on_infeasible="ce")
-    assert ce.kind == "robust" and ce.policy_applied == "ce" and ce.phi_v is None and ce.status is None
+    # kind says what was designed (issue 11): the fallback is the CE filter.
+    assert ce.kind == "ce" and ce.policy_applied == "ce" and ce.phi_v is None and ce.status is None
     assert np.array_equal(ce.gain, kfsc.ce_filter(paper_id).gain) and ce.used_riccati is False
     assert "policy_applied='ce'" in repr(ce)
 

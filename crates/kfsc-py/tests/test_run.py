@@ -61,7 +61,13 @@ def test_spec_errors_raise_spec_error(tmp_path: Path) -> None:
 
 
 def test_unstable_errors_become_math_inf() -> None:
-    spec = {"system": {"A": [[1.0]], "C": [[1.0]], "K": [[0.5]], "R": [[1.0]]}, "identification": {"order": 1}}
+    system = {"A": [[1.0]], "C": [[1.0]], "K": [[0.5]], "R": [[1.0]]}
+    spec = {"system": system, "identification": {"order": 1}}
+    # An unstable truth is refused unless asked for (issue 11)...
+    with pytest.raises(kfsc.SpecError, match="allow_unstable"):
+        kfsc.run(spec, samples=400, trials=2)
+    # ... and then runs, with infinite errors.
+    spec["system"] = {**system, "allow_unstable": True}
     report, rows = kfsc.run(spec, samples=400, trials=2)
     ok = [r for r in rows if r["failure"] is None]
     assert ok and all(r["ce_j_state"] == math.inf for r in ok)

@@ -148,7 +148,6 @@ fn run_size(spec: &Spec, points: &[SweepPoint], samples: &[usize]) -> Result<Run
     let (n, m) = (truth.n(), truth.m());
     let mut size = RunSize {
         outputs: m,
-        states: n,
         order: 0,
         samples: samples.last().copied().unwrap_or(0),
         past: 0,

@@ -186,7 +186,7 @@ def dare(
 def ce_filter(model: InnovationsModel | IdentifiedModel) -> Filter: ...
 def robust_filter(
     model: InnovationsModel | IdentifiedModel,
-    regularization: float = 10.0,
+    regularization: float | Literal["auto"] = 10.0,
     horizon: int = 30,
     on_infeasible: Literal["relax", "error", "ce"] = "relax",
     relax_factor: float = 2.0,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import operator
 import json
 import os
 from concurrent.futures import Executor
@@ -41,9 +42,31 @@ def _load(spec: SpecLike) -> dict:
 
 
 def _number(value: Any) -> Any:
-    if value in ("inf", "-inf", "nan"):
+    if value in ("inf", "-inf"):
         return float(value)
+    # An undefined statistic (an empty event, a ratio of nothing) is None, so that two
+    # identical reports compare equal.
+    if value == "nan":
+        return None
     return value
+
+
+def _whole(name: str, value: Any, minimum: int) -> int:
+    """``value`` as an int of at least ``minimum``: an int or a numpy integer, not a bool,
+    a float or a string (``TypeError``), in range (``ValueError``), naming ``name``."""
+    if isinstance(value, bool) or not hasattr(value, "__index__"):
+        raise TypeError(f"`{name}` must be a whole number >= {minimum}, not {type(value).__name__}")
+    number = operator.index(value)
+    if number < minimum or number >= 2**64:
+        raise ValueError(f"`{name}` must be a whole number >= {minimum} (below 2**64), got {number}")
+    return number
+
+
+def _jsonable(value: Any) -> Any:
+    """numpy arrays and scalars in a dict spec, as lists and numbers."""
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    raise TypeError(f"a spec value of type {type(value).__name__} is not a number, a string or an array")
 
 
 def _flatten(row: Mapping[str, Any], prefix: str = "") -> dict:
@@ -106,12 +129,17 @@ def run(
         ``report``: the statistics of method.md section 6 as a dict (the content of
         ``report.json``); ``rows``: one flat dict per trial (``ce_j_state``,
         ``robust_j_state``, ``rho_ce``, ...), ready for ``pandas.DataFrame(rows)``.
-        Infinite errors are ``math.inf``.
+        Infinite errors are ``math.inf``; an undefined statistic (an empty event) is
+        ``None``.
 
     Raises
     ------
     SpecError
-        The spec is invalid (the message names the key).
+        The spec is invalid (the message names the key), or over the memory budget.
+    TypeError
+        ``samples``, ``trials``, ``seed`` or ``threads`` of the wrong type (``"1000"``).
+    ValueError
+        One of them out of range (``threads=-1``).
     KeyboardInterrupt
         ``Ctrl-C`` during a local run stops it after the trials in flight.
     """
@@ -120,13 +148,21 @@ def run(
     if not isinstance(experiment, dict):
         raise _kfsc.SpecError("`experiment` must be a table")
     if samples is not None:
-        experiment["samples"] = int(samples) if isinstance(samples, int) else [int(t) for t in samples]
-    for key, value in (("trials", trials), ("seed", seed), ("threads", threads)):
+        if isinstance(samples, (str, bytes)) or not (hasattr(samples, "__index__") or hasattr(samples, "__iter__")):
+            raise TypeError(f"`samples` must be a whole number or a list of them, not {type(samples).__name__}")
+        if hasattr(samples, "__index__"):
+            experiment["samples"] = _whole("samples", samples, 1)
+        else:
+            experiment["samples"] = [_whole(f"samples[{i}]", t, 1) for i, t in enumerate(samples)]
+    for key, value, minimum in (("trials", trials, 1), ("seed", seed, 0), ("threads", threads, 0)):
         if value is not None:
-            experiment[key] = int(value)
-    text = json.dumps(spec_dict)
+            experiment[key] = _whole(key, value, minimum)
+    try:
+        text = json.dumps(spec_dict, default=_jsonable, allow_nan=False)
+    except (TypeError, ValueError) as e:
+        raise _kfsc.SpecError(f"invalid spec: {e}") from None
     if executor is None:
-        report_json, rows_json = _kfsc._run_local(text, int(experiment.get("threads", 0)))
+        report_json, rows_json = _kfsc._run_local(text, _whole("threads", experiment.get("threads", 0), 0))
         rows = json.loads(rows_json)
     else:
         plan = json.loads(_kfsc._plan(text))
@@ -139,7 +175,7 @@ def run(
         folder.mkdir(parents=True, exist_ok=True)
         (folder / "trials.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
         (folder / "report.json").write_text(json.dumps(report, indent=2) + "\n")
-        (folder / "spec.json").write_text(json.dumps(spec_dict, indent=2) + "\n")
+        (folder / "spec.json").write_text(json.dumps(spec_dict, indent=2, default=_jsonable) + "\n")
     return _fix_numbers(report), [_flatten(r) for r in rows]
 
 
