@@ -133,7 +133,9 @@ impl PyInnovationsModel {
     ///
     /// The noise is ``e_k = L n_k`` with ``L L' = R`` and ``n_k`` standard normal from a
     /// generator seeded with ``seed``: the same seed gives the same trajectory, on any
-    /// machine. Runs for any ``A``, also when ``rho(A) >= 1``. Releases the GIL.
+    /// machine. A system with ``rho(A) >= 1`` is refused unless ``allow_unstable=True``; a
+    /// trajectory that leaves the finite numbers raises ``ValueError`` naming the step and
+    /// ``rho(A)``. Releases the GIL.
     ///
     /// Parameters
     /// ----------
@@ -141,19 +143,31 @@ impl PyInnovationsModel {
     ///     Trajectory length ``T >= 0``.
     /// seed : int, default 0
     ///     Seed in ``[0, 2**64)``.
+    /// allow_unstable : bool, default False
+    ///     Simulate a system with ``rho(A) >= 1``.
     ///
     /// Returns
     /// -------
     /// numpy.ndarray, shape (T, m)
     ///     Row ``k`` is ``y_k``.
-    #[pyo3(signature = (samples, seed = None), text_signature = "($self, samples, seed=0)")]
+    #[pyo3(
+        signature = (samples, seed = None, allow_unstable = false),
+        text_signature = "($self, samples, seed=0, allow_unstable=False)"
+    )]
     fn simulate<'py>(
         &self,
         py: Python<'py>,
         samples: &Bound<'py, PyAny>,
         seed: Option<&Bound<'py, PyAny>>,
+        allow_unstable: bool,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let (samples, seed) = (count("samples", samples, 0)?, seed.map_or(Ok(0), crate::convert::seed)?);
+        let rho = self.inner.rho_a().map_err(crate::errors::to_py)?;
+        if rho >= 1.0 && !allow_unstable {
+            return Err(pyo3::exceptions::PyValueError::new_err(format!(
+                "`A` has rho(A) = {rho:.6} >= 1: its outputs grow without bound; pass allow_unstable=True to simulate it"
+            )));
+        }
         let trajectory = core_call(py, || simulate_innovations(&self.inner, samples, seed, false))?;
         Ok(array2(py, trajectory.outputs.as_ref()))
     }
@@ -324,19 +338,31 @@ impl PyNoiseModel {
     ///     Trajectory length ``T >= 0``.
     /// seed : int, default 0
     ///     Seed in ``[0, 2**64)``.
+    /// allow_unstable : bool, default False
+    ///     Simulate a system with ``rho(A) >= 1``.
     ///
     /// Returns
     /// -------
     /// numpy.ndarray, shape (T, m)
     ///     Row ``k`` is ``y_k``.
-    #[pyo3(signature = (samples, seed = None), text_signature = "($self, samples, seed=0)")]
+    #[pyo3(
+        signature = (samples, seed = None, allow_unstable = false),
+        text_signature = "($self, samples, seed=0, allow_unstable=False)"
+    )]
     fn simulate<'py>(
         &self,
         py: Python<'py>,
         samples: &Bound<'py, PyAny>,
         seed: Option<&Bound<'py, PyAny>>,
+        allow_unstable: bool,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let (samples, seed) = (count("samples", samples, 0)?, seed.map_or(Ok(0), crate::convert::seed)?);
+        let rho = self.inner.rho_a().map_err(crate::errors::to_py)?;
+        if rho >= 1.0 && !allow_unstable {
+            return Err(pyo3::exceptions::PyValueError::new_err(format!(
+                "`A` has rho(A) = {rho:.6} >= 1: its outputs grow without bound; pass allow_unstable=True to simulate it"
+            )));
+        }
         let trajectory = core_call(py, || simulate_noise(&self.inner, samples, seed, false))?;
         Ok(array2(py, trajectory.outputs.as_ref()))
     }

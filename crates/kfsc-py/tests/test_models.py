@@ -45,10 +45,13 @@ def test_simulation_is_seeded(paper: kfsc.InnovationsModel) -> None:
         paper.simulate(-5)
 
 
-def test_unstable_models_still_simulate() -> None:
+def test_unstable_models_simulate_on_request() -> None:
     m = kfsc.InnovationsModel([[1.01]], [[1.0]], [[1.0]], [[1.0]])
     assert m.rho_a > 1.0
-    assert np.all(np.isfinite(m.simulate(100, seed=1)))
+    # Issue 11: an unstable system is simulated only when asked for.
+    with pytest.raises(ValueError, match="allow_unstable"):
+        m.simulate(100, seed=1)
+    assert np.all(np.isfinite(m.simulate(100, seed=1, allow_unstable=True)))
 
 
 def test_noise_model(paper: kfsc.InnovationsModel) -> None:
