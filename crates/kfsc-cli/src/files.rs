@@ -385,6 +385,9 @@ impl FilterDoc {
             FilterDoc::Robust(d) => match (&d.gain, d.phi_v.is_empty()) {
                 (Some(g), true) => static_pred(g),
                 (None, false) => {
+                    // Evaluating and running a FIR filter takes time growing with T_h.
+                    kfsc_core::budget::check_horizon(d.phi_v.len(), "phi_v (the FIR horizon)")
+                        .map_err(|e| CliError::core(origin, e))?;
                     let phi_v = d
                         .phi_v
                         .iter()

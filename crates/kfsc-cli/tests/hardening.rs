@@ -289,6 +289,12 @@ fn spec_variants() -> Vec<(&'static str, String)> {
         ("unobservable", p.replace("C = [[1.0, 0.0, 0.0]]", "C = [[0.0, 0.0, 0.0]]")),
         ("bad sweep", format!("{p}\n[sweep]\n\"robust.horizon\" = [30, 2000000]\n")),
         ("unknown key", p.replace("horizon = 30", "horizon = 30\nhorizn = 3")),
+        ("huge sweep", {
+            let list: Vec<String> = (1..=40).map(|i| i.to_string()).collect();
+            let keys = ["identification.past", "identification.future", "robust.horizon", "robust.relax_factor"];
+            let lines: Vec<String> = keys.iter().map(|k| format!("\"{k}\" = [{}]", list.join(", "))).collect();
+            format!("{p}\n[sweep]\n{}\n", lines.join("\n"))
+        }),
     ]
 }
 

@@ -35,6 +35,10 @@ pub const MAX_HORIZON: usize = 100_000;
 /// its dense SVD and eigendecompositions take `O(s^3)` time (minutes at 4096).
 pub const MAX_STACK: usize = 4096;
 
+/// Most points of a `[sweep]` (the product of its lists' lengths): each is validated and
+/// planned before the run starts.
+pub const MAX_SWEEP_POINTS: usize = 100_000;
+
 /// Bytes a run keeps per finished trial (its row with the strings it carries, its key).
 pub const ROW_BYTES: u64 = 1024;
 

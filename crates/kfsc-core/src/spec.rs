@@ -240,6 +240,17 @@ impl Spec {
                 return Err(Error::invalid(format!("sweep.{key}"), "[]", "a non-empty list of values"));
             }
         }
+        // The points are built (and validated) one by one below: refuse an absurd product
+        // before building any.
+        let count = self.sweep.values().try_fold(1usize, |acc, v| acc.checked_mul(v.len()));
+        if count.is_none_or(|c| c > crate::budget::MAX_SWEEP_POINTS) {
+            let sizes: Vec<String> = self.sweep.values().map(|v| v.len().to_string()).collect();
+            return Err(Error::invalid(
+                "sweep",
+                format!("{} points ({})", count.map_or("more than 2^64".into(), |c| c.to_string()), sizes.join(" x ")),
+                format!("at most {} sweep points (the product of the lists' lengths)", crate::budget::MAX_SWEEP_POINTS),
+            ));
+        }
         for point in self.sweep_points() {
             // A value of the right kind may still be out of range: name it as the sweep's.
             self.at_point(&point)?.validate_point().map_err(|e| in_table("sweep", e))?;
