@@ -54,7 +54,7 @@ pub struct Budget {
     /// Bytes.
     pub bytes: u64,
     /// Where the number came from (`KFSC_MEMORY_LIMIT`, `MemAvailable`, ...).
-    pub source: String,
+    pub source: &'static str,
 }
 
 /// The budget of this process, read once.
@@ -89,13 +89,13 @@ fn read_budget() -> Result<Budget> {
                 "a positive size in bytes, or with K, M, G, T (4G)",
             )
         })?;
-        return Ok(Budget { bytes, source: "KFSC_MEMORY_LIMIT".into() });
+        return Ok(Budget { bytes, source: "KFSC_MEMORY_LIMIT" });
     }
     let mut best: Option<Budget> = None;
-    let mut consider = |bytes: Option<u64>, source: &str| {
+    let mut consider = |bytes: Option<u64>, source: &'static str| {
         if let Some(b) = bytes.filter(|b| *b > 0) {
             if best.as_ref().is_none_or(|x| b < x.bytes) {
-                best = Some(Budget { bytes: b, source: source.into() });
+                best = Some(Budget { bytes: b, source });
             }
         }
     };
@@ -118,7 +118,7 @@ fn read_budget() -> Result<Budget> {
     );
     let cgroup = std::fs::read_to_string("/sys/fs/cgroup/memory.max").ok();
     consider(cgroup.as_deref().and_then(|t| t.trim().parse().ok()), "the cgroup's memory.max");
-    Ok(best.unwrap_or(Budget { bytes: FALLBACK_BYTES, source: "the default (memory not readable)".into() }))
+    Ok(best.unwrap_or(Budget { bytes: FALLBACK_BYTES, source: "the default (memory not readable)" }))
 }
 
 /// A byte count as people read it (`1.5 GiB`).
@@ -137,6 +137,11 @@ pub fn human(bytes: u64) -> String {
     }
 }
 
+/// [`human`] of a byte count, or `more than 16 EiB` for `None` (an overflow).
+pub fn human_needed(bytes: Option<u64>) -> String {
+    bytes.map_or("more than 16 EiB".into(), human)
+}
+
 /// Refuses `what` when it needs more than the budget (`None`: more than 2^64 bytes);
 /// `argument` names what to change.
 pub fn check_bytes(what: &str, bytes: Option<u64>, argument: &str) -> Result<()> {
@@ -145,9 +150,9 @@ pub fn check_bytes(what: &str, bytes: Option<u64>, argument: &str) -> Result<()>
         Some(n) if n <= b.bytes => Ok(()),
         _ => Err(Error::OverBudget {
             what: what.into(),
-            needed: bytes.map_or("more than 16 EiB".into(), human),
-            budget: human(b.bytes),
-            origin: b.source.clone(),
+            needed: bytes,
+            budget: b.bytes,
+            origin: b.source,
             argument: argument.into(),
         }),
     }

@@ -175,18 +175,20 @@ pub enum Error {
     },
     /// A request needs more memory than the budget ([`crate::budget`]).
     #[error(
-        "{what} would need {needed}, over the memory budget of {budget} ({origin}); reduce {argument}, \
-         or set KFSC_MEMORY_LIMIT (bytes, or 64G) if the machine has more"
+        "{what} would need {}, over the memory budget of {} ({origin}); reduce {argument}, \
+         or set KFSC_MEMORY_LIMIT (bytes, or 64G) if the machine has more",
+        crate::budget::human_needed(*.needed),
+        crate::budget::human(*.budget)
     )]
     OverBudget {
         /// What was asked for.
         what: String,
-        /// What it would need, in words.
-        needed: String,
-        /// The budget, in words.
-        budget: String,
+        /// Bytes it would need (`None`: more than 2^64).
+        needed: Option<u64>,
+        /// The budget in bytes.
+        budget: u64,
         /// Where the budget came from.
-        origin: String,
+        origin: &'static str,
         /// Which argument to change.
         argument: String,
     },
