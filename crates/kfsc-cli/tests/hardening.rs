@@ -173,6 +173,18 @@ fn a_closed_pipe_ends_quietly() {
         assert_eq!(out.status.code(), Some(0), "{args:?}: {}", stderr(&out));
         assert!(stderr(&out).is_empty(), "{args:?}: {}", stderr(&out));
     }
+    // The summary of a run is printed with println!, line by line.
+    let run_out = d.join("run");
+    let args = ["run", &paper(), "--samples", "500,1000", "--trials", "2", "--out", s(&run_out)];
+    let (line, out) = head_one(&args);
+    assert!(line.starts_with("kfsc run"), "{line}");
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    assert!(!stderr(&out).contains("panicked"), "{}", stderr(&out));
+    for args in [vec!["inspect", &paper()]] {
+        let (_, out) = head_one(&args);
+        assert_eq!(out.status.code(), Some(0), "{args:?}: {}", stderr(&out));
+        assert!(stderr(&out).is_empty(), "{args:?}: {}", stderr(&out));
+    }
 }
 
 #[test]
@@ -296,6 +308,29 @@ fn spec_variants() -> Vec<(&'static str, String)> {
             format!("{p}\n[sweep]\n{}\n", lines.join("\n"))
         }),
     ]
+}
+
+#[test]
+fn check_and_run_agree_on_recordings() {
+    let d = scratch("agree-data");
+    let (y, _) = model(&d);
+    let data = |extra: &str| format!("[identification]\norder = 3\n{extra}\n[data]\npath = \"{}\"\n", s(&y));
+    let variants = [
+        ("ok", data("")),
+        ("long horizon", data("[robust]\nhorizon = 1000000")),
+        ("huge past", data("past = 100000")),
+        ("missing file", data("").replace("y.csv", "missing.csv")),
+        ("no order", data("").replace("order = 3", "")),
+    ];
+    for (i, (name, text)) in variants.iter().enumerate() {
+        let spec = d.join(format!("d{i}.toml"));
+        std::fs::write(&spec, text).unwrap();
+        let check = kfsc(&["check", s(&spec)]);
+        let run = kfsc(&["run", s(&spec), "--out", s(&d.join(format!("out{i}")))]);
+        let (c, r) = (check.status.code(), run.status.code());
+        assert_eq!(c, r, "{name}: check {c:?} ({}), run {r:?} ({})", stderr(&check), stderr(&run));
+        assert_eq!(c, Some(if *name == "ok" { 0 } else { 2 }), "{name}: {}", stderr(&check));
+    }
 }
 
 #[test]
