@@ -135,6 +135,10 @@ fn an_address_space_limit_is_the_budget() {
     let script = format!("ulimit -v 4000000 && exec '{bin}' simulate '{}' --samples 1000000000000", paper());
     let out = Command::new("sh").args(["-c", &script]).output().unwrap();
     fails(&out, 2, &["--samples", "ulimit -v"]);
+    let script =
+        format!("ulimit -v 4000000 && exec '{bin}' run '{}' --trials 1000000000000 --out /nonexistent/x", paper());
+    let out = Command::new("sh").args(["-c", &script]).output().unwrap();
+    fails(&out, 2, &["--trials", "ulimit -v"]);
     // An explicit budget overrides what the machine has, and a malformed one is named.
     let out = kfsc_with(&["simulate", &paper(), "--samples", "200000"], &[("KFSC_MEMORY_LIMIT", "1M")]);
     fails(&out, 2, &["KFSC_MEMORY_LIMIT", "1.5 MiB"]);

@@ -35,7 +35,8 @@ pub(crate) fn _plan(spec_json: &str) -> PyResult<String> {
 /// The rows of work unit `index`, as a JSON array, computed without the GIL on the calling
 /// thread: a pure function of the spec and the index.
 #[pyfunction]
-pub(crate) fn _run_unit(py: Python<'_>, spec_json: &str, index: usize) -> PyResult<String> {
+pub(crate) fn _run_unit(py: Python<'_>, spec_json: &str, index: &Bound<'_, PyAny>) -> PyResult<String> {
+    let index = crate::convert::count("index", index, 0)?;
     let spec = parse(spec_json)?;
     let rows = core_call(py, || run_unit(&spec, index))?;
     to_json(&rows)
@@ -56,7 +57,8 @@ pub(crate) fn _report(py: Python<'_>, spec_json: &str, rows_json: &str) -> PyRes
 /// without the GIL and checks for signals, so `Ctrl-C` stops it (raising
 /// `KeyboardInterrupt` once the trials in flight finish).
 #[pyfunction]
-pub(crate) fn _run_local(py: Python<'_>, spec_json: &str, threads: usize) -> PyResult<(String, String)> {
+pub(crate) fn _run_local(py: Python<'_>, spec_json: &str, threads: &Bound<'_, PyAny>) -> PyResult<(String, String)> {
+    let threads = crate::convert::count("threads", threads, 0)?;
     let spec = parse(spec_json)?;
     let work = plan(&spec).map_err(|e| SpecError::new_err(format!("invalid spec: {e}")))?;
     let keys: Vec<TrialKey> = work.units.iter().flat_map(|u| u.trials().collect::<Vec<_>>()).collect();
