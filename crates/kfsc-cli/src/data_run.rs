@@ -156,6 +156,6 @@ pub fn run(prepared: &DataRun, out: &Path) -> CliResult<()> {
     println!("    robust filter     {:.6}", total(&doc["robust"]));
     println!("    training mean     {:.6}", total(&doc["baseline_mean"]));
     println!("    trace(R^)         {trace_r:.6}  (what an exact model would leave)");
-    println!("  wrote {}/{{report.json, predictions.csv}}", out.display());
+    println!("  wrote {}/{{report.json, predictions.csv, manifest.json}}", out.display());
     Ok(())
 }

@@ -142,7 +142,7 @@ pub fn print(rows: &[TrialRow], rep: &Report, truth: &InnovationsModel, out: &Pa
         }
     }
     println!(
-        "  wrote {}/{{report.json, summary.csv, trials.jsonl, run.json, fig2.svg, fig3.svg, fig_bounds.svg}}",
+        "  wrote {}/{{report.json, summary.csv, trials.jsonl, run.json, spec.json, manifest.json, fig2.svg, fig3.svg, fig_bounds.svg}}",
         out.display()
     );
 }
@@ -190,7 +190,7 @@ pub fn print_sweep(trials: usize, rep: &SweepReport, out: &Path, wall: f64) {
     }
     println!("  event: rho(A^ - L_CE C^) > {}; worst x: worst CE J / worst robust J on it", rep.condition_rho);
     println!(
-        "  wrote {}/{{report.json, summary.csv, trials.jsonl, run.json, spec.json, fig_sweep.svg}}",
+        "  wrote {}/{{report.json, summary.csv, trials.jsonl, run.json, spec.json, manifest.json, fig_sweep.svg}}",
         out.display()
     );
 }

@@ -184,11 +184,10 @@ fn a_closed_pipe_ends_quietly() {
     assert!(line.starts_with("kfsc run"), "{line}");
     assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
     assert!(!stderr(&out).contains("panicked"), "{}", stderr(&out));
-    for args in [vec!["inspect", &paper()]] {
-        let (_, out) = head_one(&args);
-        assert_eq!(out.status.code(), Some(0), "{args:?}: {}", stderr(&out));
-        assert!(stderr(&out).is_empty(), "{args:?}: {}", stderr(&out));
-    }
+    // A JSON verb.
+    let (_, out) = head_one(&["inspect", &paper()]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    assert!(stderr(&out).is_empty(), "{}", stderr(&out));
 }
 
 #[test]
