@@ -2,7 +2,7 @@
 //! before anything is allocated.
 //!
 //! Every entry point (the CLI's verbs, `kfsc check`, the Python functions, and
-//! [`crate::experiment::plan`]) asks here first, so a request for terabytes is an input
+//! [`crate::experiment::plan()`]) asks here first, so a request for terabytes is an input
 //! error naming the argument to change, never an allocation failure, and `kfsc check`
 //! refuses exactly what `kfsc run` would.
 //!

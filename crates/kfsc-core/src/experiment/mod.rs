@@ -7,7 +7,7 @@
 //! but each trial's linear algebra is sequential and the statistics are aggregated in
 //! sorted `(samples, trial)` order, so results do not depend on the thread count.
 //!
-//! Scale-out: a run is a list of independent work units ([`plan`]): (sweep point, sample
+//! Scale-out: a run is a list of independent work units ([`plan()`]): (sweep point, sample
 //! length, block of `[experiment] block` trials), numbered point-major, then by sample
 //! length, then by block. A unit is a pure function of the spec and its index
 //! ([`run_unit`]); the report of a set of rows ([`report_for`]) does not depend on who
@@ -31,7 +31,9 @@ pub use plan::{fnv1a, plan, spec_hash, Plan, TrialKey, Unit};
 pub use report::{report, report_for, PointReport, Report, RunReport, SampleStats, Slopes, SweepReport};
 pub use runner::{run_trials, run_unit};
 pub use stats::{loglog_slope, percentile, GuaranteeStats, PairSummary, Summary};
-pub use trial::{policy_name, run_trial, trial_seed, FilterError, Timings, TrialGuarantees, TrialRow, TrialSettings};
+pub use trial::{
+    policy_name, run_trial, run_trial_with, trial_seed, FilterError, Timings, TrialGuarantees, TrialRow, TrialSettings,
+};
 
 /// Serialises `f64` with infinities and NaN as the strings `"inf"`, `"-inf"`, `"nan"`
 /// (JSON has none of them).

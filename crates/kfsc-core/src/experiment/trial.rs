@@ -104,7 +104,7 @@ pub struct Timings {
 /// One trial's row, as appended to `trials.jsonl`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrialRow {
-    /// Index of the sweep point ([`Plan::points`]; 0 without a sweep, and in rows written
+    /// Index of the sweep point ([`Plan::points`](super::Plan::points); 0 without a sweep, and in rows written
     /// before sweeps existed).
     #[serde(default)]
     pub point: usize,
@@ -264,28 +264,26 @@ fn trial_stages(
         row.failure = row.ce_failure.take();
         return Ok(());
     }
-    {
-        // A guarantee that cannot be evaluated (say, a singular alignment) leaves the row
-        // without one; it does not fail the trial.
-        if let Some(k) = constants() {
-            let bound = row.robust_bound.unwrap_or(options.regularization);
-            row.guarantees = parameter_errors(truth_inn, &id.model, s.as_ref()).ok().and_then(|eps| {
-                let t1 = theorem1(&k, &eps).ok()?;
-                let t3 = theorem3(&k, &eps, bound).ok()?;
-                Some(TrialGuarantees {
-                    eps_a: eps.a,
-                    eps_c: eps.c,
-                    eps_k: eps.k,
-                    eps_r: eps.r,
-                    theorem1_holds: t1.holds,
-                    theorem1_margin: t1.margin,
-                    theorem1_bound: t1.bound,
-                    theorem3_holds: t3.holds,
-                    theorem3_margin: t3.margin,
-                    theorem3_bound: t3.bound,
-                })
-            });
-        }
+    // A guarantee that cannot be evaluated (say, a singular alignment) leaves the row
+    // without one; it does not fail the trial.
+    if let Some(k) = constants() {
+        let bound = row.robust_bound.unwrap_or(options.regularization);
+        row.guarantees = parameter_errors(truth_inn, &id.model, s.as_ref()).ok().and_then(|eps| {
+            let t1 = theorem1(&k, &eps).ok()?;
+            let t3 = theorem3(&k, &eps, bound).ok()?;
+            Some(TrialGuarantees {
+                eps_a: eps.a,
+                eps_c: eps.c,
+                eps_k: eps.k,
+                eps_r: eps.r,
+                theorem1_holds: t1.holds,
+                theorem1_margin: t1.margin,
+                theorem1_bound: t1.bound,
+                theorem3_holds: t3.holds,
+                theorem3_margin: t3.margin,
+                theorem3_bound: t3.bound,
+            })
+        });
     }
     Ok(())
 }
