@@ -3,7 +3,8 @@
 //! The shards must come from one spec (the same [`spec_hash`] of their `spec.json`); every
 //! work unit of the plan must be complete in some shard. The merged folder holds the rows
 //! of all shards (sorted), and the report, summary and figures, byte for byte those of the
-//! unsharded run.
+//! unsharded run. Merging again into the folder of an earlier merge of the same spec
+//! replaces it; a folder holding any other run is refused unless `--force`.
 
 use std::collections::HashSet;
 use std::path::PathBuf;
@@ -87,7 +88,11 @@ pub fn run(args: &MergeArgs) -> CliResult<()> {
             d.display()
         )));
     }
-    crate::outdir::claim(&out, false, args.force)?;
+    // Merging the same shards again (a re-submitted job) replaces the earlier merge of the
+    // same spec; any other run in the folder needs --force.
+    let remerge = crate::outdir::kind(&out).as_deref() == Some("merge")
+        && read_spec_json(&out).is_ok_and(|old| spec_hash(&old) == hash);
+    crate::outdir::claim(&out, false, args.force || remerge)?;
     crate::outdir::write_manifest(&out, "merge", crate::outdir::RUN_FILES)?;
     let text: String = rows.iter().map(|r| format!("{}\n", serde_json::to_string(r).unwrap_or_default())).collect();
     write_output(Some(&out.join("trials.jsonl")), &text)?;

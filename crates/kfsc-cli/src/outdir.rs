@@ -115,3 +115,11 @@ pub fn settle(out: &Path) -> CliResult<()> {
         files.iter().map(String::as_str).filter(|f| *f == MANIFEST || out.join(f).is_file()).collect();
     write_manifest(out, &kind, &present)
 }
+
+/// The kind in the manifest of the run in `out` (`experiment`, `shard`, `merge`, `data`), if
+/// it has one.
+pub fn kind(out: &Path) -> Option<String> {
+    let text = std::fs::read_to_string(out.join(MANIFEST)).ok()?;
+    let doc: Value = serde_json::from_str(&text).ok()?;
+    doc["kind"].as_str().map(str::to_string)
+}

@@ -281,6 +281,10 @@ fn output_folders_are_not_mixed() {
     ok(&kfsc(&["run", &paper(), "--samples", "500", "--trials", "2", "--shard", "0/1", "--out", s(&shard)]));
     fails(&kfsc(&["merge", s(&shard), "--out", s(&shard)]), 2, &["is the input"]);
     ok(&kfsc(&["merge", s(&shard), "--out", s(&d.join("merged"))]));
+    // Merging again replaces an earlier merge of the same spec; another run needs --force.
+    ok(&kfsc(&["merge", s(&shard), "--out", s(&d.join("merged"))]));
+    fails(&kfsc(&["merge", s(&shard), "--out", s(&out)]), 2, &["holds another kfsc run"]);
+    ok(&kfsc(&["merge", s(&shard), "--out", s(&out), "--force"]));
 }
 
 /// Specs that `kfsc run` must refuse (exit 2) exactly when `kfsc check` does.
