@@ -13,6 +13,8 @@
 //! past = 5
 //! future = 5
 //! weighting = "moesp"      # or "identity"
+//! noise = "covariance"     # or "algorithm1" (the paper's K^, R^)
+//! refine = "pem"           # or "none" (the subspace estimate as it is)
 //!
 //! [robust]
 //! regularization = 10.0    # or "auto": Theorem 3's admissible C on each identified model
@@ -34,7 +36,7 @@ use std::fmt;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::identify::{IdentifyOptions, Order, Weighting};
+use crate::identify::{IdentifyOptions, NoiseRoute, Order, Refine, Weighting};
 use crate::linalg::mat_from_rows;
 use crate::model::{InnovationsModel, NoiseModel, SystemModel};
 use crate::sls::{InfeasiblePolicy, RobustOptions};
@@ -66,11 +68,13 @@ pub struct Spec {
 }
 
 /// The keys a `[sweep]` may vary: the settings of a trial, never the system or the seeds.
-pub const SWEEP_KEYS: [&str; 8] = [
+pub const SWEEP_KEYS: [&str; 10] = [
     "identification.order",
     "identification.past",
     "identification.future",
     "identification.weighting",
+    "identification.noise",
+    "identification.refine",
     "robust.regularization",
     "robust.horizon",
     "robust.on_infeasible",
@@ -308,6 +312,8 @@ fn set_key(spec: &mut Spec, key: &str, value: &SweepValue) -> Result<()> {
         "identification.past" => spec.identification.past = whole()?,
         "identification.future" => spec.identification.future = whole()?,
         "identification.weighting" => spec.identification.weighting = text()?,
+        "identification.noise" => spec.identification.noise = text()?,
+        "identification.refine" => spec.identification.refine = text()?,
         "robust.regularization" => {
             spec.robust.regularization = match value {
                 SweepValue::Number(c) => RegularizationSpec::Value(*c),
@@ -368,11 +374,23 @@ pub struct IdentificationSpec {
     pub future: usize,
     /// `"moesp"` (default) or `"identity"`.
     pub weighting: String,
+    /// How `K, R` are obtained: `"covariance"` (default) or `"algorithm1"` (the paper's).
+    pub noise: String,
+    /// `"pem"` (default: prediction-error refinement) or `"none"` (the paper's).
+    pub refine: String,
 }
 
 impl Default for IdentificationSpec {
     fn default() -> Self {
-        Self { order: None, past: 5, future: 5, weighting: "moesp".into() }
+        let d = IdentifyOptions::with_order(Order::Auto);
+        Self {
+            order: None,
+            past: d.past,
+            future: d.future,
+            weighting: d.weighting.to_string(),
+            noise: d.noise.to_string(),
+            refine: d.refine.to_string(),
+        }
     }
 }
 
@@ -476,12 +494,21 @@ impl IdentificationSpec {
         };
         let build = || -> Result<IdentifyOptions> {
             let weighting: Weighting = self.weighting.parse()?;
+            let noise: NoiseRoute = self.noise.parse()?;
+            let refine: Refine = self.refine.parse()?;
             for (name, v) in [("past", self.past), ("future", self.future)] {
                 if v == 0 {
                     return Err(Error::invalid(name, v, "a whole number >= 1"));
                 }
             }
-            Ok(IdentifyOptions { order: order.clone()?, past: self.past, future: self.future, weighting })
+            Ok(IdentifyOptions {
+                order: order.clone()?,
+                past: self.past,
+                future: self.future,
+                weighting,
+                noise,
+                refine,
+            })
         };
         build().map_err(|e| in_table("identification", e))
     }

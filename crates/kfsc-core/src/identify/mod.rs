@@ -21,6 +21,11 @@
 //! over the data, and block `(a, b)` follows from block `(a-1, b-1)` by adding the term
 //! that enters the window and removing the one that leaves, so the cost is
 //! `O(T m^2 (p+f))` instead of `O(T m^2 (p+f)^2)`, and memory does not grow with `T`.
+//!
+//! Two choices follow the realisation ([`IdentifyOptions`]): how `K, R` are obtained
+//! ([`NoiseRoute`]: Algorithm 1's `K^, R^` above, or the covariance route of [`covariance`],
+//! noise covariances of an estimated state sequence and the regular Riccati equation), and
+//! whether the model is then refined by prediction-error minimisation ([`Refine`], [`pem`]).
 
 use std::fmt;
 use std::str::FromStr;
@@ -30,6 +35,12 @@ use faer::{Mat, MatRef};
 use crate::error::{Error, Result};
 use crate::linalg::{check_finite, pseudo_inverse, symmetric_function, symmetrize};
 use crate::model::InnovationsModel;
+
+pub mod covariance;
+pub mod pem;
+
+pub use covariance::NoiseCovariances;
+pub use pem::{PemOptions, PemReport};
 
 /// The weighting `W` of the SVD step (D.2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -57,6 +68,71 @@ impl FromStr for Weighting {
             "moesp" => Ok(Weighting::Moesp),
             "identity" => Ok(Weighting::Identity),
             other => Err(Error::invalid("weighting", format!("{other:?}"), "\"moesp\" or \"identity\"")),
+        }
+    }
+}
+
+/// How the realisation's `K, R` are obtained.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum NoiseRoute {
+    /// Algorithm 1 as the paper states it: `K^` the last block column of `K^_p`, `R^` the
+    /// regression's residual covariance, `A^` from shift invariance (26). The CE filter then
+    /// goes through the singular Riccati path when `rho(A^ - K^ C^) >= 1` (Lemma 5).
+    Algorithm1,
+    /// The covariance route ([`covariance`]): `A, C` regressed on the estimated states
+    /// `K^_p Y-_k`, `Q, S, R` the residual covariances (positive semidefinite by
+    /// construction), and `K, R` from the regular Riccati equation (4) (default).
+    #[default]
+    Covariance,
+}
+
+impl fmt::Display for NoiseRoute {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            NoiseRoute::Algorithm1 => "algorithm1",
+            NoiseRoute::Covariance => "covariance",
+        })
+    }
+}
+
+impl FromStr for NoiseRoute {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "algorithm1" => Ok(NoiseRoute::Algorithm1),
+            "covariance" => Ok(NoiseRoute::Covariance),
+            other => Err(Error::invalid("noise", format!("{other:?}"), "\"algorithm1\" or \"covariance\"")),
+        }
+    }
+}
+
+/// Whether the subspace estimate is refined.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Refine {
+    /// The subspace estimate as it is.
+    None,
+    /// Prediction-error minimisation over the innovations predictor `(A, C, K)` started from
+    /// the subspace estimate ([`pem`]), with [`PemOptions::default`] (default).
+    #[default]
+    Pem,
+}
+
+impl fmt::Display for Refine {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Refine::None => "none",
+            Refine::Pem => "pem",
+        })
+    }
+}
+
+impl FromStr for Refine {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "none" => Ok(Refine::None),
+            "pem" => Ok(Refine::Pem),
+            other => Err(Error::invalid("refine", format!("{other:?}"), "\"none\" or \"pem\"")),
         }
     }
 }
@@ -107,12 +183,32 @@ pub struct IdentifyOptions {
     pub future: usize,
     /// Weighting of the SVD step (default MOESP).
     pub weighting: Weighting,
+    /// How `K, R` are obtained (default [`NoiseRoute::Covariance`]; the paper's is
+    /// [`NoiseRoute::Algorithm1`]).
+    pub noise: NoiseRoute,
+    /// Refinement of the subspace estimate (default [`Refine::Pem`]; the paper's is
+    /// [`Refine::None`]).
+    pub refine: Refine,
 }
 
 impl IdentifyOptions {
-    /// Options with the given order and the defaults `p = f = 5`, MOESP.
+    /// Options with the given order and the defaults `p = f = 5`, MOESP, the covariance
+    /// route and PEM refinement (the combination docs/accuracy.md measured best).
     pub fn with_order(order: Order) -> Self {
-        Self { order, past: 5, future: 5, weighting: Weighting::Moesp }
+        Self {
+            order,
+            past: 5,
+            future: 5,
+            weighting: Weighting::Moesp,
+            noise: NoiseRoute::default(),
+            refine: Refine::default(),
+        }
+    }
+
+    /// The paper's pipeline: Algorithm 1 exactly as stated (its `K^, R^`, no refinement),
+    /// `p = f = 5`, MOESP.
+    pub fn paper(order: Order) -> Self {
+        Self { noise: NoiseRoute::Algorithm1, refine: Refine::None, ..Self::with_order(order) }
     }
 }
 
@@ -149,6 +245,14 @@ pub struct IdentifiedModel {
     pub columns: usize,
     /// The order selection, when the order was automatic.
     pub order_selection: Option<OrderSelection>,
+    /// How `K, R` were obtained.
+    pub noise: NoiseRoute,
+    /// The residual covariances of the covariance route (`None` for Algorithm 1's).
+    pub noise_covariances: Option<NoiseCovariances>,
+    /// The prediction-error refinement's report (`None` without one). After a refinement,
+    /// `observability` is `O_f(A, C)` of the refined model on `f` block rows, since the
+    /// refined state basis is no longer exactly that of the SVD.
+    pub refinement: Option<PemReport>,
 }
 
 /// Sums over one trajectory's windows: the joint Gram matrix of `[Y-; Y+]`.
@@ -424,7 +528,35 @@ pub fn identify(trajectories: &[MatRef<'_, f64>], opts: &IdentifyOptions) -> Res
     // Only the upper block triangle was accumulated; mirror it and normalise.
     let big_n = columns as f64;
     let covariance = Mat::from_fn(m * s, m * s, |i, j| if i <= j { gram[(i, j)] } else { gram[(j, i)] } / big_n);
-    realize(covariance.as_ref(), m, opts, samples, columns)
+    let id = realize(covariance.as_ref(), m, opts, samples, columns)?;
+    match opts.refine {
+        Refine::None => Ok(id),
+        Refine::Pem => refine_identified(trajectories, id, &PemOptions::default()),
+    }
+}
+
+/// Prediction-error refinement of an identified model ([`pem::refine`]), from a stable
+/// predictor: the model's own when `rho(A^ - K^ C^) < 1`, else the CE filter's gain (the
+/// stabilizing solution of (4), Lemma 5), which only Algorithm 1's route can need.
+pub fn refine_identified(
+    trajectories: &[MatRef<'_, f64>],
+    id: IdentifiedModel,
+    options: &PemOptions,
+) -> Result<IdentifiedModel> {
+    let start = if id.model.rho_closed_loop()? < 1.0 {
+        id.model.clone()
+    } else {
+        let ce = crate::filter::design_ce(&id.model)?;
+        InnovationsModel::new(
+            id.model.a().to_owned(),
+            id.model.c().to_owned(),
+            ce.predictor.gain,
+            id.model.r().to_owned(),
+        )?
+    };
+    let (model, report) = pem::refine(trajectories, &start, options)?;
+    let observability = crate::linalg::observability_matrix(model.a(), model.c(), id.future);
+    Ok(IdentifiedModel { model, observability, refinement: Some(report), ..id })
 }
 
 /// The realisation steps (19), (25), (26) of Algorithm 1 from the normalised joint
@@ -433,7 +565,8 @@ pub fn identify(trajectories: &[MatRef<'_, f64>], opts: &IdentifyOptions) -> Res
 /// [`identify`] calls it with the sample covariance; called with the *population*
 /// covariance `E[y_{k+a} y_{k+b}'] = Lambda(a - b)` it gives the exact-data limit of the
 /// algorithm. `samples` and `columns` are recorded in the result (`columns` also sets the
-/// penalty of [`Order::Auto`]).
+/// penalty of [`Order::Auto`]). The noise route of `opts` applies; its refinement does not
+/// (it needs the data: [`identify`] applies it).
 pub fn realize(
     covariance: MatRef<'_, f64>,
     m: usize,
@@ -500,7 +633,20 @@ pub fn realize(
         let l22 = llt.L().submatrix(mp, mp, m, m);
         symmetrize((l22 * l22.transpose()).as_ref())
     };
-    let model = InnovationsModel::new(a, c, k, r)?;
+    let (model, noise_covariances) = match opts.noise {
+        NoiseRoute::Algorithm1 => (InnovationsModel::new(a, c, k, r)?, None),
+        NoiseRoute::Covariance => {
+            // The whole K^_p = S1^{1/2} V1' W^{-1}, and the factor of the windows' covariance.
+            let v1t_winv = v.subcols(0, n).transpose() * &w_inv;
+            let k_p = Mat::from_fn(n, mp, |i, j| sqrt_s[i] * v1t_winv[(i, j)]);
+            let lead = covariance.submatrix(0, 0, mp + m, mp + m);
+            let llt = lead
+                .llt(faer::Side::Lower)
+                .map_err(|_| Error::SingularCovariance { what: "covariance of [Y-_k; y_k]".into(), rcond: 0.0 })?;
+            let route = covariance::covariance_route(llt.L(), k_p.as_ref())?;
+            (InnovationsModel::new(route.a, route.c, route.k, route.r)?, Some(route.noise))
+        }
+    };
     Ok(IdentifiedModel {
         model,
         singular_values: sv,
@@ -511,6 +657,9 @@ pub fn realize(
         samples,
         columns,
         order_selection,
+        noise: opts.noise,
+        noise_covariances,
+        refinement: None,
     })
 }
 
@@ -639,7 +788,7 @@ mod tests {
         let mut errors = Vec::new();
         for h in [5, 10, 20] {
             for weighting in [Weighting::Moesp, Weighting::Identity] {
-                let opts = IdentifyOptions { order: Order::Fixed(3), past: h, future: h, weighting };
+                let opts = IdentifyOptions { past: h, future: h, weighting, ..IdentifyOptions::paper(Order::Fixed(3)) };
                 let id = realize(population_covariance(&truth, h, h).as_ref(), 1, &opts, 0, 1).unwrap();
                 let e = markov_error(&truth, &id);
                 if weighting == Weighting::Moesp {
@@ -666,7 +815,7 @@ mod tests {
             faer::mat![[1.0, 0.2], [0.2, 0.5]],
         )
         .unwrap();
-        let opts = IdentifyOptions { order: Order::Fixed(3), past: 20, future: 20, weighting: Weighting::Moesp };
+        let opts = IdentifyOptions { past: 20, future: 20, ..IdentifyOptions::paper(Order::Fixed(3)) };
         let id = realize(population_covariance(&truth, 20, 20).as_ref(), 2, &opts, 0, 1).unwrap();
         let mut want: Vec<f64> = [0.7, -0.5, 0.3].into();
         let mut got: Vec<f64> = crate::linalg::eigenvalues(id.model.a()).unwrap().iter().map(|z| z.re).collect();
@@ -697,7 +846,7 @@ mod tests {
         .unwrap();
         for (truth, n, p) in [(&paper, 3, 10), (&two_out, 4, 6)] {
             let y = simulate_innovations(truth, 20_000, 5, false).unwrap().outputs;
-            let opts = IdentifyOptions { order: Order::Auto, past: p, future: p, weighting: Weighting::Moesp };
+            let opts = IdentifyOptions { past: p, future: p, ..IdentifyOptions::paper(Order::Auto) };
             let id = identify(&[y.as_ref()], &opts).unwrap();
             let sel = id.order_selection.as_ref().unwrap();
             assert_eq!(sel.order, n, "criterion {:?}", sel.criterion);
