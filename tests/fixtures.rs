@@ -84,6 +84,8 @@ fn load(name: &'static str) -> Fixture {
         past: json["past"].as_u64().unwrap() as usize,
         future: json["future"].as_u64().unwrap() as usize,
         weighting: json["weighting"].as_str().unwrap().parse().unwrap(),
+        noise: kfsc_core::identify::NoiseRoute::Algorithm1,
+        refine: kfsc_core::identify::Refine::None,
     };
     Fixture { name, json, truth, data, options }
 }

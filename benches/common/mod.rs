@@ -71,7 +71,12 @@ pub fn outputs(system: &SystemModel, samples: usize, seed: u64) -> Mat<f64> {
 
 /// Identification options with order `n`, `p = f = horizon`, MOESP.
 pub fn options(n: usize, horizon: usize) -> IdentifyOptions {
-    IdentifyOptions { order: Order::Fixed(n), past: horizon, future: horizon, weighting: Weighting::Moesp }
+    IdentifyOptions {
+        past: horizon,
+        future: horizon,
+        weighting: Weighting::Moesp,
+        ..IdentifyOptions::paper(Order::Fixed(n))
+    }
 }
 
 /// A model identified from simulated data, with its true system.

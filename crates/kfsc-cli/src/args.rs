@@ -133,6 +133,24 @@ pub enum WeightingArg {
     Identity,
 }
 
+/// How `K, R` are obtained.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum NoiseRouteArg {
+    /// Noise covariances of the estimated states' residuals, regular DARE (default).
+    Covariance,
+    /// Algorithm 1's K^ and R^ (the paper's).
+    Algorithm1,
+}
+
+/// Refinement of the subspace estimate.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum RefineArg {
+    /// Prediction-error minimisation over (A, C, K) (default).
+    Pem,
+    /// None (the paper's).
+    None,
+}
+
 /// `kfsc identify`.
 #[derive(Debug, Args)]
 pub struct IdentifyArgs {
@@ -152,6 +170,13 @@ pub struct IdentifyArgs {
     /// Weighting of the SVD step.
     #[arg(long, value_enum, default_value_t = WeightingArg::Moesp)]
     pub weighting: WeightingArg,
+    /// How K, R are obtained: the covariance route (state residuals, regular DARE) or
+    /// Algorithm 1's K^, R^ (the paper's).
+    #[arg(long, value_enum, default_value_t = NoiseRouteArg::Covariance)]
+    pub noise_route: NoiseRouteArg,
+    /// Refinement of the subspace estimate: prediction-error minimisation, or none (the paper's).
+    #[arg(long, value_enum, default_value_t = RefineArg::Pem)]
+    pub refine: RefineArg,
     /// Write the model JSON here instead of stdout.
     #[arg(short, long)]
     pub output: Option<PathBuf>,

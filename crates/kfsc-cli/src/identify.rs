@@ -1,11 +1,13 @@
-//! `kfsc identify DATA... --order n|auto --past p --future f`: Algorithm 1 on one or more
-//! trajectories; writes the model JSON (and prints the singular values to stderr for
-//! `--order auto`, so that the user can judge the choice).
+//! `kfsc identify DATA... --order n|auto --past p --future f [--noise-route r] [--refine r]`:
+//! Algorithm 1 on one or more trajectories, the chosen noise route and refinement; writes the
+//! model JSON (and prints the singular values to stderr for `--order auto`, so that the user
+//! can judge the choice, and the refinement's cost before and after for `--refine pem`).
 
 use faer::MatRef;
+use kfsc_core::identify::{NoiseRoute, Refine};
 use kfsc_core::{identify, IdentifyOptions, Order, Weighting};
 
-use crate::args::{IdentifyArgs, WeightingArg};
+use crate::args::{IdentifyArgs, NoiseRouteArg, RefineArg, WeightingArg};
 use crate::error::{CliError, CliResult};
 use crate::files::{json_text, read_csv, write_output, ModelDoc};
 
@@ -21,6 +23,14 @@ pub fn run(args: &IdentifyArgs) -> CliResult<()> {
             WeightingArg::Moesp => Weighting::Moesp,
             WeightingArg::Identity => Weighting::Identity,
         },
+        noise: match args.noise_route {
+            NoiseRouteArg::Covariance => NoiseRoute::Covariance,
+            NoiseRouteArg::Algorithm1 => NoiseRoute::Algorithm1,
+        },
+        refine: match args.refine {
+            RefineArg::Pem => Refine::Pem,
+            RefineArg::None => Refine::None,
+        },
     };
     let names: Vec<String> = args.data.iter().map(|p| p.display().to_string()).collect();
     let id = identify(&views, &opts).map_err(|e| CliError::core(names.join(", "), e))?;
@@ -29,6 +39,17 @@ pub fn run(args: &IdentifyArgs) -> CliResult<()> {
         eprintln!("  singular values of G^ W:  {}", fmt_list(&id.singular_values));
         eprintln!("  canonical correlations:   {}", fmt_list(&sel.canonical_correlations));
         eprintln!("  criterion for n = 1, ...: {}", fmt_list(&sel.criterion));
+    }
+    if let Some(r) = &id.refinement {
+        eprintln!(
+            "kfsc: --refine pem: {} iterations, cost {:.6e} -> {:.6e}, log det R {:.6e} -> {:.6e}{}",
+            r.iterations,
+            r.cost_before,
+            r.cost_after,
+            r.log_det_before,
+            r.log_det_after,
+            if r.converged { "" } else { " (stopped at the iteration cap)" }
+        );
     }
     write_output(args.output.as_ref(), &json_text(&ModelDoc::from_identified(&id)))
 }

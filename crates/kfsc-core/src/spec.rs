@@ -619,4 +619,20 @@ mod tests {
         assert!(msg.contains("sweep.robust.regularization"), "{msg}");
         swept(&[("robust.regularization", vec![N(5.0), T("auto".into())])]).validate().unwrap();
     }
+
+    #[test]
+    fn noise_route_and_refinement_keys() {
+        let d = IdentificationSpec::default().to_options(Some(3)).unwrap();
+        assert_eq!((d.noise, d.refine), (NoiseRoute::Covariance, Refine::Pem));
+        let paper = IdentificationSpec { noise: "algorithm1".into(), refine: "none".into(), ..Default::default() };
+        let o = paper.to_options(Some(3)).unwrap();
+        assert_eq!((o.noise, o.refine), (NoiseRoute::Algorithm1, Refine::None));
+        for (spec, key) in [
+            (IdentificationSpec { noise: "n4sid".into(), ..Default::default() }, "identification.noise"),
+            (IdentificationSpec { refine: "lm".into(), ..Default::default() }, "identification.refine"),
+        ] {
+            let e = spec.to_options(Some(3)).unwrap_err();
+            assert!(e.to_string().contains(key), "{e}");
+        }
+    }
 }

@@ -5,7 +5,7 @@ use numpy::{PyArray1, PyArray2};
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
-use kfsc_core::identify::OrderSelection;
+use kfsc_core::identify::{OrderSelection, PemReport};
 use kfsc_core::{IdentifiedModel, IdentifyOptions, InnovationsModel, Weighting};
 
 use crate::convert::{array1, array2, count, matrix, trajectories};
@@ -44,6 +44,13 @@ use crate::model::PyInnovationsModel;
 ///     Future horizon ``f``.
 /// weighting : {"moesp", "identity"}, default "moesp"
 ///     The weighting ``W``.
+/// noise : {"covariance", "algorithm1"}, default "covariance"
+///     How ``K^, R^`` are obtained: from the residual covariances ``Q, S, R`` of the
+///     estimated state sequence and the regular Riccati equation (``"covariance"``), or as
+///     Algorithm 1 states them (``"algorithm1"``, the paper's).
+/// refine : {"pem", "none"}, default "pem"
+///     Prediction-error refinement of ``(A, C, K)`` from the subspace estimate
+///     (Levenberg-Marquardt), or none (the paper's). See ``refinement`` of the result.
 ///
 /// Returns
 /// -------
@@ -64,7 +71,8 @@ use crate::model::PyInnovationsModel;
 /// >>> kfsc.identify(y, order=1).A.shape
 /// (1, 1)
 #[pyfunction]
-#[pyo3(signature = (y, order, past = 5, future = 5, weighting = "moesp"))]
+#[pyo3(signature = (y, order, past = 5, future = 5, weighting = "moesp", noise = "covariance", refine = "pem"))]
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn identify(
     py: Python<'_>,
     y: &Bound<'_, PyAny>,
@@ -72,6 +80,8 @@ pub(crate) fn identify(
     past: i64,
     future: i64,
     weighting: &str,
+    noise: &str,
+    refine: &str,
 ) -> PyResult<PyIdentifiedModel> {
     let data = trajectories("y", y)?;
     let options = IdentifyOptions {
@@ -79,6 +89,8 @@ pub(crate) fn identify(
         past: count("past", past, 1)?,
         future: count("future", future, 1)?,
         weighting: weighting.parse().map_err(to_py)?,
+        noise: noise.parse().map_err(to_py)?,
+        refine: refine.parse().map_err(to_py)?,
     };
     let views: Vec<MatRef<'_, f64>> = data.iter().map(|m| m.as_ref()).collect();
     let inner = core_call(py, || kfsc_core::identify(&views, &options))?;
@@ -176,6 +188,21 @@ impl PyIdentifiedModel {
         self.inner.columns
     }
 
+    /// How ``K^, R^`` were obtained, ``"covariance"`` or ``"algorithm1"``.
+    #[getter]
+    fn noise(&self) -> String {
+        self.inner.noise.to_string()
+    }
+
+    /// The prediction-error refinement's report (``refine="pem"``), a dict with
+    /// ``iterations``, ``iteration_cap``, ``evaluations``, ``cost_before``, ``cost_after``
+    /// (the weighted mean square ``V``), ``log_det_before``, ``log_det_after`` and
+    /// ``converged``; ``None`` without refinement.
+    #[getter]
+    fn refinement<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, pyo3::types::PyDict>>> {
+        self.inner.refinement.as_ref().map(|r| refinement_dict(py, r)).transpose()
+    }
+
     /// How ``order="auto"`` chose the order; ``None`` for a fixed order.
     #[getter]
     fn order_selection(&self) -> Option<PyOrderSelection> {
@@ -196,6 +223,7 @@ impl PyIdentifiedModel {
             array2(py, id.observability.as_ref()),
             (id.past, id.future, id.weighting.to_string(), id.samples, id.columns),
             selection,
+            (id.noise.to_string(), id.refinement.as_ref().map(refinement_tuple)),
         );
         let restore = py.import("kfsc._kfsc")?.getattr("_restore_identified_model")?;
         (restore, state).into_pyobject(py)
@@ -252,6 +280,35 @@ impl PyOrderSelection {
 type Matrices<'py> = (Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>);
 type Settings = (usize, usize, String, usize, usize);
 type Selection = Option<(Vec<f64>, Vec<f64>, usize)>;
+type RefinementState = (usize, usize, usize, f64, f64, f64, f64, bool);
+type Extras = (String, Option<RefinementState>);
+
+fn refinement_tuple(r: &PemReport) -> RefinementState {
+    (
+        r.iterations,
+        r.iteration_cap,
+        r.evaluations,
+        r.cost_before,
+        r.cost_after,
+        r.log_det_before,
+        r.log_det_after,
+        r.converged,
+    )
+}
+
+fn refinement_dict<'py>(py: Python<'py>, r: &PemReport) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
+    use pyo3::types::PyDictMethods;
+    let d = pyo3::types::PyDict::new(py);
+    d.set_item("iterations", r.iterations)?;
+    d.set_item("iteration_cap", r.iteration_cap)?;
+    d.set_item("evaluations", r.evaluations)?;
+    d.set_item("cost_before", r.cost_before)?;
+    d.set_item("cost_after", r.cost_after)?;
+    d.set_item("log_det_before", r.log_det_before)?;
+    d.set_item("log_det_after", r.log_det_after)?;
+    d.set_item("converged", r.converged)?;
+    Ok(d)
+}
 
 /// Rebuilds an `IdentifiedModel` from the state `__reduce__` gives (pickling only).
 #[pyfunction]
@@ -262,6 +319,7 @@ fn restore_identified_model(
     observability: &Bound<'_, PyAny>,
     settings: Settings,
     selection: Selection,
+    extras: Extras,
 ) -> PyResult<PyIdentifiedModel> {
     let (a, c, k, r) = matrices;
     let model = InnovationsModel::new(
@@ -288,6 +346,19 @@ fn restore_identified_model(
         samples,
         columns,
         order_selection,
+        noise: extras.0.parse().map_err(to_py)?,
+        // The covariance route's Q, S, R are not exposed in Python, so not pickled.
+        noise_covariances: None,
+        refinement: extras.1.map(|r| PemReport {
+            iterations: r.0,
+            iteration_cap: r.1,
+            evaluations: r.2,
+            cost_before: r.3,
+            cost_after: r.4,
+            log_det_before: r.5,
+            log_det_after: r.6,
+            converged: r.7,
+        }),
     };
     Ok(PyIdentifiedModel { inner })
 }

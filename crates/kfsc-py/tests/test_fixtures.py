@@ -44,7 +44,16 @@ def truth(fx: dict[str, Any]) -> kfsc.InnovationsModel:
 
 
 def identified(fx: dict[str, Any]) -> kfsc.IdentifiedModel:
-    return kfsc.identify(data(fx), fx["order"], past=fx["past"], future=fx["future"], weighting=fx["weighting"])
+    # The fixtures hold the paper's pipeline (Algorithm 1's K^, R^, no refinement).
+    return kfsc.identify(
+        data(fx),
+        fx["order"],
+        past=fx["past"],
+        future=fx["future"],
+        weighting=fx["weighting"],
+        noise="algorithm1",
+        refine="none",
+    )
 
 
 def close(got: float, want: float, rel: float) -> None:

@@ -531,7 +531,7 @@ pub fn identify(trajectories: &[MatRef<'_, f64>], opts: &IdentifyOptions) -> Res
     let id = realize(covariance.as_ref(), m, opts, samples, columns)?;
     match opts.refine {
         Refine::None => Ok(id),
-        Refine::Pem => refine_identified(trajectories, id, &PemOptions::default()),
+        Refine::Pem => refine_identified(trajectories, id, &PemOptions { burn_in: opts.past, ..PemOptions::default() }),
     }
 }
 

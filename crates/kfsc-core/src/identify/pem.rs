@@ -13,7 +13,8 @@
 //! V(theta) = (1/N) sum_k e_k' W e_k,   W = R_0^{-1},
 //! ```
 //!
-//! `N` the number of samples over all trajectories (each starts at `x^_0 = 0`) and `R_0` the
+//! the sum over every sample past a burn-in of each trajectory (each starts at `x^_0 = 0`),
+//! `N` the number of terms, and `R_0` the
 //! residual covariance of the starting model, so that `V` starts at `m`. For `m = 1` the
 //! weight is a constant and `V` is the mean square error; for `m > 1` it is the first
 //! Gauss-Newton step of the log-determinant criterion `log det (1/N) sum e_k e_k'` (whose
@@ -40,8 +41,9 @@
 //! `N (P n^2 + P n m + P^2 m^2 / 2)` flops for `P = n^2 + 2 n m` parameters; the iterations
 //! are capped by [`PemOptions::max_iterations`] and by [`PemOptions::max_work`].
 
+use faer::linalg::matmul::matmul;
 use faer::linalg::solvers::Solve;
-use faer::{Mat, MatRef};
+use faer::{Accum, Mat, MatRef, Par};
 
 use crate::error::{Error, Result};
 use crate::linalg::{check_finite, spectral_radius, symmetrize};
@@ -52,16 +54,21 @@ use crate::model::InnovationsModel;
 pub struct PemOptions {
     /// Cap on accepted Levenberg-Marquardt steps (default 30).
     pub max_iterations: usize,
-    /// Stop when a step lowers `V` by less than `tolerance * V` (default `1e-9`).
+    /// Stop when a step lowers `V` by less than `tolerance * V` (default `1e-7`).
     pub tolerance: f64,
     /// Cap on the estimated work, in flops, of the linearisations (default `2e10`, a few
     /// seconds): the iteration cap is lowered to fit it, to zero for models too large.
     pub max_work: f64,
+    /// Samples at the start of each trajectory run through the predictor but left out of
+    /// `V`, so that the transient of `x^_0 = 0` does not bias the fit (default 0;
+    /// [`crate::identify::identify`] uses the past horizon `p`, the samples Algorithm 1's
+    /// regression also leaves out).
+    pub burn_in: usize,
 }
 
 impl Default for PemOptions {
     fn default() -> Self {
-        Self { max_iterations: 30, tolerance: 1e-9, max_work: 2e10 }
+        Self { max_iterations: 30, tolerance: 1e-7, max_work: 2e10, burn_in: 0 }
     }
 }
 
@@ -113,16 +120,20 @@ pub fn refine(
     if rho >= 1.0 {
         return Err(Error::invalid("start", format!("a model with rho(A - K C) = {rho}"), "rho(A - K C) < 1"));
     }
-    let problem = Problem::new(trajectories, n, m);
-    if problem.samples == 0 {
-        return Err(Error::invalid("trajectories", "no samples", "at least one sample"));
+    let problem = Problem::new(trajectories, n, m, options.burn_in);
+    if problem.counted == 0 {
+        return Err(Error::invalid(
+            "trajectories",
+            "no samples past the burn-in",
+            format!("more than burn_in = {} samples", options.burn_in),
+        ));
     }
     let mut theta = pack(start.a(), start.c(), start.k());
     let r0 = problem.residual_covariance(&theta);
     let whiten = whitening(r0.as_ref())?;
     let log_det_before = log_det(r0.as_ref())?;
     let np = theta.len();
-    let per_linearisation = problem.samples as f64 * (np * n * n + np * n * m + np * np * m * m / 2 + 1) as f64;
+    let per_linearisation = problem.counted as f64 * (np * n * n + np * n * m + np * np * m * m / 2 + 1) as f64;
     let iteration_cap = options.max_iterations.min((options.max_work / per_linearisation).floor() as usize);
 
     let mut lin = Linearisation::new(np);
@@ -245,11 +256,14 @@ struct Problem {
     data: Vec<Vec<f64>>,
     n: usize,
     m: usize,
-    samples: usize,
+    /// Samples of each trajectory whose residuals are not counted.
+    burn_in: usize,
+    /// Residuals counted, over all trajectories.
+    counted: usize,
 }
 
 impl Problem {
-    fn new(trajectories: &[MatRef<'_, f64>], n: usize, m: usize) -> Self {
+    fn new(trajectories: &[MatRef<'_, f64>], n: usize, m: usize, burn_in: usize) -> Self {
         let data: Vec<Vec<f64>> = trajectories
             .iter()
             .map(|y| {
@@ -262,8 +276,8 @@ impl Problem {
                 v
             })
             .collect();
-        let samples = trajectories.iter().map(|y| y.nrows()).sum();
-        Self { data, n, m, samples }
+        let counted = trajectories.iter().map(|y| y.nrows().saturating_sub(burn_in)).sum();
+        Self { data, n, m, burn_in, counted }
     }
 
     fn closed_loop(&self, theta: &[f64]) -> Mat<f64> {
@@ -275,28 +289,37 @@ impl Problem {
         Ok(spectral_radius(self.closed_loop(theta).as_ref())? < 1.0)
     }
 
-    /// Runs the predictor; `visit(e_k, x^_k)` for every sample.
-    fn run(&self, theta: &[f64], mut visit: impl FnMut(&[f64], &[f64])) {
+    /// Runs the predictor; `visit(e_k)` for every counted sample (past the burn-in).
+    fn run(&self, theta: &[f64], mut visit: impl FnMut(&[f64])) {
         let (n, m) = (self.n, self.m);
         let f = self.closed_loop(theta);
         let (_, c, k) = unpack(theta, n, m);
+        let f_rows: Vec<f64> = (0..n * n).map(|i| f[(i / n, i % n)]).collect();
+        let c_rows: Vec<f64> = (0..m * n).map(|i| c[(i / n, i % n)]).collect();
+        let k_rows: Vec<f64> = (0..n * m).map(|i| k[(i / m, i % m)]).collect();
         let mut x = vec![0.0; n];
         let mut next = vec![0.0; n];
         let mut e = vec![0.0; m];
         for y in &self.data {
             x.iter_mut().for_each(|v| *v = 0.0);
-            for yk in y.chunks_exact(m) {
+            for (step, yk) in y.chunks_exact(m).enumerate() {
                 for r in 0..m {
-                    e[r] = yk[r] - (0..n).map(|j| c[(r, j)] * x[j]).sum::<f64>();
+                    let mut acc = yk[r];
+                    for j in 0..n {
+                        acc -= c_rows[r * n + j] * x[j];
+                    }
+                    e[r] = acc;
                 }
-                visit(&e, &x);
+                if step >= self.burn_in {
+                    visit(&e);
+                }
                 for i in 0..n {
                     let mut acc = 0.0;
                     for j in 0..n {
-                        acc += f[(i, j)] * x[j];
+                        acc += f_rows[i * n + j] * x[j];
                     }
                     for j in 0..m {
-                        acc += k[(i, j)] * yk[j];
+                        acc += k_rows[i * m + j] * yk[j];
                     }
                     next[i] = acc;
                 }
@@ -308,57 +331,74 @@ impl Problem {
     /// `V(theta) = (1/N) sum ||U e_k||^2`.
     fn cost(&self, theta: &[f64], whiten: MatRef<'_, f64>) -> f64 {
         let m = self.m;
+        let u_rows: Vec<f64> = (0..m * m).map(|i| whiten[(i / m, i % m)]).collect();
         let mut acc = 0.0;
-        self.run(theta, |e, _| {
+        self.run(theta, |e| {
             for r in 0..m {
-                let w: f64 = (0..=r).map(|j| whiten[(r, j)] * e[j]).sum();
+                let mut w = 0.0;
+                for j in 0..=r {
+                    w += u_rows[r * m + j] * e[j];
+                }
                 acc += w * w;
             }
         });
-        acc / self.samples as f64
+        acc / self.counted as f64
     }
 
     /// `(1/N) sum e_k e_k'`.
     fn residual_covariance(&self, theta: &[f64]) -> Mat<f64> {
         let m = self.m;
         let mut acc = Mat::<f64>::zeros(m, m);
-        self.run(theta, |e, _| {
+        self.run(theta, |e| {
             for i in 0..m {
                 for j in 0..m {
                     acc[(i, j)] += e[i] * e[j];
                 }
             }
         });
-        symmetrize((acc * (1.0 / self.samples as f64)).as_ref())
+        symmetrize((acc * (1.0 / self.counted as f64)).as_ref())
     }
 
     /// Cost, gradient and Gauss-Newton matrix by the sensitivity recursions (module docs).
+    ///
+    /// The whitened rows `U J_k` of [`CHUNK`] steps are collected in a column-major block,
+    /// and `H += J' J`, `g += J' (U e)` are one matrix product per block.
     fn linearise(&self, theta: &[f64], whiten: MatRef<'_, f64>, out: &mut Linearisation) {
         let (n, m) = (self.n, self.m);
         let np = theta.len();
         let (off_c, off_k) = (n * n, n * n + m * n);
         let f = self.closed_loop(theta);
         let (_, c, k) = unpack(theta, n, m);
-        // Row-major copies for the inner loops.
+        // Row-major copies for the inner loops; U C and U (lower triangular) whiten.
+        let uc = whiten * &c;
         let f_rows: Vec<f64> = (0..n * n).map(|i| f[(i / n, i % n)]).collect();
         let c_rows: Vec<f64> = (0..m * n).map(|i| c[(i / n, i % n)]).collect();
+        let uc_rows: Vec<f64> = (0..m * n).map(|i| uc[(i / n, i % n)]).collect();
+        let u_rows: Vec<f64> = (0..m * m).map(|i| whiten[(i / m, i % m)]).collect();
         let k_rows: Vec<f64> = (0..n * m).map(|i| k[(i / m, i % m)]).collect();
+        let rows = CHUNK * m;
+        let mut jac = vec![0.0; rows * np];
+        let mut res = vec![0.0; rows];
+        let mut filled = 0;
         let mut x = vec![0.0; n];
         let mut x_next = vec![0.0; n];
         let mut e = vec![0.0; m];
-        let mut we = vec![0.0; m];
-        // xi[p n + i] = d x^_i / d theta_p; d[p m + r] = d e_r / d theta_p (then whitened).
+        // xi[p n + i] = d x^_i / d theta_p.
         let mut xi = vec![0.0; np * n];
         let mut xi_next = vec![0.0; np * n];
-        let mut d = vec![0.0; np * m];
-        let mut wd = vec![0.0; np * m];
         let mut cost = 0.0;
-        let mut grad = vec![0.0; np];
-        let mut hess = vec![0.0; np * np];
+        out.hessian.fill(0.0);
+        let mut grad = Mat::<f64>::zeros(np, 1);
+        let flush = |jac: &[f64], res: &[f64], filled: usize, h: &mut Mat<f64>, g: &mut Mat<f64>| {
+            let j = MatRef::from_column_major_slice(jac, rows, np).subrows(0, filled);
+            let r = MatRef::from_column_major_slice(res, rows, 1).subrows(0, filled);
+            matmul(h.as_mut(), Accum::Add, j.transpose(), j, 1.0, Par::Seq);
+            matmul(g.as_mut(), Accum::Add, j.transpose(), r, 1.0, Par::Seq);
+        };
         for y in &self.data {
             x.iter_mut().for_each(|v| *v = 0.0);
             xi.iter_mut().for_each(|v| *v = 0.0);
-            for yk in y.chunks_exact(m) {
+            for (step, yk) in y.chunks_exact(m).enumerate() {
                 for r in 0..m {
                     let mut acc = yk[r];
                     for j in 0..n {
@@ -366,48 +406,39 @@ impl Problem {
                     }
                     e[r] = acc;
                 }
-                // d e / d theta_p = -C xi_p, and -x^_b in row a for theta_p = C_ab.
-                for p in 0..np {
-                    let xp = &xi[p * n..(p + 1) * n];
+                if step >= self.burn_in {
+                    // U e and U d e / d theta_p = -U C xi_p, and -U_ra x^_b for theta_p = C_ab.
                     for r in 0..m {
                         let mut acc = 0.0;
-                        for j in 0..n {
-                            acc -= c_rows[r * n + j] * xp[j];
+                        for j in 0..=r {
+                            acc += u_rows[r * m + j] * e[j];
                         }
-                        d[p * m + r] = acc;
+                        res[filled + r] = acc;
+                        cost += acc * acc;
                     }
-                }
-                for a in 0..m {
-                    for b in 0..n {
-                        d[(off_c + a * n + b) * m + a] -= x[b];
-                    }
-                }
-                // Whitening: U e, U d_p (U lower triangular).
-                for r in 0..m {
-                    we[r] = (0..=r).map(|j| whiten[(r, j)] * e[j]).sum();
-                }
-                for p in 0..np {
-                    for r in 0..m {
-                        wd[p * m + r] = (0..=r).map(|j| whiten[(r, j)] * d[p * m + j]).sum();
-                    }
-                }
-                for r in 0..m {
-                    cost += we[r] * we[r];
-                }
-                for p in 0..np {
-                    let dp = &wd[p * m..(p + 1) * m];
-                    let mut g = 0.0;
-                    for r in 0..m {
-                        g += dp[r] * we[r];
-                    }
-                    grad[p] += g;
-                    for q in p..np {
-                        let dq = &wd[q * m..(q + 1) * m];
-                        let mut h = 0.0;
+                    for p in 0..np {
+                        let xp = &xi[p * n..(p + 1) * n];
+                        let col = &mut jac[p * rows + filled..p * rows + filled + m];
                         for r in 0..m {
-                            h += dp[r] * dq[r];
+                            let mut acc = 0.0;
+                            for j in 0..n {
+                                acc -= uc_rows[r * n + j] * xp[j];
+                            }
+                            col[r] = acc;
                         }
-                        hess[p * np + q] += h;
+                    }
+                    for a in 0..m {
+                        for b in 0..n {
+                            let p = off_c + a * n + b;
+                            for r in a..m {
+                                jac[p * rows + filled + r] -= u_rows[r * m + a] * x[b];
+                            }
+                        }
+                    }
+                    filled += m;
+                    if filled == rows {
+                        flush(&jac, &res, filled, &mut out.hessian, &mut grad);
+                        filled = 0;
                     }
                 }
                 // xi_{k+1} = F xi_k + b_k.
@@ -415,9 +446,10 @@ impl Problem {
                     let xp = &xi[p * n..(p + 1) * n];
                     let out_p = &mut xi_next[p * n..(p + 1) * n];
                     for i in 0..n {
+                        let fi = &f_rows[i * n..(i + 1) * n];
                         let mut acc = 0.0;
                         for j in 0..n {
-                            acc += f_rows[i * n + j] * xp[j];
+                            acc += fi[j] * xp[j];
                         }
                         out_p[i] = acc;
                     }
@@ -454,18 +486,22 @@ impl Problem {
                 std::mem::swap(&mut x, &mut x_next);
             }
         }
-        let scale = 1.0 / self.samples as f64;
+        if filled > 0 {
+            flush(&jac, &res, filled, &mut out.hessian, &mut grad);
+        }
+        let scale = 1.0 / self.counted as f64;
         out.cost = cost * scale;
         for p in 0..np {
-            out.gradient[p] = 2.0 * scale * grad[p];
-            for q in p..np {
-                let h = 2.0 * scale * hess[p * np + q];
-                out.hessian[(p, q)] = h;
-                out.hessian[(q, p)] = h;
-            }
+            out.gradient[p] = 2.0 * scale * grad[(p, 0)];
         }
+        // Symmetric by construction up to rounding; H = (2/N) J' J.
+        let h = symmetrize(out.hessian.as_ref());
+        out.hessian = h * (2.0 * scale);
     }
 }
+
+/// Steps per block of the Gauss-Newton products in [`Problem::linearise`].
+const CHUNK: usize = 64;
 
 #[cfg(test)]
 mod tests {
@@ -489,7 +525,7 @@ mod tests {
         for (truth, seed) in [(paper(), 1), (two_output(), 2)] {
             let y = simulate_innovations(&truth, 400, seed, false).unwrap().outputs;
             let (n, m) = (truth.n(), truth.m());
-            let problem = Problem::new(&[y.as_ref()], n, m);
+            let problem = Problem::new(&[y.as_ref()], n, m, 3);
             // A point away from the optimum, so that the gradient is not small.
             let mut theta = pack(truth.a(), truth.c(), truth.k());
             for (i, t) in theta.iter_mut().enumerate() {

@@ -123,6 +123,10 @@ class IdentifiedModel:
     def columns(self) -> int: ...
     @property
     def order_selection(self) -> OrderSelection | None: ...
+    @property
+    def noise(self) -> Literal["covariance", "algorithm1"]: ...
+    @property
+    def refinement(self) -> _Refinement | None: ...
 
 @final
 class DareSolution:
@@ -167,6 +171,16 @@ class Filter:
     @property
     def regularization_used(self) -> float | None: ...
 
+class _Refinement(TypedDict):
+    iterations: int
+    iteration_cap: int
+    evaluations: int
+    cost_before: float
+    cost_after: float
+    log_det_before: float
+    log_det_after: float
+    converged: bool
+
 class _Evaluation(TypedDict):
     j_state: float
     j_output: float
@@ -179,6 +193,8 @@ def identify(
     past: int = 5,
     future: int = 5,
     weighting: Literal["moesp", "identity"] = "moesp",
+    noise: Literal["covariance", "algorithm1"] = "covariance",
+    refine: Literal["pem", "none"] = "pem",
 ) -> IdentifiedModel: ...
 def dare(
     A: ArrayLike, C: ArrayLike, Q: ArrayLike, R: ArrayLike, S: ArrayLike | None = None
@@ -208,4 +224,5 @@ def _restore_identified_model(
     observability: ArrayLike,
     settings: tuple[int, int, str, int, int],
     selection: tuple[Sequence[float], Sequence[float], int] | None,
+    extras: tuple[str, tuple[int, int, int, float, float, float, float, bool] | None],
 ) -> IdentifiedModel: ...

@@ -1,0 +1,100 @@
+//! The covariance route and the prediction-error refinement on recorded data (issue 13),
+//! end to end: identification from the fixture trajectories, the CE filter, exact J.
+
+use std::path::Path;
+
+use faer::{mat, Mat};
+use kfsc_core::evaluate::{alignment_from_observability, evaluate};
+use kfsc_core::filter::{design_ce, Predictor};
+use kfsc_core::identify::{NoiseRoute, Refine};
+use kfsc_core::linalg::mat_from_rows;
+use kfsc_core::{identify, IdentifyOptions, InnovationsModel, NoiseModel, Order};
+
+fn paper() -> InnovationsModel {
+    InnovationsModel::new(
+        mat![[0.8, 1.0, 0.0], [0.0, 0.9, 1.0], [0.0, 0.0, 0.9]],
+        mat![[1.0, 0.0, 0.0]],
+        mat![[1.5320], [0.9401], [0.1923]],
+        mat![[10.6414]],
+    )
+    .unwrap()
+}
+
+fn fixture_data(name: &str) -> Mat<f64> {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data").join(name);
+    let rows: Vec<Vec<f64>> = std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    mat_from_rows("y", &rows).unwrap()
+}
+
+fn j_output(truth: &InnovationsModel, id: &kfsc_core::IdentifiedModel) -> f64 {
+    let ce = design_ce(&id.model).unwrap();
+    let s = alignment_from_observability(truth, id.observability.as_ref()).unwrap();
+    evaluate(truth, &Predictor::Static(ce.predictor), s.as_ref()).unwrap().j_output
+}
+
+#[test]
+fn the_default_is_the_covariance_route_with_pem_and_paper_pins_algorithm1() {
+    let d = IdentifyOptions::with_order(Order::Fixed(3));
+    assert_eq!((d.noise, d.refine), (NoiseRoute::Covariance, Refine::Pem));
+    let p = IdentifyOptions::paper(Order::Fixed(3));
+    assert_eq!((p.noise, p.refine, p.past, p.future), (NoiseRoute::Algorithm1, Refine::None, 5, 5));
+}
+
+#[test]
+fn on_the_riccati_fixture_the_covariance_route_avoids_the_singular_path() {
+    // paper_T500_riccati: Algorithm 1's A^ - K^ C^ is unstable, the CE filter goes through
+    // the singular Riccati equation. The covariance route's model is stable by construction
+    // and its filter is no worse on this trajectory; PEM lowers the in-sample cost from it.
+    let truth = paper();
+    let y = fixture_data("paper_T500_riccati.csv");
+    let alg1 = identify(&[y.as_ref()], &IdentifyOptions::paper(Order::Fixed(3))).unwrap();
+    assert!(alg1.model.rho_closed_loop().unwrap() >= 1.0);
+    assert!(design_ce(&alg1.model).unwrap().used_riccati);
+    let cov_opts = IdentifyOptions { refine: Refine::None, ..IdentifyOptions::with_order(Order::Fixed(3)) };
+    let cov = identify(&[y.as_ref()], &cov_opts).unwrap();
+    assert!(cov.model.rho_closed_loop().unwrap() < 1.0);
+    assert!(!design_ce(&cov.model).unwrap().used_riccati);
+    let pem = identify(&[y.as_ref()], &IdentifyOptions::with_order(Order::Fixed(3))).unwrap();
+    let report = pem.refinement.as_ref().unwrap();
+    assert!(report.cost_after <= report.cost_before && report.iterations >= 1, "{report:?}");
+    let (j1, j2, j3) = (j_output(&truth, &alg1), j_output(&truth, &cov), j_output(&truth, &pem));
+    println!("paper_T500_riccati J_output: algorithm1 {j1:.4}, covariance {j2:.4}, covariance + pem {j3:.4}");
+    assert!(j2 < j1, "covariance route {j2} vs algorithm 1 {j1}");
+}
+
+#[test]
+fn several_trajectories_of_a_noise_form_system() {
+    // noise2x3_two: two trajectories of a 2-output system; the route sums their windows and
+    // PEM runs the predictor over each from x^_0 = 0.
+    let noise = NoiseModel::new(
+        mat![[0.9, 0.3, 0.0], [-0.3, 0.9, 0.0], [0.0, 0.0, 0.6]],
+        mat![[1.0, 0.0, 1.0], [0.0, 1.0, 0.5]],
+        mat![[0.2, 0.0, 0.0], [0.0, 0.2, 0.0], [0.0, 0.0, 0.5]],
+        mat![[0.5, 0.1], [0.1, 0.8]],
+        Some(mat![[0.05, 0.0], [0.0, 0.0], [0.0, 0.05]]),
+    )
+    .unwrap();
+    let truth = noise.to_innovations().unwrap();
+    let y1 = fixture_data("noise2x3_two_1.csv");
+    let y2 = fixture_data("noise2x3_two_2.csv");
+    let opts = IdentifyOptions::with_order(Order::Fixed(3));
+    let id = identify(&[y1.as_ref(), y2.as_ref()], &opts).unwrap();
+    let cov = id.noise_covariances.as_ref().unwrap();
+    assert!(cov.min_eigenvalue >= -1e-12 * cov.r.norm_max(), "{}", cov.min_eigenvalue);
+    let report = id.refinement.as_ref().unwrap();
+    assert!(report.cost_after <= report.cost_before, "{report:?}");
+    assert!((report.cost_before - 2.0).abs() < 1e-12, "V starts at m = 2: {report:?}");
+    assert!(id.model.rho_closed_loop().unwrap() < 1.0);
+    // The refined model's observability is its own O_f(A, C), so that the alignment is valid.
+    let own = kfsc_core::linalg::observability_matrix(id.model.a(), id.model.c(), opts.future);
+    assert_eq!(own, id.observability);
+    let j = j_output(&truth, &id);
+    let j_paper =
+        j_output(&truth, &identify(&[y1.as_ref(), y2.as_ref()], &IdentifyOptions::paper(Order::Fixed(3))).unwrap());
+    println!("noise2x3_two J_output: paper route {j_paper:.4}, default {j:.4}");
+    assert!(j.is_finite() && j < 0.5, "J_output {j}");
+}
