@@ -36,8 +36,11 @@
 //! The loop is Levenberg-Marquardt: `(H + lambda D) delta = -grad V` with `D` the diagonal of
 //! `H` (floored at `1e-12` of its largest entry), which also damps the `n^2` directions of a
 //! change of state basis, along which `V` is flat (the full parametrisation is redundant but
-//! well conditioned, unlike canonical forms). A step is taken only when `A - K C` stays
-//! stable and `V` decreases, so the cost never increases. One linearisation costs about
+//! well conditioned, unlike canonical forms). A step is taken only when `V` decreases and
+//! `rho(A - K C) <= max(rho_0, 1 - 10 / T_min)` (`rho_0` the start's, `T_min` the shortest
+//! trajectory): stable, with a memory well inside the record, since a nearly cancelled
+//! pole-zero pair near the unit circle lowers `V` by a trace and wrecks the filter. So the
+//! cost never increases. One linearisation costs about
 //! `N (P n^2 + P n m + P^2 m^2 / 2)` flops for `P = n^2 + 2 n m` parameters; the iterations
 //! are capped by [`PemOptions::max_iterations`] and by [`PemOptions::max_work`].
 
@@ -104,7 +107,7 @@ pub fn refine(
     if !(options.tolerance.is_finite() && options.tolerance >= 0.0) {
         return Err(Error::invalid("tolerance", options.tolerance, "a finite number >= 0"));
     }
-    if !(options.max_work >= 0.0) {
+    if options.max_work.is_nan() || options.max_work < 0.0 {
         return Err(Error::invalid("max_work", options.max_work, "a number >= 0"));
     }
     let (n, m) = (start.n(), start.m());
@@ -136,6 +139,11 @@ pub fn refine(
     let per_linearisation = problem.counted as f64 * (np * n * n + np * n * m + np * np * m * m / 2 + 1) as f64;
     let iteration_cap = options.max_iterations.min((options.max_work / per_linearisation).floor() as usize);
 
+    // The predictor's memory 1 / (1 - rho) must stay well inside the record: a pole of
+    // A - K C near the unit circle, nearly cancelled by one of A, barely changes V (the data
+    // cannot tell it from a slow drift) but makes a poor filter. Steps beyond
+    // rho_max = max(rho_0, 1 - 10 / T_min) are rejected like unstable ones.
+    let rho_max = rho.max(1.0 - 10.0 / problem.shortest() as f64).min(1.0 - 1e-9);
     let mut lin = Linearisation::new(np);
     problem.linearise(&theta, whiten.as_ref(), &mut lin);
     let cost_before = lin.cost;
@@ -156,7 +164,7 @@ pub fn refine(
             });
             if let Some(step) = step {
                 let candidate: Vec<f64> = theta.iter().enumerate().map(|(i, t)| t + step[(i, 0)]).collect();
-                if candidate.iter().all(|v| v.is_finite()) && problem.is_stable(&candidate)? {
+                if candidate.iter().all(|v| v.is_finite()) && problem.spectral_radius(&candidate)? <= rho_max {
                     let trial = problem.cost(&candidate, whiten.as_ref());
                     evaluations += 1;
                     if trial < cost {
@@ -285,8 +293,13 @@ impl Problem {
         &a - &k * &c
     }
 
-    fn is_stable(&self, theta: &[f64]) -> Result<bool> {
-        Ok(spectral_radius(self.closed_loop(theta).as_ref())? < 1.0)
+    fn spectral_radius(&self, theta: &[f64]) -> Result<f64> {
+        spectral_radius(self.closed_loop(theta).as_ref())
+    }
+
+    /// The shortest trajectory's length.
+    fn shortest(&self) -> usize {
+        self.data.iter().map(|y| y.len() / self.m).min().unwrap_or(0)
     }
 
     /// Runs the predictor; `visit(e_k)` for every counted sample (past the burn-in).
@@ -531,7 +544,7 @@ mod tests {
             for (i, t) in theta.iter_mut().enumerate() {
                 *t += 0.02 * ((i * 7 % 5) as f64 - 2.0);
             }
-            assert!(problem.is_stable(&theta).unwrap());
+            assert!(problem.spectral_radius(&theta).unwrap() < 1.0);
             let whiten = whitening(truth.r()).unwrap();
             let mut lin = Linearisation::new(theta.len());
             problem.linearise(&theta, whiten.as_ref(), &mut lin);
@@ -591,6 +604,37 @@ mod tests {
             // The truth is already near-optimal: the cost falls by O(P / T) only.
             assert!(report.cost_before - report.cost_after < 1e-3 * report.cost_before, "{report:?}");
         }
+    }
+
+    #[test]
+    fn a_near_unit_pole_zero_cancellation_is_not_taken() {
+        // The trial of the accuracy benchmark (arma22, T = 2000, seed 854771084) where an
+        // unconstrained PEM moved an eigenvalue of A - K C to 0.9999999 (nearly cancelled by
+        // one of A) for a 0.4 % lower cost and a J_output 100x the start's.
+        let truth = InnovationsModel::new(
+            mat![[1.48, 1.0], [-0.49, 0.0]],
+            mat![[1.0, 0.0]],
+            mat![[1.18], [-0.67]],
+            mat![[1.0]],
+        )
+        .unwrap();
+        let y = simulate_innovations(&truth, 2000, 854_771_084, false).unwrap().outputs;
+        let opts = crate::identify::IdentifyOptions::with_order(crate::identify::Order::Fixed(2));
+        let start = crate::identify::identify(
+            &[y.as_ref()],
+            &crate::identify::IdentifyOptions { refine: crate::identify::Refine::None, ..opts },
+        )
+        .unwrap();
+        let id = crate::identify::identify(&[y.as_ref()], &opts).unwrap();
+        let rho = id.model.rho_closed_loop().unwrap();
+        assert!(rho <= 1.0 - 10.0 / 2000.0 + 1e-12, "rho(A - K C) = {rho}");
+        let j = |m: &InnovationsModel| {
+            let p = crate::filter::Predictor::Static(crate::filter::design_ce(m).unwrap().predictor);
+            let s = crate::evaluate::alignment(&truth, m, None, false, None).unwrap().0;
+            crate::evaluate::evaluate(&truth, &p, s.as_ref()).unwrap().j_output
+        };
+        let (j0, j1) = (j(&start.model), j(&id.model));
+        assert!(j1 < 3.0 * j0, "J_output {j1} after PEM against {j0} before");
     }
 
     #[test]
