@@ -149,7 +149,8 @@ impl DareSolution {
 ///   [`Error::NotPositiveDefinite`] name the offending argument (`A`, `C`, `Q`, `R`, `S`).
 /// * [`Error::NotDetectable`] with the unobservable mode of modulus `>= 1`.
 /// * [`Error::NoStabilizingSolution`] with the pencil eigenvalue within `1e-8` of the unit
-///   circle.
+///   circle; with `Q - S R^{-1} S' = 0`, with the eigenvalue of `A - S R^{-1} C` of modulus
+///   in `[1, 1 + 1e-8]` (one-sided: a stable mode is kept however close to the circle).
 /// * [`Error::Verification`] when the result fails its checks: relative residual below
 ///   `1e-9`, `P` positive semidefinite, `rho(A - L C) < 1`.
 /// * [`Error::Decomposition`] when an eigendecomposition does not converge.
