@@ -468,7 +468,8 @@ def main():
             "methods": methods,
             "rows": rows,
         }
-        results.write_text(json.dumps(doc, indent=1, default=lambda x: None if x is None else x) + "\n")
+        results.write_text(json.dumps(doc, indent=1) + "\n")
+        pathlib.Path(str(results) + ".partial").unlink(missing_ok=True)
     tab, verdicts = table(doc["rows"], doc["methods"])
     print(tab)
     print()
