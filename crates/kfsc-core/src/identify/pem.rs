@@ -145,8 +145,13 @@ pub fn refine(
     // rho_max = max(rho_0, 1 - 10 / T_min) are rejected like unstable ones.
     let rho_max = rho.max(1.0 - 10.0 / problem.shortest() as f64).min(1.0 - 1e-9);
     let mut lin = Linearisation::new(np);
-    problem.linearise(&theta, whiten.as_ref(), &mut lin);
-    let cost_before = lin.cost;
+    // Without an iteration to take (a model too large for the work cap), only the cost.
+    let cost_before = if iteration_cap > 0 {
+        problem.linearise(&theta, whiten.as_ref(), &mut lin);
+        lin.cost
+    } else {
+        problem.cost(&theta, whiten.as_ref())
+    };
     let mut cost = cost_before;
     let mut evaluations = 1;
     let mut iterations = 0;
@@ -635,6 +640,18 @@ mod tests {
         };
         let (j0, j1) = (j(&start.model), j(&id.model));
         assert!(j1 < 3.0 * j0, "J_output {j1} after PEM against {j0} before");
+    }
+
+    #[test]
+    fn a_work_cap_too_small_for_one_iteration_returns_the_start() {
+        let truth = paper();
+        let y = simulate_innovations(&truth, 1000, 4, false).unwrap().outputs;
+        let opts = PemOptions { max_work: 1.0, ..PemOptions::default() };
+        let (model, report) = refine(&[y.as_ref()], &truth, &opts).unwrap();
+        assert_eq!((report.iteration_cap, report.iterations, report.evaluations), (0, 0, 1));
+        assert_eq!((model.a(), model.c(), model.k()), (truth.a(), truth.c(), truth.k()));
+        assert_eq!(report.cost_before, report.cost_after);
+        assert!(!report.converged);
     }
 
     #[test]
