@@ -104,7 +104,8 @@ pub struct GuaranteeStats {
     pub theorem1_median_bound: Option<f64>,
     /// Trials where Theorem 3's premises held.
     pub theorem3_held: usize,
-    /// Median of bound (9) over the robust filter's achieved `J_state`, where they held.
+    /// Median of bound (9) over the achieved `J_state` of problem (7) designed on the aligned
+    /// model (the filter the theorem concerns), where the premises held.
     pub theorem3_median_ratio: Option<f64>,
     /// Median of bound (9) where they held.
     pub theorem3_median_bound: Option<f64>,
@@ -121,7 +122,7 @@ fn median(mut v: Vec<f64>) -> Option<f64> {
 }
 
 /// The guarantees of the rows that carry them; Theorem 1 against the CE filter's `J` where
-/// it exists, Theorem 3 against the robust filter's.
+/// it exists, Theorem 3 against problem (7) designed on the aligned model.
 pub(crate) fn guarantee_stats(rows: &[&TrialRow]) -> Option<GuaranteeStats> {
     let with: Vec<(&TrialRow, &TrialGuarantees)> =
         rows.iter().filter_map(|r| Some((*r, r.guarantees.as_ref()?))).collect();
@@ -137,7 +138,9 @@ pub(crate) fn guarantee_stats(rows: &[&TrialRow]) -> Option<GuaranteeStats> {
         theorem1_median_ratio: median(held1.iter().map(|(r, g)| g.theorem1_bound / j(r, true)).collect()),
         theorem1_median_bound: median(held1.iter().map(|(_, g)| g.theorem1_bound).collect()),
         theorem3_held: held3.len(),
-        theorem3_median_ratio: median(held3.iter().map(|(r, g)| g.theorem3_bound / j(r, false)).collect()),
+        theorem3_median_ratio: median(
+            held3.iter().filter_map(|(_, g)| Some(g.theorem3_bound / g.theorem3_j_state?)).collect(),
+        ),
         theorem3_median_bound: median(held3.iter().map(|(_, g)| g.theorem3_bound).collect()),
         median_eps: median(with.iter().map(|(_, g)| g.eps_a.max(g.eps_c).max(g.eps_k)).collect()),
     })

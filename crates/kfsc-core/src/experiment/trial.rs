@@ -10,7 +10,7 @@ use std::time::Instant;
 use serde::{Deserialize, Serialize};
 
 use super::json_f64;
-use crate::bounds::{auto_regularization, parameter_errors, theorem1, theorem3, Constants};
+use crate::bounds::{auto_regularization, theorem1, theorem3_on_aligned_model, Constants};
 use crate::error::Error;
 use crate::evaluate::{alignment_from_observability, evaluate};
 use crate::filter::{design_ce, design_robust, Predictor, RobustFilter};
@@ -73,6 +73,10 @@ pub struct TrialGuarantees {
     /// Bound (9) on the robust filter's `J` (meaningful when the premises hold).
     #[serde(with = "json_f64")]
     pub theorem3_bound: f64,
+    /// When the premises hold: `J_state` of problem (7) designed on the *aligned* model (the
+    /// filter bound (9) concerns), evaluated in the true basis.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub theorem3_j_state: Option<f64>,
 }
 
 /// The error of one filter in one trial.
@@ -267,23 +271,29 @@ fn trial_stages(
     // A guarantee that cannot be evaluated (say, a singular alignment) leaves the row
     // without one; it does not fail the trial.
     if let Some(k) = constants() {
-        let bound = row.robust_bound.unwrap_or(options.regularization);
-        row.guarantees = parameter_errors(truth_inn, &id.model, s.as_ref()).ok().and_then(|eps| {
-            let t1 = theorem1(&k, &eps).ok()?;
-            let t3 = theorem3(&k, &eps, bound).ok()?;
-            Some(TrialGuarantees {
-                eps_a: eps.a,
-                eps_c: eps.c,
-                eps_k: eps.k,
-                eps_r: eps.r,
-                theorem1_holds: t1.holds,
-                theorem1_margin: t1.margin,
-                theorem1_bound: t1.bound,
-                theorem3_holds: t3.holds,
-                theorem3_margin: t3.margin,
-                theorem3_bound: t3.bound,
-            })
-        });
+        // Theorem 3 concerns problem (7) posed on the aligned model, not the filter designed
+        // in the identified basis: it is evaluated there, at the bound the design used.
+        let aligned_options =
+            RobustOptions { regularization: row.robust_bound.unwrap_or(options.regularization), ..options.clone() };
+        row.guarantees = theorem3_on_aligned_model(&k, truth_inn, &id.model, s.as_ref(), &aligned_options)
+            .ok()
+            .and_then(|aligned| {
+                let (eps, t3) = (&aligned.errors, &aligned.theorem);
+                let t1 = theorem1(&k, eps).ok()?;
+                Some(TrialGuarantees {
+                    eps_a: eps.a,
+                    eps_c: eps.c,
+                    eps_k: eps.k,
+                    eps_r: eps.r,
+                    theorem1_holds: t1.holds,
+                    theorem1_margin: t1.margin,
+                    theorem1_bound: t1.bound,
+                    theorem3_holds: t3.holds,
+                    theorem3_margin: t3.margin,
+                    theorem3_bound: t3.bound,
+                    theorem3_j_state: aligned.evaluation.map(|e| e.j_state),
+                })
+            });
     }
     Ok(())
 }
