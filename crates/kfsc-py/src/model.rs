@@ -161,15 +161,10 @@ impl PyInnovationsModel {
         seed: Option<&Bound<'py, PyAny>>,
         allow_unstable: bool,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let (samples, seed) = (count("samples", samples, 0)?, seed.map_or(Ok(0), crate::convert::seed)?);
-        let rho = self.inner.rho_a().map_err(crate::errors::to_py)?;
-        if rho >= 1.0 && !allow_unstable {
-            return Err(pyo3::exceptions::PyValueError::new_err(format!(
-                "`A` has rho(A) = {rho:.6} >= 1: its outputs grow without bound; pass allow_unstable=True to simulate it"
-            )));
-        }
-        let trajectory = core_call(py, || simulate_innovations(&self.inner, samples, seed, false))?;
-        Ok(array2(py, trajectory.outputs.as_ref()))
+        let rho = self.inner.rho_a().map_err(to_py)?;
+        checked_simulation(py, rho, samples, seed, allow_unstable, |t, s| {
+            simulate_innovations(&self.inner, t, s, false)
+        })
     }
 
     fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
@@ -356,15 +351,8 @@ impl PyNoiseModel {
         seed: Option<&Bound<'py, PyAny>>,
         allow_unstable: bool,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let (samples, seed) = (count("samples", samples, 0)?, seed.map_or(Ok(0), crate::convert::seed)?);
-        let rho = self.inner.rho_a().map_err(crate::errors::to_py)?;
-        if rho >= 1.0 && !allow_unstable {
-            return Err(pyo3::exceptions::PyValueError::new_err(format!(
-                "`A` has rho(A) = {rho:.6} >= 1: its outputs grow without bound; pass allow_unstable=True to simulate it"
-            )));
-        }
-        let trajectory = core_call(py, || simulate_noise(&self.inner, samples, seed, false))?;
-        Ok(array2(py, trajectory.outputs.as_ref()))
+        let rho = self.inner.rho_a().map_err(to_py)?;
+        checked_simulation(py, rho, samples, seed, allow_unstable, |t, s| simulate_noise(&self.inner, t, s, false))
     }
 
     fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
@@ -391,4 +379,24 @@ pub(crate) fn innovations_of(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Inn
         "`{name}` must be an InnovationsModel or a NoiseModel, not {}",
         obj.get_type().name()?
     )))
+}
+
+/// `Model.simulate` of either form: the arguments converted with their names, a system with
+/// `rho(A) >= 1` refused unless `allow_unstable`, then `run(samples, seed)` without the GIL.
+fn checked_simulation<'py>(
+    py: Python<'py>,
+    rho: f64,
+    samples: &Bound<'py, PyAny>,
+    seed: Option<&Bound<'py, PyAny>>,
+    allow_unstable: bool,
+    run: impl FnOnce(usize, u64) -> kfsc_core::Result<kfsc_core::simulate::Trajectory> + Send,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (samples, seed) = (count("samples", samples, 0)?, seed.map_or(Ok(0), crate::convert::seed)?);
+    if rho >= 1.0 && !allow_unstable {
+        return Err(pyo3::exceptions::PyValueError::new_err(format!(
+            "`A` has rho(A) = {rho:.6} >= 1: its outputs grow without bound; pass allow_unstable=True to simulate it"
+        )));
+    }
+    let trajectory = core_call(py, || run(samples, seed))?;
+    Ok(array2(py, trajectory.outputs.as_ref()))
 }
