@@ -10,6 +10,9 @@
 //!   the bound; identified models are checked the same way and their figures printed;
 //! - `auto_regularization` on the true model is Theorem 3's admissible `C` (24.74).
 
+mod common;
+use common::paper;
+
 use faer::{mat, Mat};
 use kfsc_core::bounds::{
     aligned_model, auto_regularization, c_id, constants, parameter_errors, theorem1, theorem3, ParameterErrors,
@@ -21,16 +24,6 @@ use kfsc_core::linalg::{solve_left, spectral_norm, spectral_radius, C64};
 use kfsc_core::norms::{h2_norm, hinf_norm, min_tau_over_gap, tau, StateSpace, HINF_RELATIVE_TOLERANCE};
 use kfsc_core::sls::{c_min, InfeasiblePolicy, PolicyApplied, RobustOptions};
 use kfsc_core::{identify, simulate, Error, IdentifyOptions, InnovationsModel, Order, Predictor};
-
-fn paper() -> InnovationsModel {
-    InnovationsModel::new(
-        mat![[0.8, 1.0, 0.0], [0.0, 0.9, 1.0], [0.0, 0.0, 0.9]],
-        mat![[1.0, 0.0, 0.0]],
-        mat![[1.5320], [0.9401], [0.1923]],
-        mat![[10.6414]],
-    )
-    .unwrap()
-}
 
 fn ss(a: Mat<f64>, b: Mat<f64>, c: Mat<f64>, d: Mat<f64>) -> StateSpace {
     StateSpace::new(a.as_ref(), b.as_ref(), c.as_ref(), d.as_ref()).unwrap()

@@ -1,34 +1,14 @@
 //! The covariance route and the prediction-error refinement on recorded data (issue 13),
 //! end to end: identification from the fixture trajectories, the CE filter, exact J.
 
-use std::path::Path;
+mod common;
+use common::{fixture_data, paper};
 
-use faer::{mat, Mat};
+use faer::mat;
 use kfsc_core::evaluate::{alignment_from_observability, evaluate};
 use kfsc_core::filter::{design_ce, Predictor};
 use kfsc_core::identify::{NoiseRoute, Refine};
-use kfsc_core::linalg::mat_from_rows;
 use kfsc_core::{identify, IdentifyOptions, InnovationsModel, NoiseModel, Order};
-
-fn paper() -> InnovationsModel {
-    InnovationsModel::new(
-        mat![[0.8, 1.0, 0.0], [0.0, 0.9, 1.0], [0.0, 0.0, 0.9]],
-        mat![[1.0, 0.0, 0.0]],
-        mat![[1.5320], [0.9401], [0.1923]],
-        mat![[10.6414]],
-    )
-    .unwrap()
-}
-
-fn fixture_data(name: &str) -> Mat<f64> {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data").join(name);
-    let rows: Vec<Vec<f64>> = std::fs::read_to_string(path)
-        .unwrap()
-        .lines()
-        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
-        .collect();
-    mat_from_rows("y", &rows).unwrap()
-}
 
 fn j_output(truth: &InnovationsModel, id: &kfsc_core::IdentifiedModel) -> f64 {
     let ce = design_ce(&id.model).unwrap();

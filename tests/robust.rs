@@ -2,34 +2,14 @@
 //! filter, and when the CE responses are feasible it predicts like the CE filter up to the
 //! FIR truncation.
 
-use std::path::Path;
+mod common;
+use common::{fixture_data, paper};
 
-use faer::{mat, Mat};
+use faer::Mat;
 use kfsc_core::evaluate::{alignment_from_observability, evaluate};
 use kfsc_core::filter::{design_ce, design_robust, Predictor};
-use kfsc_core::linalg::mat_from_rows;
 use kfsc_core::sls::{PolicyApplied, RobustOptions};
-use kfsc_core::{identify, IdentifyOptions, InnovationsModel, Order};
-
-fn paper() -> InnovationsModel {
-    InnovationsModel::new(
-        mat![[0.8, 1.0, 0.0], [0.0, 0.9, 1.0], [0.0, 0.0, 0.9]],
-        mat![[1.0, 0.0, 0.0]],
-        mat![[1.5320], [0.9401], [0.1923]],
-        mat![[10.6414]],
-    )
-    .unwrap()
-}
-
-fn fixture_data(name: &str) -> Mat<f64> {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data").join(name);
-    let rows: Vec<Vec<f64>> = std::fs::read_to_string(path)
-        .unwrap()
-        .lines()
-        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
-        .collect();
-    mat_from_rows("y", &rows).unwrap()
-}
+use kfsc_core::{identify, IdentifyOptions, Order};
 
 #[test]
 fn on_the_true_model_the_robust_filter_is_the_kalman_filter() {
