@@ -219,6 +219,15 @@ pub enum PolicyArg {
     Ce,
 }
 
+/// The solver of problem (7).
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum SolverArg {
+    /// Constrained Riccati recursion with a multiplier search (default): exact, linear in T_h.
+    Structured,
+    /// The explicit SOCP in Clarabel; refused above n (n + m) T_h = 200000.
+    Clarabel,
+}
+
 /// `kfsc design`.
 #[derive(Debug, Args)]
 pub struct DesignArgs {
@@ -242,6 +251,9 @@ pub struct DesignArgs {
     /// Factor applied to C_min by the relax policy (default 2).
     #[arg(long)]
     pub relax_factor: Option<f64>,
+    /// Solver of problem (7) (robust; default structured). Both are verified identically.
+    #[arg(long, value_enum)]
+    pub solver: Option<SolverArg>,
     /// Write the filter JSON here instead of stdout.
     #[arg(short, long)]
     pub output: Option<PathBuf>,

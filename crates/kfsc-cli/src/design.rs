@@ -10,9 +10,9 @@ use kfsc_core::bounds::auto_regularization;
 use kfsc_core::budget::check_sls;
 use kfsc_core::filter::{design_ce, design_robust, CeFilter, RobustFilter};
 use kfsc_core::linalg::mat_to_rows;
-use kfsc_core::sls::{InfeasiblePolicy, PolicyApplied, RobustOptions, SolveStatus};
+use kfsc_core::sls::{InfeasiblePolicy, PolicyApplied, RobustOptions, SlsSolver, SolveStatus};
 
-use crate::args::{DesignArgs, Method, PolicyArg};
+use crate::args::{DesignArgs, Method, PolicyArg, SolverArg};
 use crate::error::{CliError, CliResult};
 use crate::files::{
     json_text, read_model, write_output, CeDoc, FilterDoc, FilterFile, ModelDoc, RobustDoc, RobustFallbackDoc,
@@ -28,6 +28,7 @@ pub fn run(args: &DesignArgs) -> CliResult<()> {
             ("--horizon", args.horizon.is_some()),
             ("--on-infeasible", args.on_infeasible.is_some()),
             ("--relax-factor", args.relax_factor.is_some()),
+            ("--solver", args.solver.is_some()),
         ];
         if let Some((flag, _)) = given.iter().find(|(_, g)| *g) {
             return Err(CliError::input(format!(
@@ -53,6 +54,11 @@ pub fn run(args: &DesignArgs) -> CliResult<()> {
             PolicyArg::Ce => InfeasiblePolicy::Ce,
         },
         relax_factor: args.relax_factor.unwrap_or(defaults.relax_factor),
+        solver: match args.solver {
+            None => defaults.solver,
+            Some(SolverArg::Structured) => SlsSolver::Structured,
+            Some(SolverArg::Clarabel) => SlsSolver::Clarabel,
+        },
     };
     options.validate().map_err(|e| CliError::core("options", e))?;
     if args.method != Method::Ce {

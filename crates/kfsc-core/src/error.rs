@@ -205,10 +205,12 @@ pub enum Error {
         /// Spectral radius of `A`.
         rho: f64,
     },
-    /// The conic solver stopped with a status other than solved or almost solved.
-    #[error("the SOCP solver stopped with status {status} after {iterations} iterations")]
+    /// The solver of problem (7) stopped without a solution: the structured solver's
+    /// multiplier search did not converge, or Clarabel ended with a status other than
+    /// solved or almost solved.
+    #[error("the solver of problem (7) stopped without a solution after {iterations} iterations: {status}")]
     Solver {
-        /// Clarabel's status, as printed.
+        /// What stopped it: the multiplier search's state, or Clarabel's status as printed.
         status: String,
         /// Iterations taken.
         iterations: u32,

@@ -23,6 +23,7 @@
 //! horizon = 30
 //! on_infeasible = "relax"  # "error" | "relax" | "ce"
 //! relax_factor = 2.0
+//! solver = "structured"    # or "clarabel": the explicit SOCP (small models only)
 //!
 //! [sweep]                  # optional: dotted keys to value lists, run as their Cartesian product
 //! "robust.regularization" = [2, 5, 10, 20, 50]
@@ -41,7 +42,7 @@ use crate::error::{Error, Result};
 use crate::identify::{IdentifyOptions, NoiseRoute, Order, Refine, Weighting};
 use crate::linalg::mat_from_rows;
 use crate::model::{InnovationsModel, NoiseModel, SystemModel};
-use crate::sls::{InfeasiblePolicy, RobustOptions};
+use crate::sls::{InfeasiblePolicy, RobustOptions, SlsSolver};
 
 /// Row-major nested rows, as matrices appear in spec and JSON files.
 pub type Rows = Vec<Vec<f64>>;
@@ -70,7 +71,7 @@ pub struct Spec {
 }
 
 /// The keys a `[sweep]` may vary: the settings of a trial, never the system or the seeds.
-pub const SWEEP_KEYS: [&str; 10] = [
+pub const SWEEP_KEYS: [&str; 11] = [
     "identification.order",
     "identification.past",
     "identification.future",
@@ -81,6 +82,7 @@ pub const SWEEP_KEYS: [&str; 10] = [
     "robust.horizon",
     "robust.on_infeasible",
     "robust.relax_factor",
+    "robust.solver",
 ];
 
 /// One value of a swept key: a number or a name (`"auto"`, `"identity"`, ...).
@@ -386,6 +388,7 @@ fn set_key(spec: &mut Spec, key: &str, value: &SweepValue) -> Result<()> {
         "robust.horizon" => spec.robust.horizon = whole()?,
         "robust.on_infeasible" => spec.robust.on_infeasible = text()?,
         "robust.relax_factor" => spec.robust.relax_factor = number()?,
+        "robust.solver" => spec.robust.solver = text()?,
         _ => return Err(Error::invalid(&name, "an unknown key", format!("one of {}", SWEEP_KEYS.join(", ")))),
     }
     Ok(())
@@ -485,6 +488,15 @@ pub struct RobustSpec {
     pub on_infeasible: String,
     /// Factor on `C_min` for the relax policy (default 2).
     pub relax_factor: f64,
+    /// The solver of problem (7): `"structured"` (default) or `"clarabel"`. Not serialized
+    /// when it is the default, so that the canonical spec (and its hash) of existing runs
+    /// is unchanged.
+    #[serde(skip_serializing_if = "is_default_solver")]
+    pub solver: String,
+}
+
+fn is_default_solver(solver: &String) -> bool {
+    *solver == SlsSolver::default().to_string()
 }
 
 impl Default for RobustSpec {
@@ -495,6 +507,7 @@ impl Default for RobustSpec {
             horizon: d.horizon,
             on_infeasible: d.on_infeasible.to_string(),
             relax_factor: d.relax_factor,
+            solver: d.solver.to_string(),
         }
     }
 }
@@ -588,6 +601,7 @@ impl RobustSpec {
     pub fn to_options(&self) -> Result<(RobustOptions, bool)> {
         let build = || -> Result<(RobustOptions, bool)> {
             let on_infeasible: InfeasiblePolicy = self.on_infeasible.parse()?;
+            let solver: SlsSolver = self.solver.parse()?;
             let (regularization, auto) = match &self.regularization {
                 RegularizationSpec::Value(c) => (*c, false),
                 RegularizationSpec::Named(s) if s == "auto" => (RobustOptions::default().regularization, true),
@@ -595,8 +609,13 @@ impl RobustSpec {
                     return Err(Error::invalid("regularization", format!("{s:?}"), "a positive number or \"auto\""))
                 }
             };
-            let o =
-                RobustOptions { regularization, horizon: self.horizon, on_infeasible, relax_factor: self.relax_factor };
+            let o = RobustOptions {
+                regularization,
+                horizon: self.horizon,
+                on_infeasible,
+                relax_factor: self.relax_factor,
+                solver,
+            };
             o.validate()?;
             crate::budget::check_horizon(self.horizon, "horizon")?;
             Ok((o, auto))
@@ -637,6 +656,12 @@ mod tests {
         assert!(e.to_string().contains("identification.weighting"), "{e}");
         let rb = RobustSpec { on_infeasible: "ignore".into(), ..Default::default() };
         assert!(rb.to_options().unwrap_err().to_string().contains("robust.on_infeasible"));
+        let rb = RobustSpec { solver: "ipm".into(), ..Default::default() };
+        let e = rb.to_options().unwrap_err().to_string();
+        assert!(e.contains("robust.solver") && e.contains("clarabel"), "{e}");
+        let rb = RobustSpec { solver: "clarabel".into(), ..Default::default() };
+        assert_eq!(rb.to_options().unwrap().0.solver, SlsSolver::Clarabel);
+        assert_eq!(RobustSpec::default().to_options().unwrap().0.solver, SlsSolver::Structured);
     }
 
     fn swept(sweep: &[(&str, Vec<SweepValue>)]) -> Spec {

@@ -46,7 +46,7 @@ create_exception!(
     kfsc,
     SolverError,
     PyRuntimeError,
-    "The robust design of problem (7) failed: the SOCP solver stopped without a solution, the\nbound C is \
+    "The robust design of problem (7) failed: its solver (structured or Clarabel) stopped without a\nsolution, the bound C is \
      below C_min under on_infeasible=\"error\", or the horizon is below the observability\nindex \
      (C_min infinite). The message gives the status, C_min or the horizon."
 );

@@ -7,7 +7,7 @@ use pyo3::prelude::*;
 
 use kfsc_core::experiment::policy_name;
 use kfsc_core::filter::{design_ce, design_robust, CeFilter, RobustFilter};
-use kfsc_core::sls::{InfeasiblePolicy, RobustOptions, SolveStatus};
+use kfsc_core::sls::{InfeasiblePolicy, RobustOptions, SlsSolver, SolveStatus};
 use kfsc_core::{InnovationsModel, Predictor};
 
 use crate::convert::{array2, array3, count, real, trajectory};
@@ -86,7 +86,9 @@ pub(crate) fn ce_filter(py: Python<'_>, model: &Bound<'_, PyAny>) -> PyResult<Py
 ///                 Phi_w,1 = I,  Phi_w,t+1 = Phi_w,t A^ + Phi_v,t C^,
 ///                 0 = Phi_w,T_h A^ + Phi_v,T_h C^
 ///
-/// a second-order cone program solved with Clarabel. The filter is the FIR predictor
+/// a second-order cone program, solved by default with the structured Lagrangian solver (one
+/// constrained Riccati recursion per multiplier: exact, linear in ``T_h``), or with Clarabel
+/// on request; both results are verified identically. The filter is the FIR predictor
 /// ``x~_k = - sum_t Phi_v,t y_{k-t}``, ``y^_k = C^ x~_k``. When ``C`` is below the least
 /// feasible bound ``C_min``, ``on_infeasible`` decides. Releases the GIL.
 ///
@@ -106,6 +108,9 @@ pub(crate) fn ce_filter(py: Python<'_>, model: &Bound<'_, PyAny>) -> PyResult<Py
 ///     ``policy_applied == "ce"``).
 /// relax_factor : float, default 2.0
 ///     The factor of ``"relax"``, above 1.
+/// solver : {"structured", "clarabel"}, default "structured"
+///     The solver of problem (7). ``"clarabel"`` solves the explicit SOCP, far slower, and
+///     is refused (``ValueError``) above ``n (n + m) T_h = 200000``.
 ///
 /// Returns
 /// -------
@@ -118,15 +123,19 @@ pub(crate) fn ce_filter(py: Python<'_>, model: &Bound<'_, PyAny>) -> PyResult<Py
 /// ------
 /// ValueError
 ///     An invalid option (``C <= 0``, ``horizon < 1``, ``relax_factor <= 1``, an unknown
-///     policy).
+///     policy or solver, a model too large for ``solver="clarabel"``).
 /// SolverError
 ///     The solver stopped without a solution; ``C < C_min`` under ``"error"``; or the
 ///     horizon is below the observability index of ``(A^, C^)`` (``C_min`` infinite),
 ///     under every policy.
 #[pyfunction]
 #[pyo3(
-    signature = (model, regularization = None, horizon = None, on_infeasible = "relax", relax_factor = None),
-    text_signature = "(model, regularization=10.0, horizon=30, on_infeasible='relax', relax_factor=2.0)"
+    signature = (
+        model, regularization = None, horizon = None, on_infeasible = "relax", relax_factor = None,
+        solver = "structured"
+    ),
+    text_signature = "(model, regularization=10.0, horizon=30, on_infeasible='relax', relax_factor=2.0, \
+                      solver='structured')"
 )]
 pub(crate) fn robust_filter(
     py: Python<'_>,
@@ -135,6 +144,7 @@ pub(crate) fn robust_filter(
     horizon: Option<&Bound<'_, PyAny>>,
     on_infeasible: &str,
     relax_factor: Option<&Bound<'_, PyAny>>,
+    solver: &str,
 ) -> PyResult<PyFilter> {
     let source = design_model(model)?;
     let defaults = RobustOptions::default();
@@ -158,6 +168,7 @@ pub(crate) fn robust_filter(
         horizon: horizon.map_or(Ok(defaults.horizon), |h| count("horizon", h, 1))?,
         on_infeasible: on_infeasible.parse::<InfeasiblePolicy>().map_err(to_py)?,
         relax_factor: relax_factor.map_or(Ok(defaults.relax_factor), |f| real("relax_factor", f))?,
+        solver: solver.parse::<SlsSolver>().map_err(to_py)?,
     };
     options.validate().map_err(to_py)?;
     kfsc_core::budget::check_sls(source.model.n(), source.model.m(), options.horizon, "horizon").map_err(to_py)?;

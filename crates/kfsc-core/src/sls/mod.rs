@@ -55,11 +55,17 @@
 //! residuals relative to the size of the responses, and the norm bound; a failed check is an
 //! [`Error::Verification`] with its numbers. The same holds for `C_min`'s minimiser.
 //!
-//! No conic solver is involved: with a single cone an interior-point method factors the
-//! same stage-structured systems as the recursion, but without knowing that the `n` rows
-//! share them. The unit tests solve the explicit formulation (all of `Phi_w` and `Phi_v` as
-//! variables, the equalities in a zero cone) with Clarabel as an independent reference; at
-//! `n = 50, m = 10, T = 30` it takes about 20 s where the recursion takes 0.04 s.
+//! # Clarabel, on request
+//!
+//! Problem (7) is also a second-order cone program, and [`SlsSolver::Clarabel`] solves it as
+//! one (`sls/clarabel.rs`): all of `Phi_w`, `Phi_v` as variables, the banded equalities in a
+//! zero cone, the norm bound as one second-order cone. With a single cone an interior-point
+//! method factors the same stage-structured systems as the recursion, but without knowing
+//! that the `n` rows share them: at `n = 50, m = 10, T = 30` it takes about 22 s where the
+//! recursion takes 0.04 s, so the recursion ([`SlsSolver::Structured`]) is the default and
+//! Clarabel is refused above [`MAX_CLARABEL_RESPONSE_ENTRIES`] entries `n (n + m) T`. Both
+//! solvers share `C_min` (the exact recursion), the infeasibility policy and the
+//! verification above.
 
 use std::fmt;
 use std::str::FromStr;
@@ -70,6 +76,7 @@ use faer::{Mat, MatRef};
 use crate::error::{Error, Result};
 use crate::linalg::{check_finite, check_shape};
 
+mod clarabel;
 mod fir;
 mod lq;
 mod verify;
@@ -77,6 +84,7 @@ mod verify;
 #[cfg(test)]
 mod tests;
 
+pub use clarabel::MAX_RESPONSE_ENTRIES as MAX_CLARABEL_RESPONSE_ENTRIES;
 pub use fir::fir_predict_state;
 pub use verify::ResponseChecks;
 
@@ -118,6 +126,40 @@ impl fmt::Display for InfeasiblePolicy {
     }
 }
 
+/// The solver of problem (7) in [`design_robust`] (module documentation).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum SlsSolver {
+    /// The constrained Riccati recursion with a multiplier search (the default): exact,
+    /// linear in `T`, bounded numbers for any `A^`.
+    #[default]
+    Structured,
+    /// The explicit second-order cone program in Clarabel, for
+    /// `n (n + m) T <= MAX_CLARABEL_RESPONSE_ENTRIES`.
+    Clarabel,
+}
+
+impl FromStr for SlsSolver {
+    type Err = Error;
+
+    /// Parses `structured` or `clarabel`.
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "structured" => Ok(Self::Structured),
+            "clarabel" => Ok(Self::Clarabel),
+            _ => Err(Error::invalid("solver", s, "one of `structured`, `clarabel`")),
+        }
+    }
+}
+
+impl fmt::Display for SlsSolver {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Self::Structured => "structured",
+            Self::Clarabel => "clarabel",
+        })
+    }
+}
+
 /// Options of the robust design, problem (7).
 #[derive(Debug, Clone, PartialEq)]
 pub struct RobustOptions {
@@ -129,11 +171,19 @@ pub struct RobustOptions {
     pub on_infeasible: InfeasiblePolicy,
     /// The relaxed bound is `relax_factor * C_min`. Default 2.
     pub relax_factor: f64,
+    /// The solver of problem (7). Default [`SlsSolver::Structured`].
+    pub solver: SlsSolver,
 }
 
 impl Default for RobustOptions {
     fn default() -> Self {
-        Self { regularization: 10.0, horizon: 30, on_infeasible: InfeasiblePolicy::Relax, relax_factor: 2.0 }
+        Self {
+            regularization: 10.0,
+            horizon: 30,
+            on_infeasible: InfeasiblePolicy::Relax,
+            relax_factor: 2.0,
+            solver: SlsSolver::Structured,
+        }
     }
 }
 
@@ -205,13 +255,15 @@ pub fn c_min(a: MatRef<'_, f64>, c: MatRef<'_, f64>, horizon: usize) -> Result<L
     least_norm(a, c, horizon)
 }
 
-/// How well the multiplier search converged.
+/// How well the solve converged.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SolveStatus {
-    /// The norm meets the bound to `1e-10` relative (or the bound is inactive).
+    /// Structured: the norm meets the bound to `1e-10` relative (or the bound is inactive).
+    /// Clarabel: its status `Solved`.
     Solved,
-    /// The search stopped at its iteration limit at a feasible point whose norm is within
-    /// `1e-6` of the bound; the result deserves a warning.
+    /// Structured: the search stopped at its iteration limit at a feasible point whose norm
+    /// is within `1e-6` of the bound. Clarabel: its status `AlmostSolved` (reduced accuracy).
+    /// The result passed verification but deserves a warning.
     AlmostSolved,
 }
 
@@ -227,17 +279,22 @@ pub struct SlsSolution {
     pub response_norm: f64,
     /// The bound `C` actually used.
     pub regularization: f64,
-    /// The convergence of the multiplier search.
+    /// The solver that produced `responses`.
+    pub solver: SlsSolver,
+    /// The convergence of the solve.
     pub status: SolveStatus,
-    /// Riccati recursions run (Lagrangians minimised), `C_min`'s included.
+    /// Structured: Riccati recursions run (Lagrangians minimised), `C_min`'s included.
+    /// Clarabel: its interior-point iterations.
     pub iterations: u32,
     /// Wall-clock time of the solve, in seconds.
     pub solve_time: f64,
     /// The multiplier `mu` of the norm bound: 0 when the bound is inactive, infinite when
-    /// `C = C_min` leaves only the least-norm point.
+    /// `C = C_min` leaves only the least-norm point. Clarabel: `z_0 / (2 C)` from the dual
+    /// of the cone.
     pub multiplier: f64,
     /// The duality gap `objective^2 - min L_mu = mu (C^2 - ||[Phi_w Phi_v]||_H2^2)` of the
-    /// squared objective (0 when the bound is inactive or met exactly).
+    /// squared objective (0 when the bound is inactive or met exactly). Clarabel: its
+    /// primal minus dual objective.
     pub duality_gap: f64,
     /// The verified residuals of `responses`.
     pub checks: ResponseChecks,
@@ -308,7 +365,14 @@ pub struct RobustDesign {
 /// `C >= 2 (1 + ||K||_2) ||R_{A-KC}||_H2` when the model is accurate enough. `C_min` is
 /// exact (no solver tolerance), so there is no boundary case between the two.
 ///
-/// Errors: [`Error::HorizonTooShort`] under every policy; otherwise as [`solve_sls`].
+/// `opts.solver` chooses the solver of (7) (module documentation); `C_min`, the policy and
+/// the verification are the same for both.
+///
+/// Errors: [`Error::HorizonTooShort`] under every policy; [`Error::InvalidOption`] naming
+/// `solver` when [`SlsSolver::Clarabel`] is asked for more than
+/// [`MAX_CLARABEL_RESPONSE_ENTRIES`] entries `n (n + m) T` (checked first); with Clarabel,
+/// [`Error::Solver`] carrying its status when it neither solves nor almost solves;
+/// otherwise as [`solve_sls`].
 pub fn design_robust(
     a: MatRef<'_, f64>,
     c: MatRef<'_, f64>,
@@ -318,20 +382,23 @@ pub fn design_robust(
     opts.validate()?;
     check_model(a, c, Some(k))?;
     check_size(opts.horizon, a.nrows(), c.nrows())?;
+    if opts.solver == SlsSolver::Clarabel {
+        clarabel::check_size(a.nrows(), c.nrows(), opts.horizon)?;
+    }
     let start = Instant::now();
     let least = least_norm(a, c, opts.horizon)?;
     let c_min = least.c_min;
     let problem = Problem { a, c, k: Some(k), horizon: opts.horizon };
     let bound = opts.regularization;
     if bound >= c_min {
-        let solution = solve_above(problem, &least, bound, start)?;
+        let solution = solve_with(opts.solver, problem, &least, bound, start)?;
         return Ok(RobustDesign { c_min, policy_applied: PolicyApplied::None, solution: Some(solution) });
     }
     match opts.on_infeasible {
         InfeasiblePolicy::Error => Err(Error::Infeasible { regularization: bound, c_min }),
         InfeasiblePolicy::Relax => {
             let relaxed = opts.relax_factor * c_min;
-            let solution = solve_above(problem, &least, relaxed, start)?;
+            let solution = solve_with(opts.solver, problem, &least, relaxed, start)?;
             Ok(RobustDesign {
                 c_min,
                 policy_applied: PolicyApplied::Relaxed { bound: relaxed },
@@ -397,6 +464,72 @@ fn least_norm(a: MatRef<'_, f64>, c: MatRef<'_, f64>, horizon: usize) -> Result<
     let responses = Problem { a, c, k: None, horizon }.solve(0.0, 1.0)?;
     let checks = verify::verify("C_min (least-norm problem of (7))", &responses, a, c, None)?;
     Ok(LeastNorm { c_min: responses.response_norm(), responses, checks })
+}
+
+/// Problem (7) at a bound `bound >= C_min` by `solver`.
+fn solve_with(
+    solver: SlsSolver,
+    problem: Problem<'_>,
+    least: &LeastNorm,
+    bound: f64,
+    start: Instant,
+) -> Result<SlsSolution> {
+    match solver {
+        SlsSolver::Structured => solve_above(problem, least, bound, start),
+        SlsSolver::Clarabel => solve_clarabel(problem, least, bound, start),
+    }
+}
+
+/// Problem (7) at a bound `bound >= C_min` by Clarabel (`sls/clarabel.rs`), verified.
+fn solve_clarabel(problem: Problem<'_>, least: &LeastNorm, bound: f64, start: Instant) -> Result<SlsSolution> {
+    if bound < least.c_min {
+        return Err(Error::Infeasible { regularization: bound, c_min: least.c_min });
+    }
+    let k = problem.k.expect("problem (7) has an objective");
+    let explicit = clarabel::solve_explicit(problem.a, problem.c, Some(k), bound, problem.horizon)?;
+    let point = Solved {
+        responses: explicit.responses,
+        solver: SlsSolver::Clarabel,
+        status: explicit.status,
+        iterations: explicit.iterations,
+        multiplier: explicit.multiplier,
+        duality_gap: explicit.duality_gap,
+    };
+    finish(problem, point, bound, start)
+}
+
+/// An unverified solution of problem (7).
+struct Solved {
+    responses: FirResponses,
+    solver: SlsSolver,
+    status: SolveStatus,
+    iterations: u32,
+    multiplier: f64,
+    duality_gap: f64,
+}
+
+/// Verifies `point` (`sls/verify.rs`, the same checks for every solver) and completes the
+/// solution from its responses.
+fn finish(problem: Problem<'_>, point: Solved, bound: f64, start: Instant) -> Result<SlsSolution> {
+    let k = problem.k.expect("problem (7) has an objective");
+    let what = match point.solver {
+        SlsSolver::Structured => "problem (7)",
+        SlsSolver::Clarabel => "problem (7) (Clarabel)",
+    };
+    let checks = verify::verify(what, &point.responses, problem.a, problem.c, Some(bound))?;
+    Ok(SlsSolution {
+        objective: point.responses.deviation_norm(k),
+        response_norm: point.responses.response_norm(),
+        responses: point.responses,
+        regularization: bound,
+        solver: point.solver,
+        status: point.status,
+        iterations: point.iterations,
+        solve_time: start.elapsed().as_secs_f64(),
+        multiplier: point.multiplier,
+        duality_gap: point.duality_gap,
+        checks,
+    })
 }
 
 /// Largest number of Lagrangians the multiplier search minimises.
@@ -512,24 +645,13 @@ fn solve_above(problem: Problem<'_>, least: &LeastNorm, bound: f64, start: Insta
             (None, None) => (least.responses.clone(), f64::INFINITY, SolveStatus::AlmostSolved),
         }
     };
-    let k = problem.k.expect("problem (7) has an objective");
-    let checks = verify::verify("problem (7)", &point, problem.a, problem.c, Some(bound))?;
     let response_norm = point.response_norm();
     let duality_gap = if mu == 0.0 || mu.is_infinite() {
         0.0
     } else {
         (mu * (bound * bound - response_norm * response_norm)).max(0.0)
     };
-    Ok(SlsSolution {
-        objective: point.deviation_norm(k),
-        response_norm,
-        responses: point,
-        regularization: bound,
-        status,
-        iterations,
-        solve_time: start.elapsed().as_secs_f64(),
-        multiplier: mu,
-        duality_gap,
-        checks,
-    })
+    let solved =
+        Solved { responses: point, solver: SlsSolver::Structured, status, iterations, multiplier: mu, duality_gap };
+    finish(problem, solved, bound, start)
 }

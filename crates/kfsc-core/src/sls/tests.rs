@@ -1,5 +1,6 @@
-//! Unit tests of problem (7): defining identities, the policies, and an independent
-//! reference (the explicit formulation solved by Clarabel).
+//! Unit tests of problem (7): defining identities, the policies, and independent references
+//! (a dense per-row KKT solve with bisection; the explicit formulation solved by Clarabel,
+//! which is also the production `SlsSolver::Clarabel`).
 
 use super::*;
 use crate::linalg::{observability_matrix, solve_left, spectral_radius};
@@ -424,91 +425,14 @@ fn fir_filter_impulse_response_is_minus_phi_v() {
     }
 }
 
-/// The explicit formulation of problem (7), independent of the Riccati recursion: every
-/// entry of `Phi_w`, `Phi_v` (and of the deviation `D_t = Phi_w,t K + Phi_v,t`) is a
-/// variable, the FIR equalities are rows of a zero cone, and Clarabel solves either the
-/// least-norm problem (`k = None`: minimise `||[Phi_w Phi_v]||^2`) or problem (7) at `bound`
-/// (minimise `||D||^2` subject to the second-order cone `[C; Phi_w; Phi_v]`).
+/// The explicit formulation of problem (7) (`sls/clarabel.rs`), independent of the Riccati
+/// recursion: every entry of `Phi_w`, `Phi_v` (and of the deviation `D_t = Phi_w,t K + Phi_v,t`)
+/// is a variable, the FIR equalities are rows of a zero cone, and Clarabel solves either the
+/// least-norm problem (`k = None`) or problem (7) at `bound` (the second-order cone
+/// `[C; Phi_w; Phi_v]`). Unverified: the callers check its answer themselves.
 fn explicit_reference(a: &Mat<f64>, c: &Mat<f64>, k: Option<&Mat<f64>>, bound: f64, horizon: usize) -> FirResponses {
-    use clarabel::algebra::CscMatrix;
-    use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
-    let (n, m) = (a.nrows(), c.nrows());
-    let md = if k.is_some() { m } else { 0 };
-    let blk = n + m + md;
-    let var = |i: usize, t: usize| (i * horizon + t) * blk;
-    let vars = n * horizon * blk;
-    let (mut ri, mut ci, mut vals, mut b) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    let mut row = 0;
-    let mut push = |r: usize, col: usize, v: f64| {
-        ri.push(r);
-        ci.push(col);
-        vals.push(v);
-    };
-    for i in 0..n {
-        for j in 0..n {
-            push(row, var(i, 0) + j, 1.0);
-            b.push(if i == j { 1.0 } else { 0.0 });
-            row += 1;
-        }
-        for t in 0..horizon {
-            // Phi_w,t+1 - Phi_w,t A - Phi_v,t C = 0 (t + 1 = T: the terminal constraint).
-            for j in 0..n {
-                if t + 1 < horizon {
-                    push(row, var(i, t + 1) + j, 1.0);
-                }
-                for q in 0..n {
-                    push(row, var(i, t) + q, -a[(q, j)]);
-                }
-                for l in 0..m {
-                    push(row, var(i, t) + n + l, -c[(l, j)]);
-                }
-                b.push(0.0);
-                row += 1;
-            }
-            if let Some(k) = k {
-                for j in 0..m {
-                    push(row, var(i, t) + n + m + j, 1.0);
-                    for q in 0..n {
-                        push(row, var(i, t) + q, -k[(q, j)]);
-                    }
-                    push(row, var(i, t) + n + j, -1.0);
-                    b.push(0.0);
-                    row += 1;
-                }
-            }
-        }
-    }
-    let zero_rows = row;
-    let mut cones = vec![SupportedConeT::ZeroConeT(zero_rows)];
-    let penalised: Vec<usize> = (0..vars).filter(|x| (x % blk >= n + m) == k.is_some()).collect();
-    if k.is_some() {
-        b.push(bound);
-        row += 1;
-        for x in (0..vars).filter(|x| x % blk < n + m) {
-            push(row, x, -1.0);
-            b.push(0.0);
-            row += 1;
-        }
-        cones.push(SupportedConeT::SecondOrderConeT(row - zero_rows));
-    }
-    let p = CscMatrix::new_from_triplets(vars, vars, penalised.clone(), penalised.clone(), vec![2.0; penalised.len()]);
-    let amat = CscMatrix::new_from_triplets(row, vars, ri, ci, vals);
-    let q = vec![0.0; vars];
-    let settings = DefaultSettings {
-        verbose: false,
-        tol_gap_abs: 1e-11,
-        tol_gap_rel: 1e-11,
-        tol_feas: 1e-11,
-        ..DefaultSettings::default()
-    };
-    let mut solver = DefaultSolver::new(&p, &q, &amat, &b, &cones, settings).unwrap();
-    solver.solve();
-    let status = solver.solution.status;
-    assert!(matches!(status, SolverStatus::Solved | SolverStatus::AlmostSolved), "reference: {status:?}");
-    let x = &solver.solution.x;
-    let phi_w = (0..horizon).map(|t| Mat::from_fn(n, n, |i, j| x[var(i, t) + j])).collect();
-    let phi_v = (0..horizon).map(|t| Mat::from_fn(n, m, |i, j| x[var(i, t) + n + j])).collect();
-    FirResponses { phi_w, phi_v }
+    let k = k.map(|k| k.as_ref());
+    clarabel::solve_explicit(a.as_ref(), c.as_ref(), k, bound, horizon).unwrap().responses
 }
 
 /// The issue's model: `rho(A^) = l`, `rho(A^ - K^ C^)` close to it.
@@ -661,4 +585,134 @@ fn multiplier_search_converges_from_the_boundary_to_an_inactive_bound() {
             previous = sol.objective;
         }
     }
+}
+
+/// The contract's checks (`sls/verify.rs` tolerances), recomputed here: an interior-point
+/// answer meets the equalities to its tolerance, not to rounding as the recursion does.
+fn assert_clarabel_identities(sol: &SlsSolution, a: &Mat<f64>, c: &Mat<f64>, k: &Mat<f64>) {
+    let (recursion, terminal) = equality_residuals(&sol.responses, a, c);
+    let scale = sol.response_norm * (a.norm_l2() + c.norm_l2());
+    assert!(recursion <= 1e-9 * scale, "recursion residual {recursion:e} (scale {scale:e})");
+    assert!(terminal <= 1e-9 * scale, "terminal residual {terminal:e} (scale {scale:e})");
+    assert!(sol.response_norm <= sol.regularization * (1.0 + 1e-9), "{} > {}", sol.response_norm, sol.regularization);
+    assert!((sol.response_norm - sol.responses.response_norm()).abs() < 1e-12 * sol.response_norm);
+    assert!((sol.objective - sol.responses.deviation_norm(k.as_ref())).abs() < 1e-12 * (1.0 + sol.objective));
+}
+
+fn clarabel_options(horizon: usize) -> RobustOptions {
+    RobustOptions { horizon, solver: SlsSolver::Clarabel, ..RobustOptions::default() }
+}
+
+#[test]
+fn clarabel_solver_agrees_with_the_structured_solver() {
+    // Stable and unstable, one and two outputs; default bound 10 (relaxed where C_min > 10,
+    // by the shared policy). Both pass the same verification inside design_robust.
+    let cases = [
+        ("paper", paper()),
+        ("issue 2.5", issue_model(2.5)),
+        ("issue 5", issue_model(5.0)),
+        ("two-output 0.7", two_output_model(0.7)),
+        ("two-output 3", two_output_model(3.0)),
+    ];
+    let (mut active, mut almost) = (0, 0);
+    for (label, (a, c, k)) in cases {
+        for (horizon, factor) in
+            [(10, None), (30, None), (10, Some(1.001)), (30, Some(1.001)), (30, Some(1.05)), (30, Some(1.5))]
+        {
+            // The default bound (mostly inactive), or factor * C_min (active).
+            let regularization = match factor {
+                Some(f) => f * c_min(a.as_ref(), c.as_ref(), horizon).unwrap().c_min,
+                None => 10.0,
+            };
+            let structured = RobustOptions { horizon, regularization, ..RobustOptions::default() };
+            let clarabel = RobustOptions { solver: SlsSolver::Clarabel, ..structured.clone() };
+            let s = design_robust(a.as_ref(), c.as_ref(), k.as_ref(), &structured).unwrap();
+            let z = design_robust(a.as_ref(), c.as_ref(), k.as_ref(), &clarabel).unwrap();
+            assert_eq!(s.c_min, z.c_min, "{label}: C_min is the recursion's for both");
+            assert_eq!(s.policy_applied, z.policy_applied, "{label}");
+            let (s, z) = (s.solution.unwrap(), z.solution.unwrap());
+            assert_eq!((s.solver, z.solver), (SlsSolver::Structured, SlsSolver::Clarabel));
+            // AlmostSolved is Clarabel's reduced accuracy: flagged, and verified like Solved.
+            almost += usize::from(z.status == SolveStatus::AlmostSolved);
+            assert_clarabel_identities(&z, &a, &c, &k);
+            assert!(
+                (s.objective - z.objective).abs() <= 1e-6 * s.objective.max(1e-3),
+                "{label}, T = {horizon}, C = {regularization}: structured {} vs Clarabel {}",
+                s.objective,
+                z.objective
+            );
+            // The multiplier from the cone's dual matches the recursion's where the bound is active.
+            if s.multiplier > 0.0 && s.multiplier.is_finite() {
+                active += 1;
+                let rel = (z.multiplier / s.multiplier - 1.0).abs();
+                assert!(rel < 1e-4, "{label}, T = {horizon}: mu {} vs {}", s.multiplier, z.multiplier);
+            }
+            eprintln!(
+                "{label}, T = {horizon}, C = {regularization}: objective {} / {}, mu {:e} / {:e}, Clarabel residuals {:e} {:e} norm excess {:e}, {} its, {:?}",
+                s.objective,
+                z.objective,
+                s.multiplier,
+                z.multiplier,
+                z.checks.recursion_residual,
+                z.checks.terminal_residual,
+                z.checks.norm_excess,
+                z.iterations,
+                z.status
+            );
+        }
+    }
+    eprintln!("{active} cases with an active bound, {almost} almost solved by Clarabel");
+    assert!(active >= 10, "only {active} cases with an active bound");
+}
+
+#[test]
+fn clarabel_solver_shares_the_policies() {
+    let (a, c, k) = paper();
+    let least = c_min(a.as_ref(), c.as_ref(), 30).unwrap().c_min;
+    let opts = |on_infeasible| RobustOptions { regularization: 0.5 * least, on_infeasible, ..clarabel_options(30) };
+    let design = |p| design_robust(a.as_ref(), c.as_ref(), k.as_ref(), &opts(p));
+    assert!(matches!(design(InfeasiblePolicy::Error), Err(Error::Infeasible { c_min, .. }) if c_min == least));
+    let relaxed = design(InfeasiblePolicy::Relax).unwrap();
+    assert_eq!(relaxed.policy_applied, PolicyApplied::Relaxed { bound: 2.0 * least });
+    assert_eq!(relaxed.solution.as_ref().unwrap().solver, SlsSolver::Clarabel);
+    assert_clarabel_identities(relaxed.solution.as_ref().unwrap(), &a, &c, &k);
+    assert_eq!(design(InfeasiblePolicy::Ce).unwrap().policy_applied, PolicyApplied::FellBackToCe);
+    // The horizon check comes before any solve.
+    let short = RobustOptions { horizon: 2, ..clarabel_options(2) };
+    assert!(matches!(
+        design_robust(a.as_ref(), c.as_ref(), k.as_ref(), &short),
+        Err(Error::HorizonTooShort { horizon: 2 })
+    ));
+}
+
+#[test]
+fn clarabel_solver_refuses_large_problems_before_building_them() {
+    // n (n + m) T = 3 * 4 * 16667 = 200004 > 200000; 16666 taps give 199992, accepted by the
+    // guard (not solved here: too slow for a unit test).
+    let (a, c, k) = paper();
+    assert!(clarabel::check_size(3, 1, 16666).is_ok());
+    let got = design_robust(a.as_ref(), c.as_ref(), k.as_ref(), &clarabel_options(16667));
+    match got {
+        Err(Error::InvalidOption { name, expected, .. }) => {
+            assert_eq!(name, "solver");
+            assert!(expected.contains("structured") && expected.contains("200000"), "{expected}");
+        }
+        other => panic!("expected InvalidOption naming solver, got {other:?}"),
+    }
+    // Overflowing sizes are refused too, not wrapped.
+    assert!(clarabel::check_size(usize::MAX / 2, 3, 2).is_err());
+    assert_eq!(MAX_CLARABEL_RESPONSE_ENTRIES, 200_000);
+}
+
+#[test]
+fn solver_parses_and_prints() {
+    for s in [SlsSolver::Structured, SlsSolver::Clarabel] {
+        assert_eq!(s.to_string().parse::<SlsSolver>().unwrap(), s);
+    }
+    assert_eq!(SlsSolver::default(), SlsSolver::Structured);
+    assert_eq!(RobustOptions::default().solver, SlsSolver::Structured);
+    assert!(matches!(
+        "Clarabel".parse::<SlsSolver>(),
+        Err(Error::InvalidOption { name, .. }) if name == "solver"
+    ));
 }

@@ -206,6 +206,7 @@ def robust_filter(
     horizon: int = 30,
     on_infeasible: Literal["relax", "error", "ce"] = "relax",
     relax_factor: float = 2.0,
+    solver: Literal["structured", "clarabel"] = "structured",
 ) -> Filter: ...
 def evaluate(
     true_model: InnovationsModel | NoiseModel, filter: Filter, basis: Literal["true"] | None = None
