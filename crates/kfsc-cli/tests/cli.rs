@@ -218,3 +218,36 @@ fn unstable_truth_evaluates_to_inf() {
     assert_eq!(v["j_output"], "inf");
     assert_eq!(v["stable"], false);
 }
+
+#[test]
+fn design_solvers_agree_and_clarabel_is_refused_when_too_large() {
+    let d = scratch("solvers");
+    // The paper's true system (Sec. 6) in innovations form, as a model file.
+    let m = write(
+        &d,
+        "paper.json",
+        r#"{"A": [[0.8, 1.0, 0.0], [0.0, 0.9, 1.0], [0.0, 0.0, 0.9]], "C": [[1.0, 0.0, 0.0]],
+            "K": [[1.532], [0.9401], [0.1923]], "R": [[1.0]]}"#,
+    );
+    // C = 4.8 is just above C_min (about 4.79 at T = 30): the bound is active.
+    let design = |solver: &str| -> Value {
+        let args = ["design", &m, "--method", "robust", "--regularization", "4.8", "--solver", solver];
+        serde_json::from_str(&ok(&kfsc(&args))).unwrap()
+    };
+    let (s, c) = (design("structured"), design("clarabel"));
+    let (os, oc) = (s["objective"].as_f64().unwrap(), c["objective"].as_f64().unwrap());
+    assert!((os - oc).abs() <= 1e-6 * os, "structured {os} vs clarabel {oc}");
+    assert!(c["response_norm"].as_f64().unwrap() <= 4.8 * (1.0 + 1e-9));
+    assert_eq!(s["c_min"], c["c_min"]);
+    assert!(["solved", "almost_solved"].contains(&c["status"].as_str().unwrap()), "{}", c["status"]);
+    // The default is the structured solver.
+    let default: Value =
+        serde_json::from_str(&ok(&kfsc(&["design", &m, "--method", "robust", "--regularization", "4.8"]))).unwrap();
+    assert_eq!(default["objective"], s["objective"]);
+    // Bad input exits 2 naming the problem.
+    fails(&kfsc(&["design", &m, "--method", "robust", "--solver", "ipm"]), 2, &["--solver", "clarabel"]);
+    fails(&kfsc(&["design", &m, "--solver", "clarabel"]), 2, &["--solver", "--method ce"]);
+    // 3 (3 + 1) 20000 = 240000 response entries: above Clarabel's limit, refused before building.
+    let big = ["design", &m, "--method", "robust", "--horizon", "20000", "--solver", "clarabel"];
+    fails(&kfsc(&big), 2, &["solver", "structured", "200000"]);
+}
