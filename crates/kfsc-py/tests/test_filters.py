@@ -166,3 +166,21 @@ def test_exact_error_matches_a_long_run(paper: kfsc.InnovationsModel) -> None:
         assert j > 4.0
         # Relative standard error of the mean square over ~4e5 correlated samples: < 1%.
         assert excess == pytest.approx(j**2, rel=0.03)
+
+
+def test_robust_solvers_agree(paper: kfsc.InnovationsModel) -> None:
+    # On the paper model, with the bound active (C just above C_min) and inactive (C = 10):
+    # the structured solver (default) and Clarabel give the same objective, and both results
+    # meet the bound.
+    c_min = kfsc.robust_filter(paper).c_min
+    for bound in (1.001 * c_min, 10.0):
+        s = kfsc.robust_filter(paper, regularization=bound)
+        c = kfsc.robust_filter(paper, regularization=bound, solver="clarabel")
+        assert kfsc.robust_filter(paper, regularization=bound, solver="structured").objective == s.objective
+        assert c.objective == pytest.approx(s.objective, rel=1e-6, abs=1e-9)
+        assert c.response_norm <= bound * (1 + 1e-9) and c.c_min == s.c_min
+        assert c.status in ("solved", "almost_solved")
+    with pytest.raises(ValueError, match="solver"):
+        kfsc.robust_filter(paper, solver="ipm")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="structured"):
+        kfsc.robust_filter(paper, horizon=20000, solver="clarabel")

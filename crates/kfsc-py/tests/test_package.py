@@ -51,6 +51,7 @@ def test_signatures_carry_the_core_defaults() -> None:
         "horizon": 30,
         "on_infeasible": "relax",
         "relax_factor": 2.0,
+        "solver": "structured",
     }
     sig = inspect.signature(kfsc.identify)
     assert sig.parameters["past"].default == 5 and sig.parameters["weighting"].default == "moesp"
