@@ -128,6 +128,7 @@ pub fn robust_doc(f: &RobustFilter, model: &ModelDoc, regularization_rule: &str)
         }
         .into(),
         iterations: sol.map(|s| s.iterations),
+        solver: sol.map(|s| s.solver.to_string()),
         policy_applied: match f.policy_applied {
             PolicyApplied::None => "none",
             PolicyApplied::Relaxed { .. } => "relax",

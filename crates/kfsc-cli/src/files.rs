@@ -334,6 +334,10 @@ pub struct RobustDoc {
     pub status: String,
     /// Solver iterations.
     pub iterations: Option<u32>,
+    /// The solver of problem (7): `structured` or `clarabel` (absent after a fallback, and in
+    /// files written before the choice existed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub solver: Option<String>,
     /// `none`, `relax` or `ce`.
     pub policy_applied: String,
     /// The static gain used after a CE fallback.

@@ -239,6 +239,7 @@ fn design_solvers_agree_and_clarabel_is_refused_when_too_large() {
     assert!((os - oc).abs() <= 1e-6 * os, "structured {os} vs clarabel {oc}");
     assert!(c["response_norm"].as_f64().unwrap() <= 4.8 * (1.0 + 1e-9));
     assert_eq!(s["c_min"], c["c_min"]);
+    assert_eq!((s["solver"].as_str(), c["solver"].as_str()), (Some("structured"), Some("clarabel")));
     assert!(["solved", "almost_solved"].contains(&c["status"].as_str().unwrap()), "{}", c["status"]);
     // The default is the structured solver.
     let default: Value =

@@ -327,6 +327,13 @@ impl PyFilter {
         })
     }
 
+    /// The solver of problem (7) that produced the responses, ``"structured"`` or
+    /// ``"clarabel"`` (the ``solver`` argument); ``None`` without FIR responses.
+    #[getter]
+    fn solver(&self) -> Option<String> {
+        self.solution().map(|s| s.solver.to_string())
+    }
+
     /// What the infeasibility policy did: ``"none"`` (solved at ``regularization``),
     /// ``"relax"`` (solved at ``relax_factor * C_min``) or ``"ce"`` (fell back to the CE
     /// filter), the names of the experiment's rows; ``None`` for a CE filter.

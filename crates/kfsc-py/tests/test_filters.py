@@ -97,7 +97,7 @@ def test_robust_policies(paper_id: kfsc.IdentifiedModel) -> None:
     assert isinstance(info.value, RuntimeError)
     ce = kfsc.robust_filter(paper_id, regularization=low, on_infeasible="ce")
     # kind says what was designed (issue 11): the fallback is the CE filter.
-    assert ce.kind == "ce" and ce.policy_applied == "ce" and ce.phi_v is None and ce.status is None
+    assert ce.kind == "ce" and ce.policy_applied == "ce" and ce.phi_v is None and ce.status is None and ce.solver is None
     assert np.array_equal(ce.gain, kfsc.ce_filter(paper_id).gain) and ce.used_riccati is False
     assert "policy_applied='ce'" in repr(ce)
 
@@ -180,6 +180,7 @@ def test_robust_solvers_agree(paper: kfsc.InnovationsModel) -> None:
         assert c.objective == pytest.approx(s.objective, rel=1e-6, abs=1e-9)
         assert c.response_norm <= bound * (1 + 1e-9) and c.c_min == s.c_min
         assert c.status in ("solved", "almost_solved")
+        assert (s.solver, c.solver) == ("structured", "clarabel")
     with pytest.raises(ValueError, match="solver"):
         kfsc.robust_filter(paper, solver="ipm")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="structured"):
