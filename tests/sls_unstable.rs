@@ -212,7 +212,8 @@ fn a_paper_trial_the_old_formulation_failed_on_matches_the_dense_reference() {
     )
     .unwrap();
     let y = simulate::simulate(&SystemModel::Innovations(paper), 500, 2, false).unwrap().outputs;
-    let opts = IdentifyOptions { past: 5, future: 5, weighting: Weighting::Moesp, ..IdentifyOptions::paper(Order::Fixed(3)) };
+    let opts =
+        IdentifyOptions { past: 5, future: 5, weighting: Weighting::Moesp, ..IdentifyOptions::paper(Order::Fixed(3)) };
     let model = identify(&[y.as_ref()], &opts).unwrap().model;
     let (a, c, k) = (model.a().to_owned(), model.c().to_owned(), model.k().to_owned());
     assert!(spectral_radius(a.as_ref()).unwrap() > 4.0);
