@@ -9,11 +9,12 @@
 //!   `||D x||^2 + mu ||x||^2` subject to `E x = f_i` (`D x` the deviations `Phi_w,t K + Phi_v,t`)
 //!   from one dense KKT solve. With the library's norm equal to `C` (or `mu = 0` and the norm
 //!   below it), these are the KKT conditions of (7), so agreement proves optimality.
+//! * The Clarabel solver (`SlsSolver::Clarabel`) against the same KKT solution.
 
 use faer::linalg::solvers::Solve;
 use faer::{mat, Mat};
 use kfsc_core::linalg::spectral_radius;
-use kfsc_core::sls::{c_min, design_robust, FirResponses, RobustOptions};
+use kfsc_core::sls::{c_min, design_robust, FirResponses, RobustOptions, SlsSolver};
 
 /// The issue's model: `rho(A^) = l`.
 fn issue_model(l: f64) -> (Mat<f64>, Mat<f64>, Mat<f64>) {
@@ -186,6 +187,55 @@ fn two_output_unstable_models_match_the_dense_reference() {
         let (a, c, k) = two_output_model(l);
         for horizon in [30, 200] {
             check(&a, &c, &k, horizon);
+        }
+    }
+}
+
+/// The Clarabel solver (the explicit SOCP) against the dense KKT solution at the structured
+/// solver's multiplier, the exact optimum: the same objective to `1e-6`, feasible, and
+/// responses close to the optimum.
+fn check_clarabel(a: &Mat<f64>, c: &Mat<f64>, k: &Mat<f64>, horizon: usize, factor: Option<f64>) {
+    let label = format!(
+        "Clarabel, rho(A) = {:.3}, m = {}, T = {horizon}, factor {factor:?}",
+        spectral_radius(a.as_ref()).unwrap(),
+        c.nrows()
+    );
+    let least = c_min(a.as_ref(), c.as_ref(), horizon).unwrap().c_min;
+    let regularization = factor.map_or(10.0, |f| f * least);
+    let opts = RobustOptions { horizon, regularization, ..RobustOptions::default() };
+    let structured = design_robust(a.as_ref(), c.as_ref(), k.as_ref(), &opts).unwrap().solution.unwrap();
+    let clarabel = RobustOptions { solver: SlsSolver::Clarabel, ..opts };
+    let sol = design_robust(a.as_ref(), c.as_ref(), k.as_ref(), &clarabel).unwrap().solution.unwrap();
+    assert_eq!(sol.solver, SlsSolver::Clarabel);
+    assert_eq!(sol.regularization, structured.regularization, "{label}: the same policy");
+    let reference = Dense::new(a, c, k, horizon).lagrangian(structured.multiplier);
+    let ref_obj = reference.deviation_norm(k.as_ref());
+    assert!(
+        (sol.objective - ref_obj).abs() <= 1e-6 * ref_obj.max(1e-3),
+        "{label}: objective {} vs dense {ref_obj}",
+        sol.objective
+    );
+    assert!(sol.response_norm <= sol.regularization * (1.0 + 1e-9), "{label}: {}", sol.response_norm);
+    let scale = a.norm_l2() + c.norm_l2();
+    let t = terminal(&sol.responses, a, c);
+    assert!(t <= 1e-9 * scale * sol.response_norm, "{label}: terminal residual {t:e}");
+    let d = distance(&sol.responses, &reference) / reference.response_norm();
+    assert!(d < 1e-4, "{label}: responses {d:e} from the KKT solution (relative)");
+    eprintln!("{label}: objective {} vs {ref_obj}, distance {d:e}, {:?}", sol.objective, sol.status);
+}
+
+#[test]
+fn clarabel_solver_matches_the_dense_reference() {
+    for factor in [None, Some(1.001), Some(1.2)] {
+        for l in [0.7, 2.5, 5.0] {
+            let (a, c, k) = issue_model(l);
+            for horizon in [30, 60] {
+                check_clarabel(&a, &c, &k, horizon, factor);
+            }
+        }
+        for l in [0.7, 1.5, 4.0] {
+            let (a, c, k) = two_output_model(l);
+            check_clarabel(&a, &c, &k, 30, factor);
         }
     }
 }
