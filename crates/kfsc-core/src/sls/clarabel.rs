@@ -23,8 +23,9 @@
 //! `z_0 Phi / ||Phi|| = 2 mu Phi`, so `mu = z_0 / (2 C)` at an active bound.
 //!
 //! The formulation has `n (n + 2m) T` variables and does not use that the `n` rows share
-//! their matrices, so it is far slower than the recursion (about 22 s against 0.04 s at
-//! `n = 50, m = 10, T = 30`); [`MAX_RESPONSE_ENTRIES`] caps its size.
+//! their matrices, so it is far slower than the recursion: at `n = 50, m = 10, T = 30`,
+//! 14 s at the production tolerances 1e-9 (22 s at 1e-11) against 0.04 to 0.07 s.
+//! [`MAX_RESPONSE_ENTRIES`] caps its size.
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
@@ -35,8 +36,9 @@ use crate::error::{Error, Result};
 use super::{FirResponses, SolveStatus};
 
 /// Largest `n (n + m) T` (entries of the responses) the Clarabel solver accepts. At
-/// `n = 50, m = 10, T = 30` (90 000 entries) Clarabel takes about 22 s; the limit keeps a
-/// solve within minutes and its sparse factorisation within memory.
+/// `n = 50, m = 10, T = 30` (90 000 entries) Clarabel takes about 14 s, 29 s at `T = 60`
+/// (180 000 entries); the limit keeps a solve within about half a minute and its sparse
+/// factorisation within memory.
 pub const MAX_RESPONSE_ENTRIES: usize = 200_000;
 
 /// Clarabel's feasibility and gap tolerances, a decade below its defaults (1e-8): the

@@ -61,7 +61,7 @@
 //! one (`sls/clarabel.rs`): all of `Phi_w`, `Phi_v` as variables, the banded equalities in a
 //! zero cone, the norm bound as one second-order cone. With a single cone an interior-point
 //! method factors the same stage-structured systems as the recursion, but without knowing
-//! that the `n` rows share them: at `n = 50, m = 10, T = 30` it takes about 22 s where the
+//! that the `n` rows share them: at `n = 50, m = 10, T = 30` it takes 14 to 22 s where the
 //! recursion takes 0.04 s, so the recursion ([`SlsSolver::Structured`]) is the default and
 //! Clarabel is refused above [`MAX_CLARABEL_RESPONSE_ENTRIES`] entries `n (n + m) T`. Both
 //! solvers share `C_min` (the exact recursion), the infeasibility policy and the
