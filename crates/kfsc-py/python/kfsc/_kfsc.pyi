@@ -167,6 +167,8 @@ class Filter:
     @property
     def status(self) -> Literal["solved", "almost_solved"] | None: ...
     @property
+    def solver(self) -> Literal["structured", "clarabel"] | None: ...
+    @property
     def policy_applied(self) -> Literal["none", "relax", "ce"] | None: ...
     @property
     def regularization_used(self) -> float | None: ...
@@ -206,6 +208,7 @@ def robust_filter(
     horizon: int = 30,
     on_infeasible: Literal["relax", "error", "ce"] = "relax",
     relax_factor: float = 2.0,
+    solver: Literal["structured", "clarabel"] = "structured",
 ) -> Filter: ...
 def evaluate(
     true_model: InnovationsModel | NoiseModel, filter: Filter, basis: Literal["true"] | None = None
