@@ -35,6 +35,25 @@ def test_run_from_a_path_returns_the_report_and_flat_rows(tmp_path: Path) -> Non
     assert (tmp_path / "report.json").exists()
 
 
+def test_an_output_folder_holding_a_run_is_refused_unless_forced(tmp_path: Path) -> None:
+    kfsc.run(PAPER, samples=[500], trials=2, seed=3, out=tmp_path)
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    assert sorted(manifest["files"]) == sorted(["trials.jsonl", "report.json", "spec.json", "manifest.json"])
+    (tmp_path / "notes.txt").write_text("mine")
+    with pytest.raises(FileExistsError, match="force=True"):
+        kfsc.run(PAPER, samples=[500], trials=3, seed=3, out=tmp_path)
+    assert (tmp_path / "trials.jsonl").read_text().count("\n") == 2  # nothing was touched
+    kfsc.run(PAPER, samples=[500], trials=3, seed=3, out=tmp_path, force=True)
+    assert (tmp_path / "trials.jsonl").read_text().count("\n") == 3
+    assert (tmp_path / "notes.txt").read_text() == "mine"  # only the run's files are replaced
+    # A folder a CLI run wrote before manifests existed counts as a run too.
+    old = tmp_path / "old"
+    old.mkdir()
+    (old / "summary.csv").write_text("samples\n")
+    with pytest.raises(FileExistsError, match="summary.csv"):
+        kfsc.run(PAPER, samples=[500], trials=1, out=old)
+
+
 def test_a_dict_spec_and_thread_counts_give_the_same_report() -> None:
     import tomllib
 

@@ -98,6 +98,7 @@ def run(
     threads: Optional[int] = None,
     out: Optional[Union[str, "os.PathLike[str]"]] = None,
     executor: Optional[Executor] = None,
+    force: bool = False,
 ) -> Tuple[dict, list]:
     """The Monte Carlo experiment of Sec. 6 (Figures 2 and 3) on a spec.
 
@@ -117,11 +118,15 @@ def run(
         Override ``[experiment]`` ``samples`` (an int or a list), ``trials``, ``seed`` and
         ``threads`` (0: all cores; used only without an executor).
     out : path, optional
-        A folder to write ``trials.jsonl``, ``report.json`` and ``spec.json`` into.
+        A folder to write ``trials.jsonl``, ``report.json``, ``spec.json`` and
+        ``manifest.json`` into. A folder that holds another kfsc run (its ``manifest.json``,
+        or any file a run writes) is refused before anything runs, as ``kfsc run --out`` does.
     executor : concurrent.futures.Executor, optional
         Spread the run's work units over it: ``ProcessPoolExecutor``,
         ``dask.distributed.Client.get_executor()``, Ray's or ``mpi4py.futures``' executor.
         The report is the same as without one.
+    force : bool, default False
+        Replace the run in ``out``: remove the files its manifest lists (only those) first.
 
     Returns
     -------
@@ -140,10 +145,14 @@ def run(
         ``samples``, ``trials``, ``seed`` or ``threads`` of the wrong type (``"1000"``).
     ValueError
         One of them out of range (``threads=-1``).
+    FileExistsError
+        ``out`` holds another run and ``force`` is false.
     KeyboardInterrupt
         ``Ctrl-C`` during a local run stops it after the trials in flight.
     """
     spec_dict = _load(spec)
+    if out is not None:
+        _claim(Path(out), force)
     experiment = spec_dict.setdefault("experiment", {})
     if not isinstance(experiment, dict):
         raise _kfsc.SpecError("`experiment` must be a table")
@@ -176,7 +185,40 @@ def run(
         (folder / "trials.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
         (folder / "report.json").write_text(json.dumps(report, indent=2) + "\n")
         (folder / "spec.json").write_text(json.dumps(spec_dict, indent=2, default=_jsonable) + "\n")
+        manifest = {"kfsc_manifest": 1, "kind": "experiment", "files": list(_WRITTEN)}
+        (folder / _MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
     return _fix_numbers(report), [_flatten(r) for r in rows]
+
+
+# The files `kfsc.run` writes, and those any kfsc run may have left (the CLI's outdir.rs).
+_MANIFEST = "manifest.json"
+_WRITTEN = ("trials.jsonl", "report.json", "spec.json", _MANIFEST)
+_RUN_FILES = _WRITTEN + ("summary.csv", "run.json", "fig2.svg", "fig3.svg", "fig_bounds.svg",
+                         "fig_sweep.svg", "predictions.csv")
+
+
+def _claim(folder: Path, force: bool) -> None:
+    """Refuses a folder that holds another run unless ``force``, which removes that run's files."""
+    manifest = folder / _MANIFEST
+    if manifest.is_file():
+        try:
+            files = [str(f) for f in json.loads(manifest.read_text())["files"]]
+        except (ValueError, KeyError, TypeError) as e:
+            raise ValueError(f"{manifest}: not a kfsc manifest ({e})") from None
+    else:
+        files = [f for f in _RUN_FILES if (folder / f).exists()]
+    if not files:
+        return
+    if not force:
+        raise FileExistsError(
+            f"{folder}: holds another kfsc run ({len(files)} files: {', '.join(files)}); "
+            "pass force=True to replace it (removes those files only) or choose another `out`"
+        )
+    for name in files:
+        path = folder / name
+        # Plain names in the folder only: a manifest cannot point elsewhere.
+        if len(Path(name).parts) == 1 and path.is_file():
+            path.unlink()
 
 
 __all__ = ["run", "run_unit"]
