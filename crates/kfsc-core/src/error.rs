@@ -153,10 +153,12 @@ pub enum Error {
         what: String,
     },
     /// The FIR horizon is below the observability index: the terminal constraint of
-    /// problem (7) has no solution and `C_min` is infinite.
+    /// problem (7) has no solution and `C_min` is infinite. (Also when `(A^, C^)` has an
+    /// unobservable mode away from 0, which no horizon can meet.)
     #[error(
         "horizon {horizon} too short: no FIR response meets the terminal constraint Phi_w,T A + Phi_v,T C = 0 \
-         (C_min is infinite); use a horizon of at least the observability index of (A^, C^)"
+         (C_min is infinite); use a horizon of at least the observability index of (A^, C^) \
+         (if (A^, C^) has an unobservable mode away from 0, no horizon suffices)"
     )]
     HorizonTooShort {
         /// The horizon.
