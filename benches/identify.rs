@@ -1,12 +1,20 @@
 //! `identify`: Algorithm 1 for T = 1e4, 1e5, 1e6 samples, with one output (the paper's
 //! system, p = f = 10) and two outputs (`noise2x3`, p = f = 10), order 3.
+//!
+//! `identify_pem`: one fit of the library default (covariance route, then the
+//! prediction-error refinement) as the accuracy benchmark (`benches/accuracy/compare.py`) runs
+//! it: true order, p = f = 5, T = 500, 2000, 10000, on the paper's system and on `noise2x4`
+//! (2 outputs, 4 states). `identify_cov` is the same without the refinement, so the
+//! difference is the PEM's cost.
 
 mod common;
 
 use std::hint::black_box;
 
 use criterion::{BenchmarkId, Criterion, Throughput};
-use kfsc_core::{identify, SystemModel};
+use faer::mat;
+use kfsc_core::identify::Refine;
+use kfsc_core::{identify, IdentifyOptions, NoiseModel, Order, SystemModel};
 
 fn bench(c: &mut Criterion) {
     let systems =
@@ -25,8 +33,40 @@ fn bench(c: &mut Criterion) {
     group.finish();
 }
 
+/// `noise2x4` of `benches/accuracy/compare.py`.
+fn noise2x4() -> NoiseModel {
+    NoiseModel::new(
+        mat![[0.9, 0.3, 0.0, 0.0], [-0.3, 0.9, 0.0, 0.0], [0.0, 0.0, 0.6, 0.0], [0.0, 0.0, 0.0, -0.7]],
+        mat![[1.0, 0.0, 1.0, 0.5], [0.0, 1.0, 0.5, 1.0]],
+        mat![[0.2, 0.0, 0.0, 0.0], [0.0, 0.2, 0.0, 0.0], [0.0, 0.0, 0.5, 0.0], [0.0, 0.0, 0.0, 0.3]],
+        mat![[0.5, 0.1], [0.1, 0.8]],
+        None,
+    )
+    .expect("noise2x4 is valid")
+}
+
+fn bench_pem(c: &mut Criterion) {
+    let systems =
+        [("paper", SystemModel::Innovations(common::paper()), 3), ("noise2x4", SystemModel::Noise(noise2x4()), 4)];
+    for (group_name, refine) in [("identify_pem", Refine::Pem), ("identify_cov", Refine::None)] {
+        let mut group = c.benchmark_group(group_name);
+        for (name, system, order) in &systems {
+            let opts =
+                IdentifyOptions { past: 5, future: 5, refine, ..IdentifyOptions::with_order(Order::Fixed(*order)) };
+            for samples in [500usize, 2000, 10_000] {
+                let y = common::outputs(system, samples, 1);
+                group.bench_with_input(BenchmarkId::new(*name, samples), &y, |b, y| {
+                    b.iter(|| identify(&[black_box(y.as_ref())], &opts).unwrap())
+                });
+            }
+        }
+        group.finish();
+    }
+}
+
 fn main() {
     let mut criterion = common::config();
     bench(&mut criterion);
+    bench_pem(&mut criterion);
     criterion.final_summary();
 }

@@ -6,8 +6,8 @@
 //! x^_{k+1} = (A - K C) x^_k + K y_k,   e_k = y_k - C x^_k,   x^_0 = 0
 //! ```
 //!
-//! Minimised over `theta = (A, C, K)` (fully parametrised: `n^2 + 2 n m` entries), from the
-//! subspace estimate, is the weighted sample mean square
+//! Minimised over `theta = (A, C, K)` (`P = n^2 + 2 n m` entries), from the subspace
+//! estimate, is the weighted sample mean square
 //!
 //! ```text
 //! V(theta) = (1/N) sum_k e_k' W e_k,   W = R_0^{-1},
@@ -22,27 +22,40 @@
 //! so that the cost of the loop is one function. The result's `R` is the residual covariance
 //! `(1/N) sum e_k e_k'` at the optimum.
 //!
-//! Gradient and Gauss-Newton matrix come from the sensitivity recursions (exact, not finite
-//! differences): with `F = A - K C` and `xi = d x^ / d theta_i`,
+//! The parametrisation is redundant: a change of state basis `(T^{-1} A T, C T, T^{-1} K)`
+//! leaves the predictor's output, hence `V`, unchanged, so `V` is flat along the `n^2`
+//! directions of the similarity orbit's tangent space at `theta`,
 //!
 //! ```text
-//! xi_{k+1} = F xi_k + b_k,   d e_k / d theta_i = -C xi_k - (dC/d theta_i) x^_k
-//! b_k = E_ab x^_k           for theta_i = A_ab,
-//! b_k = -K E_ab x^_k        for theta_i = C_ab,
-//! b_k = E_ab e_k            for theta_i = K_ab,
-//! grad V = (2/N) sum J_k' W e_k,   H = (2/N) sum J_k' W J_k   (J_k = d e_k / d theta).
+//! { (A X - X A, C X, -X K) : X in R^{n x n} }.
 //! ```
 //!
-//! The loop is Levenberg-Marquardt: `(H + lambda D) delta = -grad V` with `D` the diagonal of
-//! `H` (floored at `1e-12` of its largest entry), which also damps the `n^2` directions of a
-//! change of state basis, along which `V` is flat (the full parametrisation is redundant but
-//! well conditioned, unlike canonical forms). A step is taken only when `V` decreases and
+//! Each linearisation therefore works in data-driven local coordinates (DDLC, McKelvey,
+//! Helmersson & Ribarits 2004): `theta + Q s` with `Q` (`P x d`) an orthonormal basis of that
+//! tangent space's orthogonal complement (from an SVD), `d = 2 n m` for a minimal model. The
+//! steps then never move along the orbit, the Gauss-Newton matrix is `d x d` and regular
+//! rather than `P x P` with an `n^2`-dimensional null space, and the minimisers are those of
+//! the full parametrisation (the gradient is orthogonal to the orbit anyway).
+//!
+//! Gradient and Gauss-Newton matrix come from the directional sensitivity recursions (exact,
+//! not finite differences): with `F = A - K C`, a direction `q = (dA, dC, dK)` (a column of
+//! `Q`) and `xi = d x^ / d s_q`,
+//!
+//! ```text
+//! xi_{k+1} = F xi_k + (dA - K dC) x^_k + dK e_k,   d e_k / d s_q = -C xi_k - dC x^_k,
+//! grad V = (2/N) sum J_k' W e_k,   H = (2/N) sum J_k' W J_k   (J_k = d e_k / d s).
+//! ```
+//!
+//! The loop is Levenberg-Marquardt: `(H + lambda D) s = -grad V` with `D` the diagonal of
+//! `H` (floored at `1e-12` of its largest entry), and the step `Q s`. A step is taken only
+//! when `V` decreases and
 //! `rho(A - K C) <= max(rho_0, 1 - 10 / T_min)` (`rho_0` the start's, `T_min` the shortest
 //! trajectory): stable, with a memory well inside the record, since a nearly cancelled
 //! pole-zero pair near the unit circle lowers `V` by a trace and wrecks the filter. So the
-//! cost never increases. One linearisation costs about
-//! `N (P n^2 + P n m + P^2 m^2 / 2)` flops for `P = n^2 + 2 n m` parameters; the iterations
-//! are capped by [`PemOptions::max_iterations`] and by [`PemOptions::max_work`].
+//! cost never increases. One linearisation costs about `N (d n (2 n + 3 m) + d^2 m)` flops
+//! (the full parametrisation's `P = n^2 + 2 n m` directions would cost
+//! `N (P n (n + m) + P^2 m)`); the iterations are capped by [`PemOptions::max_iterations`]
+//! and by [`PemOptions::max_work`].
 
 use faer::linalg::matmul::matmul;
 use faer::linalg::solvers::Solve;
@@ -135,8 +148,9 @@ pub fn refine(
     let r0 = problem.residual_covariance(&theta);
     let whiten = whitening(r0.as_ref())?;
     let log_det_before = log_det(r0.as_ref())?;
-    let np = theta.len();
-    let per_linearisation = problem.counted as f64 * (np * n * n + np * n * m + np * np * m * m / 2 + 1) as f64;
+    let mut basis = ddlc_basis(&theta, n, m)?;
+    let d = basis.ncols();
+    let per_linearisation = problem.counted as f64 * (d * n * (2 * n + 3 * m) + d * d * m + 1) as f64;
     let iteration_cap = options.max_iterations.min((options.max_work / per_linearisation).floor() as usize);
 
     // The predictor's memory 1 / (1 - rho) must stay well inside the record: a pole of
@@ -144,31 +158,22 @@ pub fn refine(
     // cannot tell it from a slow drift) but makes a poor filter. Steps beyond
     // rho_max = max(rho_0, 1 - 10 / T_min) are rejected like unstable ones.
     let rho_max = rho.max(1.0 - 10.0 / problem.shortest() as f64).min(1.0 - 1e-9);
-    let mut lin = Linearisation::new(np);
     // Without an iteration to take (a model too large for the work cap), only the cost.
-    let cost_before = if iteration_cap > 0 {
-        problem.linearise(&theta, whiten.as_ref(), &mut lin);
-        lin.cost
+    let mut lin = if iteration_cap > 0 {
+        problem.linearise(&theta, whiten.as_ref(), basis.as_ref())
     } else {
-        problem.cost(&theta, whiten.as_ref())
+        Linearisation { cost: problem.cost(&theta, whiten.as_ref()), gradient: Vec::new(), hessian: Mat::zeros(0, 0) }
     };
+    let cost_before = lin.cost;
     let mut cost = cost_before;
     let mut evaluations = 1;
     let mut iterations = 0;
     let mut converged = false;
     let mut lambda = 1e-3;
     'outer: while iterations < iteration_cap {
-        let floor = 1e-12 * (0..np).map(|i| lin.hessian[(i, i)]).fold(0.0, f64::max).max(f64::MIN_POSITIVE);
         loop {
-            let damped = Mat::from_fn(np, np, |i, j| {
-                lin.hessian[(i, j)] + if i == j { lambda * lin.hessian[(i, i)].max(floor) } else { 0.0 }
-            });
-            let step = damped.llt(faer::Side::Lower).ok().map(|llt| {
-                let rhs = Mat::from_fn(np, 1, |i, _| -lin.gradient[i]);
-                llt.solve(rhs.as_ref())
-            });
-            if let Some(step) = step {
-                let candidate: Vec<f64> = theta.iter().enumerate().map(|(i, t)| t + step[(i, 0)]).collect();
+            if let Some(step) = lm_step(&lin, basis.as_ref(), lambda) {
+                let candidate: Vec<f64> = theta.iter().zip(&step).map(|(t, s)| t + s).collect();
                 if candidate.iter().all(|v| v.is_finite()) && problem.spectral_radius(&candidate)? <= rho_max {
                     let trial = problem.cost(&candidate, whiten.as_ref());
                     evaluations += 1;
@@ -194,7 +199,8 @@ pub fn refine(
             }
         }
         if iterations < iteration_cap {
-            problem.linearise(&theta, whiten.as_ref(), &mut lin);
+            basis = ddlc_basis(&theta, n, m)?;
+            lin = problem.linearise(&theta, whiten.as_ref(), basis.as_ref());
             evaluations += 1;
         }
     }
@@ -235,6 +241,56 @@ fn unpack(theta: &[f64], n: usize, m: usize) -> (Mat<f64>, Mat<f64>, Mat<f64>) {
     (a, c, k)
 }
 
+/// The tangent space of the similarity orbit `(T^{-1} A T, C T, T^{-1} K)` at `theta`: the
+/// `P x n^2` matrix whose column `(i, j)` is `(A E_ij - E_ij A, C E_ij, -E_ij K)` packed.
+fn similarity_tangent(theta: &[f64], n: usize, m: usize) -> Mat<f64> {
+    let (a, c, k) = unpack(theta, n, m);
+    let mut tangent = Mat::<f64>::zeros(theta.len(), n * n);
+    for i in 0..n {
+        for j in 0..n {
+            // A E_ij puts A[:, i] in column j; E_ij A puts A[j, :] in row i.
+            let da = Mat::from_fn(n, n, |r, s| {
+                (if s == j { a[(r, i)] } else { 0.0 }) - if r == i { a[(j, s)] } else { 0.0 }
+            });
+            let dc = Mat::from_fn(m, n, |r, s| if s == j { c[(r, i)] } else { 0.0 });
+            let dk = Mat::from_fn(n, m, |r, s| if r == i { -k[(j, s)] } else { 0.0 });
+            for (p, v) in pack(da.as_ref(), dc.as_ref(), dk.as_ref()).into_iter().enumerate() {
+                tangent[(p, i * n + j)] = v;
+            }
+        }
+    }
+    tangent
+}
+
+/// Data-driven local coordinates: an orthonormal basis `Q` (`P x d`) of the orthogonal
+/// complement of [`similarity_tangent`] at `theta`, so that steps `theta + Q s` change the
+/// model's input-output behaviour only (`d = 2 n m` for a minimal model, the dimension of the
+/// set of `n`-state innovations models).
+fn ddlc_basis(theta: &[f64], n: usize, m: usize) -> Result<Mat<f64>> {
+    let tangent = similarity_tangent(theta, n, m);
+    let np = theta.len();
+    let svd =
+        tangent.svd().map_err(|_| Error::Decomposition { what: "SVD of the similarity tangent space (PEM)".into() })?;
+    let sv = svd.S().column_vector();
+    let top = if sv.nrows() > 0 { sv[0] } else { 0.0 };
+    let rank = (0..sv.nrows()).filter(|&p| sv[p] > 1e-10 * top).count();
+    Ok(svd.U().subcols(rank, np - rank).to_owned())
+}
+
+/// The Levenberg-Marquardt step in full coordinates, `Q s` with
+/// `(H + lambda D) s = -g` (`D` the diagonal of `H`, floored at `1e-12` of its largest entry);
+/// `None` if the damped matrix is not numerically positive definite.
+fn lm_step(lin: &Linearisation, basis: MatRef<'_, f64>, lambda: f64) -> Option<Vec<f64>> {
+    let d = basis.ncols();
+    let h = &lin.hessian;
+    let floor = 1e-12 * (0..d).map(|i| h[(i, i)]).fold(0.0, f64::max).max(f64::MIN_POSITIVE);
+    let damped = Mat::from_fn(d, d, |i, j| h[(i, j)] + if i == j { lambda * h[(i, i)].max(floor) } else { 0.0 });
+    let llt = damped.llt(faer::Side::Lower).ok()?;
+    let s = llt.solve(Mat::from_fn(d, 1, |i, _| -lin.gradient[i]).as_ref());
+    let full = basis * &s;
+    Some((0..basis.nrows()).map(|p| full[(p, 0)]).collect())
+}
+
 /// `U = L^{-1}` for `R_0 = L L'`, so that `||U e||^2 = e' R_0^{-1} e`.
 fn whitening(r0: MatRef<'_, f64>) -> Result<Mat<f64>> {
     let m = r0.nrows();
@@ -251,17 +307,12 @@ fn log_det(r: MatRef<'_, f64>) -> Result<f64> {
     Ok(ev.iter().map(|v| v.max(f64::MIN_POSITIVE).ln()).sum())
 }
 
-/// The cost, gradient and Gauss-Newton matrix at one `theta`.
+/// The cost, and the gradient and Gauss-Newton matrix in the coordinates of a basis, at one
+/// `theta`.
 struct Linearisation {
     cost: f64,
     gradient: Vec<f64>,
     hessian: Mat<f64>,
-}
-
-impl Linearisation {
-    fn new(np: usize) -> Self {
-        Self { cost: 0.0, gradient: vec![0.0; np], hessian: Mat::zeros(np, np) }
-    }
 }
 
 /// The data, row-major per trajectory, and the sizes.
@@ -377,14 +428,16 @@ impl Problem {
         symmetrize((acc * (1.0 / self.counted as f64)).as_ref())
     }
 
-    /// Cost, gradient and Gauss-Newton matrix by the sensitivity recursions (module docs).
+    /// Cost, gradient and Gauss-Newton matrix in the coordinates `s` of `theta + Q s`, `Q` =
+    /// `basis` (`P x d`), by the directional sensitivity recursions (module docs).
     ///
     /// The whitened rows `U J_k` of [`CHUNK`] steps are collected in a column-major block,
-    /// and `H += J' J`, `g += J' (U e)` are one matrix product per block.
-    fn linearise(&self, theta: &[f64], whiten: MatRef<'_, f64>, out: &mut Linearisation) {
+    /// and `H += J' J`, `g += J' (U e)` are one matrix product per block. All buffers are
+    /// allocated before the pass over the data.
+    fn linearise(&self, theta: &[f64], whiten: MatRef<'_, f64>, basis: MatRef<'_, f64>) -> Linearisation {
         let (n, m) = (self.n, self.m);
-        let np = theta.len();
-        let (off_c, off_k) = (n * n, n * n + m * n);
+        let d = basis.ncols();
+        let nz = n + m;
         let f = self.closed_loop(theta);
         let (_, c, k) = unpack(theta, n, m);
         // Row-major copies for the inner loops; U C and U (lower triangular) whiten.
@@ -394,38 +447,62 @@ impl Problem {
         let uc_rows: Vec<f64> = (0..m * n).map(|i| uc[(i / n, i % n)]).collect();
         let u_rows: Vec<f64> = (0..m * m).map(|i| whiten[(i / m, i % m)]).collect();
         let k_rows: Vec<f64> = (0..n * m).map(|i| k[(i / m, i % m)]).collect();
+        // Per direction q = (dA, dC, dK): the forcing [dA - K dC, dK] of the state sensitivity
+        // (acting on z_k = [x^_k; e_k]) and U dC of the output's.
+        let mut forcing = vec![0.0; d * n * nz];
+        let mut udc = vec![0.0; d * m * n];
+        for q in 0..d {
+            let dir: Vec<f64> = (0..basis.nrows()).map(|i| basis[(i, q)]).collect();
+            let (da, dc, dk) = unpack(&dir, n, m);
+            let g = &da - &k * &dc;
+            let w = whiten * &dc;
+            for i in 0..n {
+                for l in 0..n {
+                    forcing[(q * n + i) * nz + l] = g[(i, l)];
+                }
+                for l in 0..m {
+                    forcing[(q * n + i) * nz + n + l] = dk[(i, l)];
+                }
+            }
+            for r in 0..m {
+                for j in 0..n {
+                    udc[(q * m + r) * n + j] = w[(r, j)];
+                }
+            }
+        }
         let rows = CHUNK * m;
-        let mut jac = vec![0.0; rows * np];
+        let mut jac = vec![0.0; rows * d];
         let mut res = vec![0.0; rows];
         let mut filled = 0;
-        let mut x = vec![0.0; n];
+        let mut z = vec![0.0; nz];
         let mut x_next = vec![0.0; n];
-        let mut e = vec![0.0; m];
-        // xi[p n + i] = d x^_i / d theta_p.
-        let mut xi = vec![0.0; np * n];
-        let mut xi_next = vec![0.0; np * n];
+        // xi[q n + i] = d x^_i / d s_q.
+        let mut xi = vec![0.0; d * n];
+        let mut xi_next = vec![0.0; d * n];
         let mut cost = 0.0;
-        out.hessian.fill(0.0);
-        let mut grad = Mat::<f64>::zeros(np, 1);
+        let mut hessian = Mat::<f64>::zeros(d, d);
+        let mut grad = Mat::<f64>::zeros(d, 1);
         let flush = |jac: &[f64], res: &[f64], filled: usize, h: &mut Mat<f64>, g: &mut Mat<f64>| {
-            let j = MatRef::from_column_major_slice(jac, rows, np).subrows(0, filled);
+            let j = MatRef::from_column_major_slice(jac, rows, d).subrows(0, filled);
             let r = MatRef::from_column_major_slice(res, rows, 1).subrows(0, filled);
             matmul(h.as_mut(), Accum::Add, j.transpose(), j, 1.0, Par::Seq);
             matmul(g.as_mut(), Accum::Add, j.transpose(), r, 1.0, Par::Seq);
         };
         for y in &self.data {
-            x.iter_mut().for_each(|v| *v = 0.0);
+            z.iter_mut().for_each(|v| *v = 0.0);
             xi.iter_mut().for_each(|v| *v = 0.0);
             for (step, yk) in y.chunks_exact(m).enumerate() {
+                // z = [x^; e], e = y - C x^.
                 for r in 0..m {
                     let mut acc = yk[r];
                     for j in 0..n {
-                        acc -= c_rows[r * n + j] * x[j];
+                        acc -= c_rows[r * n + j] * z[j];
                     }
-                    e[r] = acc;
+                    z[n + r] = acc;
                 }
+                let (x, e) = z.split_at(n);
                 if step >= self.burn_in {
-                    // U e and U d e / d theta_p = -U C xi_p, and -U_ra x^_b for theta_p = C_ab.
+                    // U e and U d e / d s_q = -U C xi_q - U dC_q x^.
                     for r in 0..m {
                         let mut acc = 0.0;
                         for j in 0..=r {
@@ -434,87 +511,65 @@ impl Problem {
                         res[filled + r] = acc;
                         cost += acc * acc;
                     }
-                    for p in 0..np {
-                        let xp = &xi[p * n..(p + 1) * n];
-                        let col = &mut jac[p * rows + filled..p * rows + filled + m];
+                    for q in 0..d {
+                        let xq = &xi[q * n..(q + 1) * n];
+                        let col = &mut jac[q * rows + filled..q * rows + filled + m];
                         for r in 0..m {
+                            let (ucr, wr) = (&uc_rows[r * n..(r + 1) * n], &udc[(q * m + r) * n..(q * m + r + 1) * n]);
                             let mut acc = 0.0;
                             for j in 0..n {
-                                acc -= uc_rows[r * n + j] * xp[j];
+                                acc -= ucr[j] * xq[j] + wr[j] * x[j];
                             }
                             col[r] = acc;
                         }
                     }
-                    for a in 0..m {
-                        for b in 0..n {
-                            let p = off_c + a * n + b;
-                            for r in a..m {
-                                jac[p * rows + filled + r] -= u_rows[r * m + a] * x[b];
-                            }
-                        }
-                    }
                     filled += m;
                     if filled == rows {
-                        flush(&jac, &res, filled, &mut out.hessian, &mut grad);
+                        flush(&jac, &res, filled, &mut hessian, &mut grad);
                         filled = 0;
                     }
                 }
-                // xi_{k+1} = F xi_k + b_k.
-                for p in 0..np {
-                    let xp = &xi[p * n..(p + 1) * n];
-                    let out_p = &mut xi_next[p * n..(p + 1) * n];
+                // xi_{k+1} = F xi_k + [dA - K dC, dK] z_k.
+                for q in 0..d {
+                    let xq = &xi[q * n..(q + 1) * n];
+                    let out_q = &mut xi_next[q * n..(q + 1) * n];
                     for i in 0..n {
-                        let fi = &f_rows[i * n..(i + 1) * n];
+                        let (fi, hi) = (&f_rows[i * n..(i + 1) * n], &forcing[(q * n + i) * nz..(q * n + i + 1) * nz]);
                         let mut acc = 0.0;
                         for j in 0..n {
-                            acc += fi[j] * xp[j];
+                            acc += fi[j] * xq[j];
                         }
-                        out_p[i] = acc;
-                    }
-                }
-                for a in 0..n {
-                    for b in 0..n {
-                        xi_next[(a * n + b) * n + a] += x[b];
-                    }
-                }
-                for a in 0..m {
-                    for b in 0..n {
-                        let p = off_c + a * n + b;
-                        for i in 0..n {
-                            xi_next[p * n + i] -= k_rows[i * m + a] * x[b];
+                        for l in 0..nz {
+                            acc += hi[l] * z[l];
                         }
-                    }
-                }
-                for a in 0..n {
-                    for b in 0..m {
-                        xi_next[(off_k + a * m + b) * n + a] += e[b];
+                        out_q[i] = acc;
                     }
                 }
                 std::mem::swap(&mut xi, &mut xi_next);
+                // x^_{k+1} = F x^_k + K y_k.
                 for i in 0..n {
                     let mut acc = 0.0;
                     for j in 0..n {
-                        acc += f_rows[i * n + j] * x[j];
+                        acc += f_rows[i * n + j] * z[j];
                     }
                     for j in 0..m {
                         acc += k_rows[i * m + j] * yk[j];
                     }
                     x_next[i] = acc;
                 }
-                std::mem::swap(&mut x, &mut x_next);
+                z[..n].copy_from_slice(&x_next);
             }
         }
         if filled > 0 {
-            flush(&jac, &res, filled, &mut out.hessian, &mut grad);
+            flush(&jac, &res, filled, &mut hessian, &mut grad);
         }
         let scale = 1.0 / self.counted as f64;
-        out.cost = cost * scale;
-        for p in 0..np {
-            out.gradient[p] = 2.0 * scale * grad[(p, 0)];
-        }
         // Symmetric by construction up to rounding; H = (2/N) J' J.
-        let h = symmetrize(out.hessian.as_ref());
-        out.hessian = h * (2.0 * scale);
+        Linearisation {
+            cost: cost * scale,
+            gradient: (0..d).map(|q| 2.0 * scale * grad[(q, 0)]).collect(),
+            hessian: symmetrize(hessian.as_ref()) * (2.0 * scale),
+        }
     }
 }
 
@@ -538,34 +593,84 @@ mod tests {
         .unwrap()
     }
 
+    /// A point away from the optimum (so that the gradient is not small), its data and weight.
+    fn perturbed(truth: &InnovationsModel, seed: u64) -> (Problem, Vec<f64>, Mat<f64>) {
+        let y = simulate_innovations(truth, 400, seed, false).unwrap().outputs;
+        let problem = Problem::new(&[y.as_ref()], truth.n(), truth.m(), 3);
+        let mut theta = pack(truth.a(), truth.c(), truth.k());
+        for (i, t) in theta.iter_mut().enumerate() {
+            *t += 0.02 * ((i * 7 % 5) as f64 - 2.0);
+        }
+        assert!(problem.spectral_radius(&theta).unwrap() < 1.0);
+        (problem, theta, whitening(truth.r()).unwrap())
+    }
+
     #[test]
     fn the_gradient_matches_finite_differences() {
+        // In the full coordinates (Q = I, every entry of A, C, K) and in the DDLC ones.
         for (truth, seed) in [(paper(), 1), (two_output(), 2)] {
-            let y = simulate_innovations(&truth, 400, seed, false).unwrap().outputs;
             let (n, m) = (truth.n(), truth.m());
-            let problem = Problem::new(&[y.as_ref()], n, m, 3);
-            // A point away from the optimum, so that the gradient is not small.
-            let mut theta = pack(truth.a(), truth.c(), truth.k());
-            for (i, t) in theta.iter_mut().enumerate() {
-                *t += 0.02 * ((i * 7 % 5) as f64 - 2.0);
+            let (problem, theta, whiten) = perturbed(&truth, seed);
+            let np = theta.len();
+            let full = Mat::<f64>::identity(np, np);
+            let ddlc = ddlc_basis(&theta, n, m).unwrap();
+            let lin_full = problem.linearise(&theta, whiten.as_ref(), full.as_ref());
+            let scale = lin_full.gradient.iter().map(|g| g.abs()).fold(0.0, f64::max);
+            for basis in [full.as_ref(), ddlc.as_ref()] {
+                let lin = problem.linearise(&theta, whiten.as_ref(), basis);
+                assert!((lin.cost - problem.cost(&theta, whiten.as_ref())).abs() < 1e-12 * lin.cost);
+                for q in 0..basis.ncols() {
+                    let h = 1e-6;
+                    let up: Vec<f64> = theta.iter().enumerate().map(|(p, t)| t + h * basis[(p, q)]).collect();
+                    let down: Vec<f64> = theta.iter().enumerate().map(|(p, t)| t - h * basis[(p, q)]).collect();
+                    let fd = (problem.cost(&up, whiten.as_ref()) - problem.cost(&down, whiten.as_ref())) / (2.0 * h);
+                    assert!(
+                        (fd - lin.gradient[q]).abs() < 1e-6 * scale,
+                        "m = {m}, direction {q} of {}: analytic {} vs central difference {fd}",
+                        basis.ncols(),
+                        lin.gradient[q]
+                    );
+                }
             }
-            assert!(problem.spectral_radius(&theta).unwrap() < 1.0);
-            let whiten = whitening(truth.r()).unwrap();
-            let mut lin = Linearisation::new(theta.len());
-            problem.linearise(&theta, whiten.as_ref(), &mut lin);
-            assert!((lin.cost - problem.cost(&theta, whiten.as_ref())).abs() < 1e-12 * lin.cost);
-            let scale = lin.gradient.iter().map(|g| g.abs()).fold(0.0, f64::max);
-            for i in 0..theta.len() {
-                let h = 1e-6;
-                let (mut up, mut down) = (theta.clone(), theta.clone());
-                up[i] += h;
-                down[i] -= h;
-                let fd = (problem.cost(&up, whiten.as_ref()) - problem.cost(&down, whiten.as_ref())) / (2.0 * h);
-                assert!(
-                    (fd - lin.gradient[i]).abs() < 1e-6 * scale,
-                    "m = {m}, parameter {i}: analytic {} vs central difference {fd}",
-                    lin.gradient[i]
-                );
+        }
+    }
+
+    #[test]
+    fn the_ddlc_step_is_orthogonal_to_the_similarity_tangent_space() {
+        for (truth, seed) in [(paper(), 3), (two_output(), 4)] {
+            let (n, m) = (truth.n(), truth.m());
+            let (problem, theta, whiten) = perturbed(&truth, seed);
+            let np = theta.len();
+            let tangent = similarity_tangent(&theta, n, m);
+            let tangent_size = tangent.norm_max();
+            // V is invariant along the orbit (x^_0 = 0 maps to 0), so the full gradient is
+            // orthogonal to every tangent direction: a check of the tangent's formula.
+            let full = Mat::<f64>::identity(np, np);
+            let g = problem.linearise(&theta, whiten.as_ref(), full.as_ref()).gradient;
+            let g_size = g.iter().map(|v| v * v).sum::<f64>().sqrt();
+            for j in 0..n * n {
+                let along: f64 = (0..np).map(|p| g[p] * tangent[(p, j)]).sum();
+                assert!(along.abs() < 1e-9 * g_size * tangent_size * np as f64, "tangent {j}: g' t = {along:e}");
+            }
+            // An orthonormal basis of the complement, of dimension 2 n m for a minimal model.
+            let basis = ddlc_basis(&theta, n, m).unwrap();
+            assert_eq!(basis.ncols(), 2 * n * m);
+            let gram = basis.transpose() * &basis;
+            assert!((&gram - Mat::<f64>::identity(2 * n * m, 2 * n * m)).norm_max() < 1e-12);
+            assert!((tangent.transpose() * &basis).norm_max() < 1e-12 * tangent_size);
+            // And the Levenberg-Marquardt steps lie in it, at every damping.
+            let lin = problem.linearise(&theta, whiten.as_ref(), basis.as_ref());
+            for lambda in [0.0, 1e-3, 1.0, 1e3] {
+                let step = lm_step(&lin, basis.as_ref(), lambda).unwrap();
+                let step_size = step.iter().map(|v| v * v).sum::<f64>().sqrt();
+                assert!(step_size > 0.0);
+                for j in 0..n * n {
+                    let along: f64 = (0..np).map(|p| step[p] * tangent[(p, j)]).sum();
+                    assert!(
+                        along.abs() < 1e-12 * step_size * tangent_size * np as f64,
+                        "lambda {lambda}, tangent {j}: step' t = {along:e} for |step| = {step_size:e}"
+                    );
+                }
             }
         }
     }
