@@ -431,26 +431,26 @@ impl Problem {
     /// Cost, gradient and Gauss-Newton matrix in the coordinates `s` of `theta + Q s`, `Q` =
     /// `basis` (`P x d`), by the directional sensitivity recursions (module docs).
     ///
-    /// The whitened rows `U J_k` of [`CHUNK`] steps are collected in a column-major block,
-    /// and `H += J' J`, `g += J' (U e)` are one matrix product per block. All buffers are
-    /// allocated before the pass over the data.
+    /// The sensitivities are kept state-major (`xi[i d + q] = d x^_i / d s_q`), so that every
+    /// inner loop runs over the `d` directions at once. The whitened rows `U J_k` of
+    /// [`CHUNK`] steps are collected in a row-major block, and `H += J' J`, `g += J' (U e)`
+    /// are one matrix product per block. All buffers are allocated before the pass.
     fn linearise(&self, theta: &[f64], whiten: MatRef<'_, f64>, basis: MatRef<'_, f64>) -> Linearisation {
         let (n, m) = (self.n, self.m);
         let d = basis.ncols();
         let nz = n + m;
         let f = self.closed_loop(theta);
         let (_, c, k) = unpack(theta, n, m);
-        // Row-major copies for the inner loops; U C and U (lower triangular) whiten.
         let uc = whiten * &c;
         let f_rows: Vec<f64> = (0..n * n).map(|i| f[(i / n, i % n)]).collect();
         let c_rows: Vec<f64> = (0..m * n).map(|i| c[(i / n, i % n)]).collect();
         let uc_rows: Vec<f64> = (0..m * n).map(|i| uc[(i / n, i % n)]).collect();
         let u_rows: Vec<f64> = (0..m * m).map(|i| whiten[(i / m, i % m)]).collect();
         let k_rows: Vec<f64> = (0..n * m).map(|i| k[(i / m, i % m)]).collect();
-        // Per direction q = (dA, dC, dK): the forcing [dA - K dC, dK] of the state sensitivity
-        // (acting on z_k = [x^_k; e_k]) and U dC of the output's.
-        let mut forcing = vec![0.0; d * n * nz];
-        let mut udc = vec![0.0; d * m * n];
+        // forcing[(i nz + l) d + q] = [dA_q - K dC_q, dK_q]_{il} (acting on z_k = [x^_k; e_k]);
+        // udc[(r n + j) d + q] = (U dC_q)_{rj}.
+        let mut forcing = vec![0.0; n * nz * d];
+        let mut udc = vec![0.0; m * n * d];
         for q in 0..d {
             let dir: Vec<f64> = (0..basis.nrows()).map(|i| basis[(i, q)]).collect();
             let (da, dc, dk) = unpack(&dir, n, m);
@@ -458,33 +458,33 @@ impl Problem {
             let w = whiten * &dc;
             for i in 0..n {
                 for l in 0..n {
-                    forcing[(q * n + i) * nz + l] = g[(i, l)];
+                    forcing[(i * nz + l) * d + q] = g[(i, l)];
                 }
                 for l in 0..m {
-                    forcing[(q * n + i) * nz + n + l] = dk[(i, l)];
+                    forcing[(i * nz + n + l) * d + q] = dk[(i, l)];
                 }
             }
             for r in 0..m {
                 for j in 0..n {
-                    udc[(q * m + r) * n + j] = w[(r, j)];
+                    udc[(r * n + j) * d + q] = w[(r, j)];
                 }
             }
         }
         let rows = CHUNK * m;
+        // Row-major: row (step, r) of the whitened Jacobian is jac[(step m + r) d ..][..d].
         let mut jac = vec![0.0; rows * d];
         let mut res = vec![0.0; rows];
         let mut filled = 0;
         let mut z = vec![0.0; nz];
         let mut x_next = vec![0.0; n];
-        // xi[q n + i] = d x^_i / d s_q.
-        let mut xi = vec![0.0; d * n];
-        let mut xi_next = vec![0.0; d * n];
+        let mut xi = vec![0.0; n * d];
+        let mut xi_next = vec![0.0; n * d];
         let mut cost = 0.0;
         let mut hessian = Mat::<f64>::zeros(d, d);
         let mut grad = Mat::<f64>::zeros(d, 1);
         let flush = |jac: &[f64], res: &[f64], filled: usize, h: &mut Mat<f64>, g: &mut Mat<f64>| {
-            let j = MatRef::from_column_major_slice(jac, rows, d).subrows(0, filled);
-            let r = MatRef::from_column_major_slice(res, rows, 1).subrows(0, filled);
+            let j = MatRef::from_row_major_slice(&jac[..filled * d], filled, d);
+            let r = MatRef::from_column_major_slice(&res[..filled], filled, 1);
             matmul(h.as_mut(), Accum::Add, j.transpose(), j, 1.0, Par::Seq);
             matmul(g.as_mut(), Accum::Add, j.transpose(), r, 1.0, Par::Seq);
         };
@@ -494,33 +494,23 @@ impl Problem {
             for (step, yk) in y.chunks_exact(m).enumerate() {
                 // z = [x^; e], e = y - C x^.
                 for r in 0..m {
-                    let mut acc = yk[r];
-                    for j in 0..n {
-                        acc -= c_rows[r * n + j] * z[j];
-                    }
-                    z[n + r] = acc;
+                    let cr = &c_rows[r * n..(r + 1) * n];
+                    z[n + r] = yk[r] - cr.iter().zip(&z[..n]).map(|(a, b)| a * b).sum::<f64>();
                 }
-                let (x, e) = z.split_at(n);
                 if step >= self.burn_in {
-                    // U e and U d e / d s_q = -U C xi_q - U dC_q x^.
+                    // U e and U d e / d s = -U C xi - U dC x^ (a row over the directions).
                     for r in 0..m {
-                        let mut acc = 0.0;
-                        for j in 0..=r {
-                            acc += u_rows[r * m + j] * e[j];
-                        }
-                        res[filled + r] = acc;
-                        cost += acc * acc;
-                    }
-                    for q in 0..d {
-                        let xq = &xi[q * n..(q + 1) * n];
-                        let col = &mut jac[q * rows + filled..q * rows + filled + m];
-                        for r in 0..m {
-                            let (ucr, wr) = (&uc_rows[r * n..(r + 1) * n], &udc[(q * m + r) * n..(q * m + r + 1) * n]);
-                            let mut acc = 0.0;
-                            for j in 0..n {
-                                acc -= ucr[j] * xq[j] + wr[j] * x[j];
+                        let w = (0..=r).map(|j| u_rows[r * m + j] * z[n + j]).sum::<f64>();
+                        res[filled + r] = w;
+                        cost += w * w;
+                        let row = &mut jac[(filled + r) * d..(filled + r + 1) * d];
+                        row.iter_mut().for_each(|v| *v = 0.0);
+                        for j in 0..n {
+                            let (a, xj) = (uc_rows[r * n + j], z[j]);
+                            let (xi_j, udc_rj) = (&xi[j * d..(j + 1) * d], &udc[(r * n + j) * d..(r * n + j + 1) * d]);
+                            for ((v, s), w) in row.iter_mut().zip(xi_j).zip(udc_rj) {
+                                *v -= a * s + xj * w;
                             }
-                            col[r] = acc;
                         }
                     }
                     filled += m;
@@ -530,32 +520,28 @@ impl Problem {
                     }
                 }
                 // xi_{k+1} = F xi_k + [dA - K dC, dK] z_k.
-                for q in 0..d {
-                    let xq = &xi[q * n..(q + 1) * n];
-                    let out_q = &mut xi_next[q * n..(q + 1) * n];
-                    for i in 0..n {
-                        let (fi, hi) = (&f_rows[i * n..(i + 1) * n], &forcing[(q * n + i) * nz..(q * n + i + 1) * nz]);
-                        let mut acc = 0.0;
-                        for j in 0..n {
-                            acc += fi[j] * xq[j];
+                for i in 0..n {
+                    let out = &mut xi_next[i * d..(i + 1) * d];
+                    out.iter_mut().for_each(|v| *v = 0.0);
+                    for j in 0..n {
+                        let a = f_rows[i * n + j];
+                        for (v, s) in out.iter_mut().zip(&xi[j * d..(j + 1) * d]) {
+                            *v += a * s;
                         }
-                        for l in 0..nz {
-                            acc += hi[l] * z[l];
+                    }
+                    for (l, zl) in z.iter().enumerate() {
+                        for (v, h) in out.iter_mut().zip(&forcing[(i * nz + l) * d..(i * nz + l + 1) * d]) {
+                            *v += zl * h;
                         }
-                        out_q[i] = acc;
                     }
                 }
                 std::mem::swap(&mut xi, &mut xi_next);
                 // x^_{k+1} = F x^_k + K y_k.
                 for i in 0..n {
-                    let mut acc = 0.0;
-                    for j in 0..n {
-                        acc += f_rows[i * n + j] * z[j];
-                    }
-                    for j in 0..m {
-                        acc += k_rows[i * m + j] * yk[j];
-                    }
-                    x_next[i] = acc;
+                    let fi = &f_rows[i * n..(i + 1) * n];
+                    let ki = &k_rows[i * m..(i + 1) * m];
+                    x_next[i] = fi.iter().zip(&z[..n]).map(|(a, b)| a * b).sum::<f64>()
+                        + ki.iter().zip(yk).map(|(a, b)| a * b).sum::<f64>();
                 }
                 z[..n].copy_from_slice(&x_next);
             }
