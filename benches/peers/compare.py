@@ -458,12 +458,12 @@ def main():
         ref = identify_numpy(y, 3, 10, 10)
         kt = {"criterion": criterion("identify/m1_p10/1000000")}
         if kfsc:
-            ours = kfsc.identify(y, 3, past=10, future=10)
+            ours = kfsc.identify(y, 3, past=10, future=10, noise="algorithm1", refine="none")
             rel = np.max(np.abs(markov(ours.A, ours.C, ours.K) - markov(ref["A"], ref["C"], ref["K"])))
             check("identify: numpy and kfsc Markov parameters agree", rel < 1e-8 * np.max(np.abs(markov(ref["A"], ref["C"], ref["K"]))), f"({rel:.1e})")
             check("identify: singular values agree", np.allclose(ours.singular_values, ref["singular_values"], rtol=1e-9))
-            kt["python"] = clock(lambda: kfsc.identify(y, 3, past=10, future=10), budget)
-        kt["cli"] = clock(lambda: run_cli("identify", str(y_path), "--order", "3", "--past", "10", "--future", "10"), budget, min_reps=3)
+            kt["python"] = clock(lambda: kfsc.identify(y, 3, past=10, future=10, noise="algorithm1", refine="none"), budget)
+        kt["cli"] = clock(lambda: run_cli("identify", str(y_path), "--order", "3", "--past", "10", "--future", "10", "--noise-route", "algorithm1", "--refine", "none"), budget, min_reps=3)
         table.add("identify", "T=1e6, m=1, p=f=10", "numpy Hankel+lstsq+SVD", clock(lambda: identify_numpy(y, 3, 10, 10), budget), kt)
 
         # ---------------------------------------------------------------- dare
@@ -541,7 +541,7 @@ def main():
         kt = {"criterion": criterion("evaluate/ce/n3")}
         if kfsc:
             true_model = kfsc.InnovationsModel(truth["A"], truth["C"], truth["K"], truth["R"])
-            ident = kfsc.identify(load_csv(inputs.outputs("paper", 5000, 1)), 3, past=5, future=5)
+            ident = kfsc.identify(load_csv(inputs.outputs("paper", 5000, 1)), 3, past=5, future=5, noise="algorithm1", refine="none")
             ce = kfsc.ce_filter(ident)
             j = kfsc.evaluate(true_model, ce)
             check("evaluate CE: kfsc and scipy agree", abs(j["j_state"] - j_ref[0]) < 1e-6 * j_ref[0], f"({j['j_state']:.9f} vs {j_ref[0]:.9f})")
@@ -570,7 +570,7 @@ def main():
 
                 def trial_kfsc():
                     yy = true_model.simulate(5000, 1)
-                    ident = kfsc.identify(yy, 3, past=5, future=5)
+                    ident = kfsc.identify(yy, 3, past=5, future=5, noise="algorithm1", refine="none")
                     kfsc.evaluate(true_model, kfsc.ce_filter(ident))
                     kfsc.evaluate(true_model, kfsc.robust_filter(ident))
 
