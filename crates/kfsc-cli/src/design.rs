@@ -83,20 +83,24 @@ pub fn run(args: &DesignArgs) -> CliResult<()> {
 
 /// The file form of a CE filter.
 pub fn ce_doc(f: &CeFilter, model: &ModelDoc) -> FilterDoc {
-    FilterDoc::Ce(CeDoc {
+    FilterDoc::Ce(ce_fields(f, model))
+}
+
+fn ce_fields(f: &CeFilter, model: &ModelDoc) -> CeDoc {
+    CeDoc {
         gain: mat_to_rows(f.predictor.gain.as_ref()),
         used_riccati: f.used_riccati,
         rho_closed_loop: f.rho_closed_loop,
         model: model.clone(),
         robust_fallback: None,
-    })
+    }
 }
 
 /// The file form of a robust design: the robust filter, or the CE filter it fell back to
 /// (`kind = "ce"`, with `robust_fallback` saying why).
 pub fn robust_doc(f: &RobustFilter, model: &ModelDoc, regularization_rule: &str) -> FilterDoc {
     if let (PolicyApplied::FellBackToCe, Some(ce)) = (&f.policy_applied, f.fallback.as_ref()) {
-        let FilterDoc::Ce(mut doc) = ce_doc(ce, model) else { unreachable!("ce_doc gives a CE filter") };
+        let mut doc = ce_fields(ce, model);
         doc.robust_fallback = Some(RobustFallbackDoc {
             c_min: f.c_min,
             regularization: f.options.regularization,
