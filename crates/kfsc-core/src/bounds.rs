@@ -130,6 +130,12 @@ pub fn parameter_errors(
     model: &InnovationsModel,
     s: MatRef<'_, f64>,
 ) -> Result<ParameterErrors> {
+    parameter_errors_checks(truth, model, s)?;
+    errors_of_aligned(truth, &aligned_model(model, s)?)
+}
+
+/// The dimensions [`parameter_errors`] needs: `S` is `n x n^`, and the outputs agree.
+fn parameter_errors_checks(truth: &InnovationsModel, model: &InnovationsModel, s: MatRef<'_, f64>) -> Result<()> {
     check_shape("S", s, truth.n(), model.n(), "n (true) x n^ (model), square")?;
     if truth.m() != model.m() {
         return Err(Error::Shape {
@@ -138,7 +144,11 @@ pub fn parameter_errors(
             got: format!("{} outputs", model.m()),
         });
     }
-    let al = aligned_model(model, s)?;
+    Ok(())
+}
+
+/// The parameter errors of a model already in the true basis.
+fn errors_of_aligned(truth: &InnovationsModel, al: &InnovationsModel) -> Result<ParameterErrors> {
     Ok(ParameterErrors {
         a: spectral_norm((truth.a() - al.a()).as_ref())?,
         c: spectral_norm((truth.c() - al.c()).as_ref())?,
@@ -371,10 +381,12 @@ pub fn theorem3_on_aligned_model(
     s: MatRef<'_, f64>,
     options: &RobustOptions,
 ) -> Result<AlignedTheorem3> {
-    let errors = parameter_errors(truth, model, s)?;
+    // parameter_errors' checks (shapes, output count), then the alignment, made once.
+    parameter_errors_checks(truth, model, s)?;
+    let aligned = aligned_model(model, s)?;
+    let errors = errors_of_aligned(truth, &aligned)?;
     let theorem = theorem3(constants, &errors, options.regularization)?;
     let evaluation = if theorem.holds {
-        let aligned = aligned_model(model, s)?;
         let robust = design_robust(&aligned, options)?;
         let identity = Mat::<f64>::identity(truth.n(), truth.n());
         Some(evaluate(truth, &robust.predictor, identity.as_ref())?)
