@@ -21,6 +21,11 @@ use kfsc_core::spec::Spec;
 use kfsc_core::{identify, simulate, IdentifiedModel, IdentifyOptions, InnovationsModel, NoiseModel, Order};
 use kfsc_core::{SystemModel, Weighting};
 
+// The paper's system (Sec. 6), shared with the end-to-end tests of the same package.
+#[path = "../../tests/common/mod.rs"]
+mod shared;
+pub use shared::paper;
+
 /// Criterion settings for a 2-core machine: few samples, short windows.
 pub fn config() -> Criterion {
     Criterion::default()
@@ -28,17 +33,6 @@ pub fn config() -> Criterion {
         .warm_up_time(Duration::from_millis(500))
         .measurement_time(Duration::from_secs(2))
         .configure_from_args()
-}
-
-/// The paper's system (Sec. 6) in innovations form.
-pub fn paper() -> InnovationsModel {
-    InnovationsModel::new(
-        mat![[0.8, 1.0, 0.0], [0.0, 0.9, 1.0], [0.0, 0.0, 0.9]],
-        mat![[1.0, 0.0, 0.0]],
-        mat![[1.5320], [0.9401], [0.1923]],
-        mat![[10.6414]],
-    )
-    .expect("the paper's system is valid")
 }
 
 /// The 2-output system of `examples/noise2x3.toml`, in noise form with a cross term.
