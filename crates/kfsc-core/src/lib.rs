@@ -54,6 +54,8 @@ pub mod error;
 pub mod evaluate;
 pub mod experiment;
 pub mod filter;
+pub mod filter_missing;
+pub mod forecast;
 pub mod identify;
 #[cfg(feature = "nalgebra")]
 pub mod interop;
@@ -67,9 +69,12 @@ pub mod sls;
 pub mod spec;
 #[cfg(test)]
 mod test_systems;
+pub mod validate;
 
 pub use error::{Error, Result};
 pub use evaluate::{evaluate, Evaluation};
 pub use filter::{CeFilter, FirPredictor, Predictor, RobustFilter, StaticPredictor};
+pub use forecast::{forecast, Forecast};
 pub use identify::{identify, IdentifiedModel, IdentifyOptions, Order, Weighting};
 pub use model::{InnovationsModel, NoiseModel, SystemModel};
+pub use validate::{validate, ValidateOptions, Validation};

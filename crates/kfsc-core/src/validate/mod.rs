@@ -1,0 +1,192 @@
+//! Validation of a filter on held-out data: is the learned filter any good on *these* data?
+//!
+//! Over outputs `y_0 .. y_{T-1}` that the model was not fitted to, the filter's one-step
+//! predictions `y^_k = C^ x~_k` give the innovations `y_k - y^_k`. Under the model they are
+//! white with covariance `S = C^ Sigma C^' + R^` ([`predicted_error`]; `S = R^` for the CE
+//! filter with `L = K^`), so the normalised innovations `nu_k = S^{-1/2} (y_k - y^_k)` are
+//! white with identity covariance, and
+//!
+//! * their autocorrelations at lags `1 .. L` lie within `+- 2.576 / sqrt(T)` (99%) but for
+//!   about 1% of them, and the portmanteau statistic ([`portmanteau`]) is `chi2(m^2 L)`;
+//! * the normalised innovation squared `NIS_k = ||nu_k||^2` is `chi2(m)`: mean `m`, and 1% of
+//!   the steps outside the central 99% interval `[q_0.005, q_0.995]`;
+//! * fit percent ([`fit`]) says how much of the output's variation the one-step and k-step
+//!   predictions explain.
+//!
+//! The first `skip` steps (the filter's start from `x~_0 = 0`) are left out of every number.
+//! Missing entries (NaN) are handled by [`crate::filter_missing`]; the innovation statistics
+//! then use the complete rows only (a row with a gap has no full innovation), normalised by
+//! the stationary `S` (which understates the error for a few steps after a long gap), and
+//! fit percent leaves out the missing entries. A portmanteau test over complete rows that
+//! were not consecutive treats them as if they were.
+
+pub mod chi2;
+pub mod fit;
+pub mod portmanteau;
+pub mod predicted;
+
+use faer::{Mat, MatRef};
+
+use crate::error::{Error, Result};
+use crate::filter::Predictor;
+use crate::filter_missing::predict_states_missing;
+use crate::linalg::symmetric_function;
+use crate::model::InnovationsModel;
+
+pub use fit::{fit_percent, k_step_predictions};
+pub use portmanteau::{autocorrelation, autocovariances, portmanteau, Portmanteau, Z_995};
+pub use predicted::{check_pair, predicted_error, PredictedError};
+
+/// Options of [`validate`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValidateOptions {
+    /// Lags `L` of the autocorrelations and the portmanteau test (default 20).
+    pub lags: usize,
+    /// Horizon `k` of the k-step prediction (default 5).
+    pub horizon: usize,
+    /// Leading steps left out of every statistic (the filter's transient; default 0).
+    pub skip: usize,
+}
+
+impl Default for ValidateOptions {
+    fn default() -> Self {
+        ValidateOptions { lags: 20, horizon: 5, skip: 0 }
+    }
+}
+
+/// The normalised innovation squared against `chi2(m)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Nis {
+    /// Mean of `NIS_k` over the steps used.
+    pub mean: f64,
+    /// Its expectation `m` under the model.
+    pub expected: f64,
+    /// Fraction of the steps with `NIS_k` outside `[q_0.005, q_0.995]` of `chi2(m)`
+    /// (0.01 under the model).
+    pub fraction_outside_99: f64,
+}
+
+/// Fit percent per output.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FitPercent {
+    /// One-step prediction.
+    pub one_step: Vec<f64>,
+    /// `k`-step prediction.
+    pub k_step: Vec<f64>,
+    /// `k`.
+    pub horizon: usize,
+}
+
+/// Everything [`validate`] computes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Validation {
+    /// The filter's innovation covariance `S` under its model (`m x m`).
+    pub innovation_covariance: Mat<f64>,
+    /// Normalised innovations `S^{-1/2} (y_k - y^_k)` of the rows used (steps `>= skip`,
+    /// complete rows), one row per step.
+    pub innovations: Mat<f64>,
+    /// The time step of each row of `innovations`.
+    pub steps: Vec<usize>,
+    /// Autocorrelation of each normalised innovation component at lags `0 .. L`.
+    pub autocorrelation: Vec<Vec<f64>>,
+    /// Half-width of the 99% band of a white autocorrelation, `2.576 / sqrt(T_used)`.
+    pub band_99: f64,
+    /// Fraction of the autocorrelations at lags `1 .. L` outside the band.
+    pub fraction_outside_band: f64,
+    /// The portmanteau test (Ljung-Box for `m = 1`, Hosking for `m > 1`).
+    pub ljung_box: Portmanteau,
+    /// NIS against its expectation.
+    pub nis: Nis,
+    /// Fit percent of the one-step and k-step predictions.
+    pub fit_percent: FitPercent,
+    /// One-step predictions `y^_k` (`T x m`).
+    pub one_step: Mat<f64>,
+    /// `k`-step predictions `y^_{k|k-h}` (`T x m`; NaN for the first `h - 1` rows).
+    pub k_step: Mat<f64>,
+}
+
+/// Validates `predictor`, designed on `model`, on held-out outputs `y` (`T x m`; NaN marks a
+/// missing entry): module docs.
+///
+/// Errors with [`Error::InvalidOption`] for `lags` or `horizon` 0, or when fewer than
+/// `lags + 2` complete rows remain after `skip`; [`Error::Shape`] when `y`, the predictor and
+/// the model disagree; [`Error::NonFinite`] for an infinite entry.
+pub fn validate(
+    model: &InnovationsModel,
+    predictor: &Predictor,
+    y: MatRef<'_, f64>,
+    options: &ValidateOptions,
+) -> Result<Validation> {
+    check_pair(model, predictor)?;
+    let m = model.m();
+    crate::linalg::check_shape("y", y, y.nrows(), m, &format!("T x {m} (one column per output)"))?;
+    if options.horizon == 0 {
+        return Err(Error::invalid("horizon", 0, "a positive integer (steps ahead)"));
+    }
+    if options.lags == 0 {
+        return Err(Error::invalid("lags", 0, "a positive integer"));
+    }
+    let states = predict_states_missing(model, predictor, y)?;
+    let one_step = &states * predictor.c().transpose();
+    let k_step = k_step_predictions(model.a(), predictor.c(), states.as_ref(), options.horizon);
+
+    let predicted = predicted_error(model, predictor)?;
+    let s = predicted.output;
+    let s_inv_half = symmetric_function(s.as_ref(), "filter's innovation covariance", |v| 1.0 / v.sqrt())?;
+    let steps: Vec<usize> = (options.skip..y.nrows()).filter(|&k| (0..m).all(|j| !y[(k, j)].is_nan())).collect();
+    if steps.len() < options.lags + 2 {
+        return Err(Error::invalid(
+            "lags",
+            options.lags,
+            format!(
+                "fewer than the {} complete rows after skip = {} (the data have {} rows, {} of them usable); \
+                 use fewer lags or more data",
+                steps.len(),
+                options.skip,
+                y.nrows(),
+                steps.len()
+            ),
+        ));
+    }
+    let raw = Mat::from_fn(steps.len(), m, |i, j| y[(steps[i], j)] - one_step[(steps[i], j)]);
+    let innovations = &raw * s_inv_half.transpose();
+
+    let cov = autocovariances(&innovations, options.lags);
+    let acf = autocorrelation(&cov);
+    let used = steps.len() as f64;
+    let band_99 = Z_995 / used.sqrt();
+    let outside = acf.iter().flat_map(|r| r.iter().skip(1)).filter(|v| v.abs() > band_99).count();
+    let fraction_outside_band = outside as f64 / (m * options.lags) as f64;
+    let ljung_box = portmanteau(&innovations, options.lags)?;
+
+    let (lo, hi) = (chi2::chi2_quantile(0.005, m as f64), chi2::chi2_quantile(0.995, m as f64));
+    let nis_values: Vec<f64> =
+        (0..innovations.nrows()).map(|i| (0..m).map(|j| innovations[(i, j)].powi(2)).sum::<f64>()).collect();
+    let nis = Nis {
+        mean: nis_values.iter().sum::<f64>() / used,
+        expected: m as f64,
+        fraction_outside_99: nis_values.iter().filter(|&&v| v < lo || v > hi).count() as f64 / used,
+    };
+
+    let fit_percent = FitPercent {
+        one_step: fit_percent(y, one_step.as_ref(), options.skip),
+        k_step: fit_percent(y, k_step.as_ref(), options.skip),
+        horizon: options.horizon,
+    };
+    Ok(Validation {
+        innovation_covariance: s,
+        innovations,
+        steps,
+        autocorrelation: acf,
+        band_99,
+        fraction_outside_band,
+        ljung_box,
+        nis,
+        fit_percent,
+        one_step,
+        k_step,
+    })
+}
+
+#[cfg(test)]
+mod tests;

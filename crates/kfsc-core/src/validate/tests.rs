@@ -1,0 +1,157 @@
+use faer::{mat, Mat};
+
+use super::*;
+use crate::evaluate::evaluate;
+use crate::filter::{design_ce, design_robust};
+use crate::identify::{identify, IdentifyOptions, Order};
+use crate::simulate::simulate_innovations;
+use crate::sls::RobustOptions;
+use crate::test_systems::paper;
+
+fn ce(model: &InnovationsModel) -> Predictor {
+    Predictor::Static(design_ce(model).unwrap().predictor)
+}
+
+/// A two-output system, stable with `rho(A - K C) < 1`.
+fn two_outputs() -> InnovationsModel {
+    InnovationsModel::new(
+        mat![[0.7, 0.2], [-0.1, 0.5]],
+        mat![[1.0, 0.0], [0.3, 1.0]],
+        mat![[0.4, 0.1], [0.0, 0.3]],
+        mat![[1.0, 0.2], [0.2, 0.5]],
+    )
+    .unwrap()
+}
+
+#[test]
+fn true_model_passes_the_portmanteau_test_at_about_the_nominal_rate() {
+    // 200 independent trajectories at the 5% level: the rejection count is Binomial(200, 0.05),
+    // mean 10, sd 3.1; [2, 20] holds it with probability above 0.997.
+    for (truth, name) in [(paper(), "paper"), (two_outputs(), "two outputs")] {
+        let filter = ce(&truth);
+        let opts = ValidateOptions { lags: 10, horizon: 1, skip: 0 };
+        let rejections = (0..200u64)
+            .filter(|&seed| {
+                let y = simulate_innovations(&truth, 2000, 1000 + seed, false).unwrap().outputs;
+                validate(&truth, &filter, y.as_ref(), &opts).unwrap().ljung_box.p_value < 0.05
+            })
+            .count();
+        assert!((2..=20).contains(&rejections), "{name}: {rejections} of 200 rejected at 5%");
+    }
+}
+
+#[test]
+fn under_ordered_model_fails_the_portmanteau_test() {
+    let truth = paper();
+    let train = simulate_innovations(&truth, 5000, 7, false).unwrap().outputs;
+    let held_out = simulate_innovations(&truth, 5000, 8, false).unwrap().outputs;
+    let id1 = identify(&[train.as_ref()], &IdentifyOptions::with_order(Order::Fixed(1))).unwrap();
+    let id3 = identify(&[train.as_ref()], &IdentifyOptions::with_order(Order::Fixed(3))).unwrap();
+    let opts = ValidateOptions::default();
+    let v1 = validate(&id1.model, &ce(&id1.model), held_out.as_ref(), &opts).unwrap();
+    let v3 = validate(&id3.model, &ce(&id3.model), held_out.as_ref(), &opts).unwrap();
+    assert!(v1.ljung_box.p_value < 1e-6, "order 1: p = {}", v1.ljung_box.p_value);
+    assert!(v3.ljung_box.p_value > 1e-3, "order 3: p = {}", v3.ljung_box.p_value);
+    assert!(v3.fit_percent.one_step[0] > v1.fit_percent.one_step[0]);
+}
+
+#[test]
+fn nis_of_the_true_model_matches_its_expectation() {
+    for truth in [paper(), two_outputs()] {
+        let m = truth.m() as f64;
+        let t = 40_000;
+        let y = simulate_innovations(&truth, t, 11, false).unwrap().outputs;
+        let v = validate(&truth, &ce(&truth), y.as_ref(), &ValidateOptions::default()).unwrap();
+        // mean of chi2(m): sd sqrt(2m / T); the 1% tail fraction: sd sqrt(0.0099 / T). 4 sd each.
+        let sd_mean = (2.0 * m / t as f64).sqrt();
+        assert!((v.nis.mean - m).abs() < 4.0 * sd_mean, "NIS mean {} for m = {m}", v.nis.mean);
+        assert_eq!(v.nis.expected, m);
+        let sd_frac = (0.01 * 0.99 / t as f64).sqrt();
+        assert!((v.nis.fraction_outside_99 - 0.01).abs() < 4.0 * sd_frac, "{}", v.nis.fraction_outside_99);
+        // A filter that claims half the true innovation covariance fails NIS.
+        let shrunk = InnovationsModel::new(
+            truth.a().to_owned(),
+            truth.c().to_owned(),
+            truth.k().to_owned(),
+            truth.r().to_owned() * 0.5,
+        )
+        .unwrap();
+        let w = validate(&shrunk, &ce(&shrunk), y.as_ref(), &ValidateOptions::default()).unwrap();
+        assert!((w.nis.mean - 2.0 * m).abs() < 8.0 * sd_mean, "{}", w.nis.mean);
+    }
+}
+
+#[test]
+fn predicted_error_is_r_for_the_true_kalman_gain_and_matches_evaluate() {
+    let truth = paper();
+    let p = predicted_error(&truth, &ce(&truth)).unwrap();
+    assert!(p.state.norm_l2() < 1e-12);
+    assert!((&p.output - truth.r()).norm_l2() < 1e-12);
+    // A suboptimal gain and an FIR filter: tr(Sigma) = J_state^2 of evaluate (S = I), an
+    // independent closed form.
+    let identity = Mat::<f64>::identity(3, 3);
+    let half = Predictor::Static(crate::filter::StaticPredictor {
+        a: truth.a().to_owned(),
+        c: truth.c().to_owned(),
+        gain: truth.k().to_owned() * 0.5,
+    });
+    let robust = design_robust(&truth, &RobustOptions::default()).unwrap().predictor;
+    for f in [half, robust] {
+        let p = predicted_error(&truth, &f).unwrap();
+        let j = evaluate(&truth, &f, identity.as_ref()).unwrap().j_state;
+        let trace = (0..3).map(|i| p.state[(i, i)]).sum::<f64>();
+        assert!((trace - j * j).abs() < 1e-8 * (1.0 + j * j), "tr Sigma = {trace}, J^2 = {}", j * j);
+        let cs = truth.c() * &p.state * truth.c().transpose() + truth.r();
+        assert!((&p.output - cs).norm_l2() < 1e-12 * p.output.norm_l2());
+    }
+}
+
+#[test]
+fn k_step_fit_degrades_with_the_horizon_and_one_step_equals_horizon_one() {
+    let truth = paper();
+    let y = simulate_innovations(&truth, 5000, 21, false).unwrap().outputs;
+    let f = ce(&truth);
+    let fits: Vec<f64> = [1, 2, 5, 20]
+        .iter()
+        .map(|&h| {
+            let v = validate(&truth, &f, y.as_ref(), &ValidateOptions { horizon: h, ..Default::default() }).unwrap();
+            if h == 1 {
+                assert_eq!(v.fit_percent.k_step, v.fit_percent.one_step);
+            }
+            v.fit_percent.k_step[0]
+        })
+        .collect();
+    assert!(fits.windows(2).all(|w| w[0] > w[1]), "{fits:?}");
+}
+
+#[test]
+fn bad_options_are_errors() {
+    let truth = paper();
+    let y = simulate_innovations(&truth, 30, 1, false).unwrap().outputs;
+    let f = ce(&truth);
+    for opts in [
+        ValidateOptions { lags: 0, ..Default::default() },
+        ValidateOptions { horizon: 0, ..Default::default() },
+        ValidateOptions { lags: 40, ..Default::default() },
+        ValidateOptions { skip: 25, ..Default::default() },
+    ] {
+        assert!(matches!(validate(&truth, &f, y.as_ref(), &opts), Err(Error::InvalidOption { .. })), "{opts:?}");
+    }
+    let wrong = Mat::<f64>::zeros(30, 2);
+    assert!(matches!(validate(&truth, &f, wrong.as_ref(), &ValidateOptions::default()), Err(Error::Shape { .. })));
+}
+
+#[test]
+fn gaps_are_left_out_and_the_statistics_stay_finite() {
+    let truth = two_outputs();
+    let mut y = simulate_innovations(&truth, 3000, 5, false).unwrap().outputs;
+    for k in 500..800 {
+        y[(k, 1)] = f64::NAN;
+    }
+    y[(1000, 0)] = f64::NAN;
+    let v = validate(&truth, &ce(&truth), y.as_ref(), &ValidateOptions::default()).unwrap();
+    assert_eq!(v.steps.len(), 3000 - 301);
+    assert!(v.ljung_box.statistic.is_finite() && v.nis.mean.is_finite());
+    assert!(v.fit_percent.one_step.iter().all(|f| f.is_finite()));
+    assert!((0..3000).all(|k| v.one_step[(k, 0)].is_finite() && v.one_step[(k, 1)].is_finite()));
+}
