@@ -39,6 +39,11 @@ pub enum Command {
     Plot(PlotArgs),
     /// Combine the folders of `kfsc run --shard i/k` into one run's report.
     Merge(MergeArgs),
+    /// Validate a filter on held-out data: whiteness of its innovations (portmanteau test),
+    /// NIS, fit percent of one-step and k-step predictions; JSON and figures.
+    Validate(crate::validate::ValidateArgs),
+    /// Forecast h steps after the data, with one and two sigma bands from the model.
+    Forecast(crate::forecast::ForecastArgs),
 }
 
 /// `kfsc run`.

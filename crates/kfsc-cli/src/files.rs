@@ -450,3 +450,76 @@ pub fn read_filters(path: &Path) -> CliResult<FilterFile> {
     }
     Ok(file)
 }
+
+/// Reads comma-separated data like [`read_csv`], except that an empty cell or `NaN` (any
+/// case) means "not observed" and is read as NaN; in a one-column file an empty line between
+/// data rows is a missing value (trailing empty lines are ignored). Infinite values stay an
+/// error.
+pub fn read_csv_allow_missing(path: &Path) -> CliResult<Mat<f64>> {
+    let text = read_text(path)?;
+    let lines: Vec<&str> = text.lines().collect();
+    let last = lines.iter().rposition(|l| !l.trim().is_empty()).map_or(0, |i| i + 1);
+    let mut rows: Vec<Vec<f64>> = Vec::new();
+    let mut width = None;
+    let mut header_seen = false;
+    for (i, line) in lines[..last].iter().enumerate() {
+        let line = line.trim();
+        if line.is_empty() && (rows.is_empty() || width != Some(1)) {
+            if rows.is_empty() {
+                continue;
+            }
+            return Err(CliError::input(format!(
+                "{}: line {} is empty; with several columns a missing row is written as empty cells (\",,\")",
+                path.display(),
+                i + 1
+            )));
+        }
+        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+        let parsed: Result<Vec<f64>, usize> = fields
+            .iter()
+            .enumerate()
+            .map(|(j, f)| if f.is_empty() { Ok(f64::NAN) } else { f.parse::<f64>().map_err(|_| j) })
+            .collect();
+        let values = match parsed {
+            Ok(v) => v,
+            Err(_) if rows.is_empty() && !header_seen => {
+                header_seen = true;
+                width = Some(fields.len());
+                continue;
+            }
+            Err(j) => {
+                return Err(CliError::input(format!(
+                    "{}: line {}, column {}: {:?} is not a number (expected comma-separated numbers, one row per \
+                     time step; an empty cell or NaN for a missing value)",
+                    path.display(),
+                    i + 1,
+                    j + 1,
+                    fields[j]
+                )))
+            }
+        };
+        if let Some((j, v)) = values.iter().enumerate().find(|(_, v)| v.is_infinite()) {
+            return Err(CliError::input(format!(
+                "{}: line {}, column {}: {v} is not finite; data must be finite numbers (NaN or an empty cell for a missing value)",
+                path.display(),
+                i + 1,
+                j + 1
+            )));
+        }
+        let w = *width.get_or_insert(values.len());
+        if values.len() != w {
+            return Err(CliError::input(format!(
+                "{}: line {} has {} columns, expected {w} like the first row",
+                path.display(),
+                i + 1,
+                values.len()
+            )));
+        }
+        rows.push(values);
+    }
+    if rows.is_empty() {
+        return Err(CliError::input(format!("{}: no data rows", path.display())));
+    }
+    let (t, m) = (rows.len(), rows[0].len());
+    Ok(Mat::from_fn(t, m, |i, j| rows[i][j]))
+}

@@ -11,14 +11,17 @@ mod error;
 mod evaluate;
 mod files;
 mod filter;
+mod forecast;
 mod identify;
 mod inspect;
 mod merge;
 mod outdir;
 mod plot;
+mod plot_validate;
 mod run;
 mod simulate;
 mod summary;
+mod validate;
 
 use std::process::ExitCode;
 
@@ -40,6 +43,8 @@ fn run(cli: Cli) -> CliResult<()> {
         Command::Check(a) => run::check(&a),
         Command::Plot(a) => plot::redraw(&a),
         Command::Merge(a) => merge::run(&a),
+        Command::Validate(a) => validate::run(&a),
+        Command::Forecast(a) => forecast::run(&a),
     }
 }
 

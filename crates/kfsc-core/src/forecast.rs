@@ -25,7 +25,7 @@ use crate::validate::predicted_error;
 
 /// Steps a forecast may ask for (the covariances are `h` small matrices; this bounds the
 /// allocation a user can request).
-pub const MAX_STEPS: usize = 10_000_000;
+pub const MAX_STEPS: usize = 1_000_000;
 
 /// An `h`-step forecast.
 #[derive(Debug, Clone, PartialEq)]

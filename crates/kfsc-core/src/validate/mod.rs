@@ -24,6 +24,7 @@ pub mod chi2;
 pub mod fit;
 pub mod portmanteau;
 pub mod predicted;
+pub mod report;
 
 use faer::{Mat, MatRef};
 
@@ -80,6 +81,10 @@ pub struct FitPercent {
 /// Everything [`validate`] computes.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Validation {
+    /// Rows of the data `T`.
+    pub samples: usize,
+    /// Leading steps left out.
+    pub skip: usize,
     /// The filter's innovation covariance `S` under its model (`m x m`).
     pub innovation_covariance: Mat<f64>,
     /// Normalised innovations `S^{-1/2} (y_k - y^_k)` of the rows used (steps `>= skip`,
@@ -174,6 +179,8 @@ pub fn validate(
         horizon: options.horizon,
     };
     Ok(Validation {
+        samples: y.nrows(),
+        skip: options.skip,
         innovation_covariance: s,
         innovations,
         steps,
