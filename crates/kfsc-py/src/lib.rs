@@ -14,10 +14,12 @@ mod convert;
 mod errors;
 mod evaluate;
 mod filter;
+mod forecast;
 mod identify;
 mod model;
 mod riccati;
 mod run;
+mod validate;
 
 /// Learn a Kalman filter for an unknown linear system from one output trajectory (the
 /// native part of the ``kfsc`` package; import ``kfsc``).
@@ -40,6 +42,8 @@ fn kfsc_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(filter::robust_filter, m)?)?;
     m.add_function(wrap_pyfunction!(evaluate::evaluate, m)?)?;
     identify::register(m)?;
+    m.add_function(wrap_pyfunction!(validate::validate, m)?)?;
+    m.add_function(wrap_pyfunction!(forecast::forecast, m)?)?;
     // The Monte Carlo runner's building blocks; `kfsc.run` (Python) composes them.
     m.add_function(wrap_pyfunction!(run::_plan, m)?)?;
     m.add_function(wrap_pyfunction!(run::_run_unit, m)?)?;

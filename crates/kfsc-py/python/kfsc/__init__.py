@@ -13,6 +13,9 @@ Unknown Systems" (L4DC 2020), for the innovations form (2)
 4. :func:`evaluate`: the exact prediction error ``J`` of a filter against a true system;
 5. :func:`run`: the Monte Carlo experiment of Sec. 6 on a spec, locally or on any
    ``concurrent.futures.Executor`` (Dask, Ray, MPI, a process pool).
+6. :func:`validate` and :func:`forecast`: a filter on held-out data (whiteness of its
+   innovations, NIS, fit percent) and its h-step forecast with error bands; NaN (or a
+   masked entry) in ``y`` means not observed.
 
 Arrays are numpy arrays: matrices are 2-D, trajectories ``(T, m)`` with one row per time
 step. Bad input raises ``ValueError`` naming the argument; :class:`RiccatiError` and
@@ -48,6 +51,8 @@ from kfsc._kfsc import (
     evaluate,
     identify,
     robust_filter,
+    validate,
+    forecast,
 )
 
 from kfsc._run import run
@@ -69,4 +74,6 @@ __all__ = [
     "identify",
     "robust_filter",
     "run",
+    "validate",
+    "forecast",
 ]

@@ -13,6 +13,8 @@ from kfsc._kfsc import dare as dare
 from kfsc._kfsc import evaluate as evaluate
 from kfsc._kfsc import identify as identify
 from kfsc._kfsc import robust_filter as robust_filter
+from kfsc._kfsc import validate as validate
+from kfsc._kfsc import forecast as forecast
 from kfsc._run import run as run
 
 __all__ = [
@@ -32,4 +34,6 @@ __all__ = [
     "identify",
     "robust_filter",
     "run",
+    "validate",
+    "forecast",
 ]

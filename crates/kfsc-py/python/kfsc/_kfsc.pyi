@@ -21,6 +21,8 @@ __all__ = [
     "ce_filter",
     "robust_filter",
     "evaluate",
+    "validate",
+    "forecast",
     "_restore_identified_model",
     "_plan",
     "_report",
@@ -229,3 +231,45 @@ def _restore_identified_model(
     selection: tuple[Sequence[float], Sequence[float], int] | None,
     extras: tuple[str, tuple[int, int, int, float, float, float, float, bool] | None],
 ) -> IdentifiedModel: ...
+
+# Validation on held-out data and forecasting (issue 15).
+class _LjungBox(TypedDict):
+    statistic: float
+    dof: int
+    p_value: float
+    lags: int
+
+class _Autocorrelation(TypedDict):
+    lags: int
+    band_99: float
+    fraction_outside_band: float
+    values: list[list[float]]
+
+class _Nis(TypedDict):
+    mean: float
+    expected: float
+    fraction_outside_99: float
+
+class _FitPercent(TypedDict):
+    one_step: list[float]
+    k_step: list[float]
+    horizon: int
+
+class _Validation(TypedDict):
+    samples: int
+    rows_used: int
+    skip: int
+    innovation_covariance: list[list[float]]
+    ljung_box: _LjungBox
+    autocorrelation: _Autocorrelation
+    nis: _Nis
+    fit_percent: _FitPercent
+
+class _Forecast(TypedDict):
+    mean: _Float2D
+    std: _Float2D
+    covariance: NDArray[np.float64]
+    state: NDArray[np.float64]
+
+def validate(filter: Filter, y: ArrayLike, lags: int = 20, horizon: int = 5, skip: int = 0) -> _Validation: ...
+def forecast(filter: Filter, y: ArrayLike, steps: int) -> _Forecast: ...
