@@ -217,6 +217,24 @@ pub enum Error {
         /// Iterations taken.
         iterations: u32,
     },
+    /// Missing entries leave too few complete Hankel windows for identification.
+    #[error(
+        "too few complete windows: missing entries in {rows_with_gaps} rows leave {kept} of {total} Hankel columns \
+         (windows of past + future = {window} consecutive complete rows), but at least {needed} (m * past) are needed; \
+         use shorter horizons or a record with fewer gaps"
+    )]
+    TooFewCompleteWindows {
+        /// Columns kept.
+        kept: usize,
+        /// Columns without gaps.
+        total: usize,
+        /// Columns needed.
+        needed: usize,
+        /// Rows with a missing entry.
+        rows_with_gaps: usize,
+        /// Window length `p + f`.
+        window: usize,
+    },
 }
 
 impl Error {
@@ -236,6 +254,7 @@ impl Error {
                 | Error::SingularCovariance { .. }
                 | Error::OverBudget { .. }
                 | Error::Diverged { .. }
+                | Error::TooFewCompleteWindows { .. }
         )
     }
 

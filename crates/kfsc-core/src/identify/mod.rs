@@ -37,9 +37,11 @@ use crate::linalg::{check_finite, pseudo_inverse, symmetric_function, symmetrize
 use crate::model::InnovationsModel;
 
 pub mod covariance;
+pub mod gaps;
 pub mod pem;
 
 pub use covariance::NoiseCovariances;
+pub use gaps::{identify_with_gaps, GapReport};
 pub use pem::{PemOptions, PemReport};
 
 /// The weighting `W` of the SVD step (D.2).
