@@ -5,15 +5,15 @@
 
 use faer::MatRef;
 use kfsc_core::identify::{NoiseRoute, Refine};
-use kfsc_core::{identify, IdentifyOptions, Order, Weighting};
+use kfsc_core::{IdentifyOptions, Order, Weighting};
 
 use crate::args::{IdentifyArgs, NoiseRouteArg, RefineArg, WeightingArg};
 use crate::error::{CliError, CliResult};
-use crate::files::{json_text, read_csv, write_output, ModelDoc};
+use crate::files::{json_text, read_csv_allow_missing, write_output, ModelDoc};
 
 pub fn run(args: &IdentifyArgs) -> CliResult<()> {
     let order: Order = args.order.parse().map_err(|e| CliError::core("--order", e))?;
-    let data = args.data.iter().map(|p| read_csv(p)).collect::<CliResult<Vec<_>>>()?;
+    let data = args.data.iter().map(|p| read_csv_allow_missing(p)).collect::<CliResult<Vec<_>>>()?;
     let views: Vec<MatRef<'_, f64>> = data.iter().map(|m| m.as_ref()).collect();
     kfsc_core::budget::check_identification(views[0].ncols(), args.past, args.future, "--past / --future")
         .map_err(|e| CliError::core("--past / --future", e))?;
@@ -35,7 +35,18 @@ pub fn run(args: &IdentifyArgs) -> CliResult<()> {
         },
     };
     let names: Vec<String> = args.data.iter().map(|p| p.display().to_string()).collect();
-    let id = identify(&views, &opts).map_err(|e| CliError::core(names.join(", "), e))?;
+    // Missing values (empty cells, NaN): windows with one are dropped (issue 15).
+    let (id, gaps) =
+        kfsc_core::identify::identify_with_gaps(&views, &opts).map_err(|e| CliError::core(names.join(", "), e))?;
+    if gaps.rows_with_gaps > 0 {
+        eprintln!(
+            "kfsc: {} rows with missing values: kept {} of {} Hankel columns ({} complete segments)",
+            gaps.rows_with_gaps,
+            gaps.columns_kept,
+            gaps.columns_total,
+            gaps.segments.iter().map(Vec::len).sum::<usize>()
+        );
+    }
     if let Some(sel) = &id.order_selection {
         eprintln!("kfsc: --order auto chose n = {} (Bauer's singular value criterion)", sel.order);
         eprintln!("  singular values of G^ W:  {}", fmt_list(&id.singular_values));

@@ -148,9 +148,11 @@ fn bad_input_exits_2_naming_the_problem() {
     // Non-PD R.
     let p = write(&d, "r.toml", "[system]\nA = [[0.5]]\nC = [[1.0]]\nK = [[0.1]]\nR = [[-1.0]]\n");
     fails(&kfsc(&["inspect", &p]), 2, &["system.R", "positive definite"]);
-    // Non-finite data.
+    // Infinite data (NaN is a missing value since issue 15; too few complete windows then).
+    let y = write(&d, "inf.csv", "y\n1.0\ninf\n2.0\n");
+    fails(&kfsc(&["identify", &y, "--order", "1"]), 2, &["inf.csv", "line 3"]);
     let y = write(&d, "nan.csv", "y\n1.0\nnan\n2.0\n");
-    fails(&kfsc(&["identify", &y, "--order", "1"]), 2, &["nan.csv", "line 3"]);
+    fails(&kfsc(&["identify", &y, "--order", "1"]), 2, &["nan.csv", "too few complete windows"]);
     let y = write(&d, "text.csv", "1.0\nabc\n");
     fails(&kfsc(&["identify", &y, "--order", "1"]), 2, &["text.csv", "line 2", "abc"]);
     // Too few samples for the horizons.

@@ -60,7 +60,9 @@ use crate::model::PyInnovationsModel;
 /// Raises
 /// ------
 /// ValueError
-///     An array that is not ``(T, m)``, non-finite data, too few samples for the horizons
+///     An array that is not ``(T, m)``, infinite data (NaN, or a masked entry of a
+///     ``numpy.ma.MaskedArray``, is a missing value: Hankel windows containing one are
+///     dropped, and too few complete windows is this error), too few samples for the horizons
 ///     (``N >= m p`` is needed), an order above ``min(m p, m (f - 1))``, constant or zero
 ///     data (a singular past covariance), an unknown weighting.
 ///
@@ -86,7 +88,7 @@ pub(crate) fn identify(
     noise: &str,
     refine: &str,
 ) -> PyResult<PyIdentifiedModel> {
-    let data = trajectories("y", y)?;
+    let data = trajectories("y", &crate::validate::unmask(y)?)?;
     let options = IdentifyOptions {
         order: crate::convert::order(order)?,
         past: past.map_or(Ok(5), |p| count("past", p, 1))?,
@@ -98,7 +100,8 @@ pub(crate) fn identify(
     let m = data.first().map_or(1, |y| y.ncols());
     kfsc_core::budget::check_identification(m, options.past, options.future, "past / future").map_err(to_py)?;
     let views: Vec<MatRef<'_, f64>> = data.iter().map(|m| m.as_ref()).collect();
-    let inner = core_call(py, || kfsc_core::identify(&views, &options))?;
+    // NaN (or a masked entry) is a missing value: windows with one are dropped (issue 15).
+    let inner = core_call(py, || kfsc_core::identify::identify_with_gaps(&views, &options).map(|(id, _)| id))?;
     Ok(PyIdentifiedModel { inner })
 }
 

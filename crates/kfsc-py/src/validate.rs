@@ -17,15 +17,7 @@ use crate::filter::PyFilter;
 /// An output trajectory in which NaN means "not observed"; the masked entries of a
 /// `numpy.ma.MaskedArray` are read as NaN too. Checks the width against `m`.
 pub(crate) fn trajectory_with_gaps(name: &str, obj: &Bound<'_, PyAny>, m: usize) -> PyResult<Mat<f64>> {
-    let py = obj.py();
-    let ma = py.import("numpy")?.getattr("ma")?;
-    let plain = if obj.is_instance(&ma.getattr("MaskedArray")?)? {
-        let float = obj.call_method1("astype", ("float64",))?;
-        ma.call_method1("filled", (float, f64::NAN))?
-    } else {
-        obj.clone()
-    };
-    let y = trajectory(name, &plain)?;
+    let y = trajectory(name, &unmask(obj)?)?;
     if y.ncols() != m {
         return Err(PyValueError::new_err(format!(
             "`{name}` must have shape (T, {m}) for this filter's m = {m} outputs, got ({}, {})",
@@ -34,6 +26,18 @@ pub(crate) fn trajectory_with_gaps(name: &str, obj: &Bound<'_, PyAny>, m: usize)
         )));
     }
     Ok(y)
+}
+
+/// `obj` with the masked entries of a `numpy.ma.MaskedArray` as NaN (as float64); any
+/// other object unchanged.
+pub(crate) fn unmask<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+    let ma = obj.py().import("numpy")?.getattr("ma")?;
+    if obj.is_instance(&ma.getattr("MaskedArray")?)? {
+        let float = obj.call_method1("astype", ("float64",))?;
+        ma.call_method1("filled", (float, f64::NAN))
+    } else {
+        Ok(obj.clone())
+    }
 }
 
 /// A JSON value as Python objects; the strings `"inf"`, `"-inf"` and `"nan"` (the JSON

@@ -94,9 +94,10 @@ def test_wrong_dimensions_name_the_argument_and_the_shape() -> None:
 
 def test_non_finite_values_are_named(paper_id: kfsc.IdentifiedModel) -> None:
     y = np.ones((100, 1))
-    y[10, 0] = np.nan
+    y[10, 0] = np.inf
     with pytest.raises(ValueError, match="`y` contains a non-finite value"):
         kfsc.identify(y, order=1)
+    y[10, 0] = np.nan
     with pytest.raises(ValueError, match="`y` contains a non-finite value"):
         kfsc.ce_filter(paper_id).predict(y)
     with pytest.raises(ValueError, match="`A` contains a non-finite value"):

@@ -95,3 +95,21 @@ def test_forecast_follows_the_model(paper: kfsc.InnovationsModel) -> None:
     np.testing.assert_allclose(fc["std"][:, 0], np.sqrt(fc["covariance"][:, 0, 0]))
     with pytest.raises(ValueError, match="steps"):
         kfsc.forecast(f, y, steps=0)
+
+
+def test_identify_drops_windows_with_gaps(paper: kfsc.InnovationsModel) -> None:
+    y = paper.simulate(20000, seed=4)
+    gappy = y.copy()
+    gappy[5000:6000] = np.nan
+    full = kfsc.identify(y, order=3)
+    gap = kfsc.identify(gappy, order=3)
+    # Two complete segments, 5000 and 14000 rows: 2 * 9 columns lost at their ends.
+    assert gap.columns == 19000 - 2 * 9
+    masked = kfsc.identify(np.ma.masked_invalid(gappy), order=3)
+    np.testing.assert_array_equal(masked.A, gap.A)
+    markov = lambda m: np.concatenate([m.C @ np.linalg.matrix_power(m.A, i) @ m.K for i in range(20)])
+    assert np.linalg.norm(markov(gap) - markov(full)) < 0.05 * np.linalg.norm(markov(paper))
+    mostly = y.copy()
+    mostly[np.arange(20000) % 3 != 0] = np.nan
+    with pytest.raises(ValueError, match="too few complete windows"):
+        kfsc.identify(mostly, order=3)

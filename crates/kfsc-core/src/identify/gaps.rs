@@ -87,7 +87,8 @@ pub fn identify_with_gaps(
     };
     let mut pieces = Vec::new();
     for (i, y) in trajectories.iter().enumerate() {
-        crate::filter_missing::check_no_infinity(&format!("y[{i}]"), *y)?;
+        let name = if trajectories.len() == 1 { "y".to_string() } else { format!("y[{i}]") };
+        crate::filter_missing::check_no_infinity(&name, *y)?;
         let (t, m) = y.shape();
         report.rows_with_gaps += (0..t).filter(|&k| (0..m).any(|j| y[(k, j)].is_nan())).count();
         report.columns_total += (t + 1).saturating_sub(window);
