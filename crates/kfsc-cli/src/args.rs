@@ -44,6 +44,9 @@ pub enum Command {
     Validate(crate::validate::ValidateArgs),
     /// Forecast h steps after the data, with one and two sigma bands from the model.
     Forecast(crate::forecast::ForecastArgs),
+    /// The order choice: singular values and canonical correlations with the rule's choice
+    /// marked, beside AIC and BIC on the innovations' likelihood.
+    Order(crate::order::OrderArgs),
 }
 
 /// `kfsc run`.

@@ -15,6 +15,7 @@ mod forecast;
 mod identify;
 mod inspect;
 mod merge;
+mod order;
 mod outdir;
 mod plot;
 mod plot_validate;
@@ -45,6 +46,7 @@ fn run(cli: Cli) -> CliResult<()> {
         Command::Merge(a) => merge::run(&a),
         Command::Validate(a) => validate::run(&a),
         Command::Forecast(a) => forecast::run(&a),
+        Command::Order(a) => order::run(&a),
     }
 }
 

@@ -135,3 +135,23 @@ fn forecast_csv_has_the_bands_and_bad_steps_are_input_errors() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("lags"));
 }
+
+#[test]
+fn order_reports_the_rule_and_the_information_criteria() {
+    let dir = scratch("order_report");
+    let y = dir.join("y.csv");
+    ok(&kfsc(&["simulate", &paper_toml(), "--samples", "20000", "--seed", "3", "-o", y.to_str().unwrap()]));
+    let out = dir.join("out");
+    let v: Value =
+        serde_json::from_str(&ok(&kfsc(&["order", y.to_str().unwrap(), "--json", "-o", out.to_str().unwrap()])))
+            .unwrap();
+    assert_eq!(v["rule"]["order"], 3);
+    assert_eq!(v["bic_order"], 3);
+    assert_eq!(v["information_criteria"].as_array().unwrap().len(), 4);
+    assert_eq!(v["singular_values"].as_array().unwrap().len(), 5);
+    assert!(out.join("order.svg").exists() && out.join("order.json").exists());
+    let table = ok(&kfsc(&["order", y.to_str().unwrap()]));
+    assert!(table.contains("<- singular value rule"), "{table}");
+    let bad = kfsc(&["order", y.to_str().unwrap(), "--max-order", "0"]);
+    assert_eq!(bad.status.code(), Some(2));
+}

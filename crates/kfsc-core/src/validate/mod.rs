@@ -22,6 +22,7 @@
 
 pub mod chi2;
 pub mod fit;
+pub mod information;
 pub mod portmanteau;
 pub mod predicted;
 pub mod report;
