@@ -103,6 +103,7 @@ pub fn fig_prediction(path: &Path, y: MatRef<'_, f64>, v: &Validation) -> CliRes
         let one = series(v.one_step.as_ref());
         let kstep = series(v.k_step.as_ref());
         let yr = range(measured.iter().chain(&one).chain(&kstep).map(|p| p.1));
+        let (yr_lo, yr_hi) = (yr.start, yr.end);
         let mut chart = ChartBuilder::on(panel)
             .margin(10)
             .x_label_area_size(32)
@@ -110,6 +111,15 @@ pub fn fig_prediction(path: &Path, y: MatRef<'_, f64>, v: &Validation) -> CliRes
             .build_cartesian_2d(from as f64..t as f64, yr)
             .map_err(&e)?;
         chart.configure_mesh().x_desc("step").y_desc(format!("output {j}")).max_light_lines(1).draw().map_err(&e)?;
+        if v.skip > from {
+            // The statistics use the steps from `skip` on (with `--skip`, the held-out part).
+            let x = v.skip as f64;
+            chart
+                .draw_series(DashedLineSeries::new(vec![(x, yr_lo), (x, yr_hi)], 6, 4, BLACK.stroke_width(1)))
+                .map_err(&e)?
+                .label("statistics from here (--skip)")
+                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+        }
         let fits = (v.fit_percent.one_step[j], v.fit_percent.k_step[j]);
         chart
             .draw_series(measured.iter().map(|&p| Circle::new(p, 2, MEASURED.filled())))
