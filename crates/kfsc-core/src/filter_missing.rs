@@ -184,7 +184,7 @@ mod tests {
         }
         assert!((0..300).all(|k| (0..3).all(|i| x[(k, i)].is_finite())));
         // Long after the gap the two runs agree again (the filter forgets the gap).
-        let late = (&x.row(299) - &full.row(299)).norm_l2();
+        let late = (x.row(299) - full.row(299)).norm_l2();
         assert!(late < 1e-6 * (1.0 + full.row(299).norm_l2()), "difference {late}");
     }
 

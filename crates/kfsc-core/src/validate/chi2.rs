@@ -39,7 +39,7 @@ pub fn ln_gamma(x: f64) -> f64 {
 /// The regularised upper incomplete gamma function `Q(a, x)` for `a > 0`, `x >= 0`
 /// (NaN outside that domain).
 pub fn gamma_q(a: f64, x: f64) -> f64 {
-    if !(a > 0.0) || !(x >= 0.0) || !a.is_finite() || x.is_nan() {
+    if a.is_nan() || x.is_nan() || a <= 0.0 || x < 0.0 || a.is_infinite() {
         return f64::NAN;
     }
     if x == 0.0 {

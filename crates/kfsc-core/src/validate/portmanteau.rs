@@ -82,7 +82,7 @@ pub fn portmanteau(e: &Mat<f64>, lags: usize) -> Result<Portmanteau> {
     let scale = (0..m).map(|i| c0[(i, i)]).fold(0.0, f64::max);
     let rcond = crate::linalg::symmetric_eigenvalues(c0.as_ref())?.into_iter().fold(f64::INFINITY, f64::min)
         / scale.max(f64::MIN_POSITIVE);
-    if !(rcond > 1e-12) {
+    if rcond.is_nan() || rcond <= 1e-12 {
         return Err(Error::SingularCovariance { what: "innovations' sample covariance".into(), rcond: rcond.max(0.0) });
     }
     let tf = t as f64;
