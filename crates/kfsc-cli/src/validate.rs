@@ -2,7 +2,7 @@
 //! the filter on held-out data. Whiteness of the normalised innovations (autocorrelations with
 //! the 99% band, the Ljung-Box / Hosking portmanteau test), NIS against its chi-square
 //! expectation, fit percent of the one-step and k-step predictions
-//! ([`kfsc_core::validate`]). A summary goes to stdout (`--json`: the JSON instead); `-o DIR`
+//! ([`mod@kfsc_core::validate`]). A summary goes to stdout (`--json`: the JSON instead); `-o DIR`
 //! writes `validation.json`, `innovations_acf.svg` and `prediction.svg` there. Missing
 //! values (empty cells, NaN) are allowed in the data.
 //!

@@ -349,6 +349,16 @@ impl PyFilter {
         self.solution().map(|s| s.regularization)
     }
 
+    /// The ``steps``-step forecast after outputs ``y``: ``kfsc.forecast(self, y, steps)``.
+    #[pyo3(signature = (y, steps))]
+    fn forecast<'py>(
+        slf: &Bound<'py, Self>,
+        y: &Bound<'py, PyAny>,
+        steps: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
+        crate::forecast::forecast(slf.py(), slf, y, steps)
+    }
+
     fn __repr__(&self) -> String {
         let (n, m) = (self.predictor.order(), self.predictor.outputs());
         match (&self.design, self.solution()) {

@@ -93,6 +93,7 @@ def test_forecast_follows_the_model(paper: kfsc.InnovationsModel) -> None:
         np.testing.assert_allclose(fc["covariance"][i], c @ p @ c.T + r, rtol=1e-10)
         x, p = a @ x, a @ p @ a.T + k @ r @ k.T
     np.testing.assert_allclose(fc["std"][:, 0], np.sqrt(fc["covariance"][:, 0, 0]))
+    np.testing.assert_array_equal(f.forecast(y, steps=5)["mean"], fc["mean"])
     with pytest.raises(ValueError, match="steps"):
         kfsc.forecast(f, y, steps=0)
 

@@ -7,7 +7,7 @@
 //! white with identity covariance, and
 //!
 //! * their autocorrelations at lags `1 .. L` lie within `+- 2.576 / sqrt(T)` (99%) but for
-//!   about 1% of them, and the portmanteau statistic ([`portmanteau`]) is `chi2(m^2 L)`;
+//!   about 1% of them, and the portmanteau statistic ([`portmanteau()`]) is `chi2(m^2 L)`;
 //! * the normalised innovation squared `NIS_k = ||nu_k||^2` is `chi2(m)`: mean `m`, and 1% of
 //!   the steps outside the central 99% interval `[q_0.005, q_0.995]`;
 //! * fit percent ([`fit`]) says how much of the output's variation the one-step and k-step
