@@ -96,9 +96,17 @@ fn predicted_error_is_r_for_the_true_kalman_gain_and_matches_evaluate() {
         gain: truth.k().to_owned() * 0.5,
     });
     let robust = design_robust(&truth, &RobustOptions::default()).unwrap().predictor;
-    for f in [half, robust] {
+    // A short horizon and a tight bound, so that the FIR filter is far from the Kalman
+    // filter and Sigma is not negligible.
+    let short = RobustOptions { horizon: 6, regularization: 1.0, ..RobustOptions::default() };
+    let robust_short = design_robust(&truth, &short).unwrap().predictor;
+    assert!(matches!(robust_short, Predictor::Fir(_)));
+    for (i, f) in [half, robust, robust_short].into_iter().enumerate() {
         let p = predicted_error(&truth, &f).unwrap();
         let j = evaluate(&truth, &f, identity.as_ref()).unwrap().j_state;
+        if i != 1 {
+            assert!(j > 0.1, "case {i}: J = {j} too small to test Sigma");
+        }
         let trace = (0..3).map(|i| p.state[(i, i)]).sum::<f64>();
         assert!((trace - j * j).abs() < 1e-8 * (1.0 + j * j), "tr Sigma = {trace}, J^2 = {}", j * j);
         let cs = truth.c() * &p.state * truth.c().transpose() + truth.r();
