@@ -14,6 +14,12 @@
 //!
 //! converted to innovations form through the filtering Riccati equation (4):
 //! `K = (A P C' + S)(C P C' + R)^{-1}`, innovation covariance `C P C' + R`.
+//!
+//! Both forms may carry a measured input `u_k` (`m_u` entries) through `B` (`n x m_u`) and
+//! `D` (`m x m_u`): `x+ = A x + B u + K e`, `y = C x + D u + e` (and `z+ = A z + B u + w`,
+//! `y = C z + D u + v`). Without an input `m_u = 0`, `B` is `n x 0` and `D` is `m x 0`, and
+//! every formula reduces to the output-only one above. The input does not change the noise
+//! statistics, so the conversion (4) carries `B, D` over unchanged.
 
 use faer::{Mat, MatRef};
 
@@ -34,6 +40,17 @@ pub struct InnovationsModel {
     c: Mat<f64>,
     k: Mat<f64>,
     r: Mat<f64>,
+    b: Mat<f64>,
+    d: Mat<f64>,
+}
+
+/// Checks `B` (`n x m_u`) and `D` (`m x m_u`) of a model with `n` states and `m` outputs.
+fn check_inputs(b: &Mat<f64>, d: &Mat<f64>, n: usize, m: usize) -> Result<()> {
+    let mu = b.ncols();
+    check_shape("B", b.as_ref(), n, mu, "n x m_u")?;
+    check_shape("D", d.as_ref(), m, mu, "m x m_u (as many columns as B)")?;
+    check_finite("B", b.as_ref())?;
+    check_finite("D", d.as_ref())
 }
 
 impl InnovationsModel {
@@ -56,7 +73,27 @@ impl InnovationsModel {
         }
         check_positive_definite("R", r.as_ref())?;
         let r = symmetrize(r.as_ref());
-        Ok(Self { a, c, k, r })
+        Ok(Self { a, c, k, r, b: Mat::zeros(n, 0), d: Mat::zeros(m, 0) })
+    }
+
+    /// The model with a measured input: `B` (`n x m_u`) and `D` (`m x m_u`), validated.
+    /// `m_u = 0` (an `n x 0` `B`) is the output-only model.
+    pub fn with_inputs(self, b: Mat<f64>, d: Mat<f64>) -> Result<Self> {
+        check_inputs(&b, &d, self.n(), self.m())?;
+        Ok(Self { b, d, ..self })
+    }
+
+    /// Input matrix `B` (`n x m_u`; `n x 0` without inputs).
+    pub fn b(&self) -> MatRef<'_, f64> {
+        self.b.as_ref()
+    }
+    /// Feedthrough `D` (`m x m_u`; `m x 0` without inputs).
+    pub fn d(&self) -> MatRef<'_, f64> {
+        self.d.as_ref()
+    }
+    /// Input dimension `m_u` (0 without inputs).
+    pub fn inputs(&self) -> usize {
+        self.b.ncols()
     }
 
     /// State matrix `A` (`n x n`).
@@ -112,6 +149,8 @@ pub struct NoiseModel {
     q: Mat<f64>,
     r: Mat<f64>,
     s: Mat<f64>,
+    b: Mat<f64>,
+    d: Mat<f64>,
 }
 
 impl NoiseModel {
@@ -148,7 +187,34 @@ impl NoiseModel {
         if min < -1e-10 * max.max(1.0) {
             return Err(Error::NotPositiveSemidefinite { name: "[[Q, S], [S', R]]".into(), min_eigenvalue: min });
         }
-        Ok(Self { a, c, q: symmetrize(q.as_ref()), r: symmetrize(r.as_ref()), s })
+        Ok(Self {
+            a,
+            c,
+            q: symmetrize(q.as_ref()),
+            r: symmetrize(r.as_ref()),
+            s,
+            b: Mat::zeros(n, 0),
+            d: Mat::zeros(m, 0),
+        })
+    }
+
+    /// The model with a measured input: `B` (`n x m_u`) and `D` (`m x m_u`), validated.
+    pub fn with_inputs(self, b: Mat<f64>, d: Mat<f64>) -> Result<Self> {
+        check_inputs(&b, &d, self.n(), self.m())?;
+        Ok(Self { b, d, ..self })
+    }
+
+    /// Input matrix `B` (`n x m_u`; `n x 0` without inputs).
+    pub fn b(&self) -> MatRef<'_, f64> {
+        self.b.as_ref()
+    }
+    /// Feedthrough `D` (`m x m_u`; `m x 0` without inputs).
+    pub fn d(&self) -> MatRef<'_, f64> {
+        self.d.as_ref()
+    }
+    /// Input dimension `m_u` (0 without inputs).
+    pub fn inputs(&self) -> usize {
+        self.b.ncols()
     }
 
     /// State matrix `A`.
@@ -188,7 +254,8 @@ impl NoiseModel {
     /// `K = (A P C' + S)(C P C' + R)^{-1}`, innovation covariance `C P C' + R`.
     pub fn to_innovations(&self) -> Result<InnovationsModel> {
         let sol = dare(self.a(), self.c(), self.q(), self.r(), Some(self.s()))?;
-        InnovationsModel::new(self.a.clone(), self.c.clone(), sol.gain, sol.innovation_covariance)
+        InnovationsModel::new(self.a.clone(), self.c.clone(), sol.gain, sol.innovation_covariance)?
+            .with_inputs(self.b.clone(), self.d.clone())
     }
 }
 
@@ -202,6 +269,14 @@ pub enum SystemModel {
 }
 
 impl SystemModel {
+    /// Input dimension `m_u` (0 without inputs).
+    pub fn inputs(&self) -> usize {
+        match self {
+            SystemModel::Innovations(m) => m.inputs(),
+            SystemModel::Noise(m) => m.inputs(),
+        }
+    }
+
     /// The innovations form (converting from noise form through (4)).
     pub fn to_innovations(&self) -> Result<InnovationsModel> {
         match self {
@@ -247,6 +322,26 @@ mod tests {
         let p = 0.5 * (-b + (b * b + 4.0 * q * r).sqrt());
         assert!((inn.k()[(0, 0)] - a * p / (p + r)).abs() < 1e-12);
         assert!((inn.r()[(0, 0)] - (p + r)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn inputs_are_validated_and_carried_through_the_conversion() {
+        let m = InnovationsModel::new(mat![[0.5]], mat![[1.0]], mat![[0.3]], mat![[2.0]]).unwrap();
+        assert_eq!(m.inputs(), 0);
+        let e = m.clone().with_inputs(mat![[1.0, 2.0]], mat![[0.0]]).unwrap_err();
+        assert!(matches!(&e, Error::Shape { name, .. } if name == "D"), "{e}");
+        let e = m.clone().with_inputs(mat![[1.0], [2.0]], mat![[0.0]]).unwrap_err();
+        assert!(matches!(&e, Error::Shape { name, .. } if name == "B"), "{e}");
+        let e = m.clone().with_inputs(mat![[f64::NAN]], mat![[0.0]]).unwrap_err();
+        assert!(matches!(&e, Error::NonFinite { name, .. } if name == "B"), "{e}");
+        let with = m.with_inputs(mat![[1.0, 2.0]], mat![[0.5, 0.0]]).unwrap();
+        assert_eq!(with.inputs(), 2);
+        let nm = NoiseModel::new(mat![[0.9]], mat![[1.0]], mat![[0.5]], mat![[2.0]], None)
+            .unwrap()
+            .with_inputs(mat![[1.0]], mat![[0.25]])
+            .unwrap();
+        let inn = nm.to_innovations().unwrap();
+        assert_eq!((inn.b()[(0, 0)], inn.d()[(0, 0)]), (1.0, 0.25));
     }
 
     #[test]

@@ -8,6 +8,11 @@
 //! step and `rho(A)`; whether an unstable system may be simulated at all is the front ends'
 //! policy (`[system] allow_unstable`). The output's size is checked against the memory
 //! budget ([`crate::budget`]) before it is allocated.
+//!
+//! With a measured input `u` (`T x m_u`, row k is `u_k`) the model's `B u_k` and `D u_k` are
+//! added to the state and output equations ([`simulate_with_inputs`]). The noise is drawn
+//! from the same stream in the same order as without an input, so for a seed the trajectory
+//! is the output-only one plus the input's deterministic response.
 
 use faer::{Mat, MatRef};
 use rand::rngs::StdRng;
@@ -226,6 +231,103 @@ pub fn simulate(model: &SystemModel, samples: usize, seed: u64, keep_states: boo
     }
 }
 
+/// The noise factors `(G, H)` with `x+ = A x + G n`, `y = C x + H n`, `n ~ N(0, I)`, of either
+/// form, as [`simulate_innovations`] and [`simulate_noise`] draw them.
+fn noise_factors(model: &SystemModel) -> Result<(Mat<f64>, Mat<f64>)> {
+    match model {
+        SystemModel::Innovations(m) => {
+            let l = psd_factor("R", m.r())?;
+            Ok((m.k() * &l, l))
+        }
+        SystemModel::Noise(model) => {
+            let (n, m) = (model.n(), model.m());
+            let joint = Mat::from_fn(n + m, n + m, |i, j| match (i < n, j < n) {
+                (true, true) => model.q()[(i, j)],
+                (true, false) => model.s()[(i, j - n)],
+                (false, true) => model.s()[(j, i - n)],
+                (false, false) => model.r()[(i - n, j - n)],
+            });
+            let l = psd_factor("[[Q, S], [S', R]]", joint.as_ref())?;
+            Ok((l.as_ref().subrows(0, n).to_owned(), l.as_ref().subrows(n, m).to_owned()))
+        }
+    }
+}
+
+/// Simulates either form driven by a measured input `u` (`T x m_u`, `T = u.nrows()` steps):
+/// `x_{k+1} = A x_k + B u_k + G n_k`, `y_k = C x_k + D u_k + H n_k` from `x_0 = 0`, with the
+/// noise of [`simulate`] (same seed, same draws).
+///
+/// Errors: `u` must have the model's `m_u` columns and finite entries.
+pub fn simulate_with_inputs(
+    model: &SystemModel,
+    u: MatRef<'_, f64>,
+    seed: u64,
+    keep_states: bool,
+) -> Result<Trajectory> {
+    let (a, b, c, d) = match model {
+        SystemModel::Innovations(m) => (m.a(), m.b(), m.c(), m.d()),
+        SystemModel::Noise(m) => (m.a(), m.b(), m.c(), m.d()),
+    };
+    let (n, m, mu) = (a.nrows(), c.nrows(), b.ncols());
+    if u.ncols() != mu {
+        return Err(Error::Shape {
+            name: "u".into(),
+            expected: format!("T x {mu} (one column per input of the model)"),
+            got: format!("{} x {}", u.nrows(), u.ncols()),
+        });
+    }
+    crate::linalg::check_finite("u", u)?;
+    let samples = u.nrows();
+    check_trajectory(samples, m + if keep_states { n } else { 0 }, "samples")?;
+    let (g, h) = noise_factors(model)?;
+    let q = g.ncols();
+    let mut rng = StdRng::seed_from_u64(seed);
+    let mut outputs = Mat::zeros(samples, m);
+    let mut states = keep_states.then(|| Mat::zeros(samples, n));
+    let (mut x, mut next, mut w) = (vec![0.0; n], vec![0.0; n], vec![0.0; q]);
+    for k in 0..samples {
+        for wi in w.iter_mut() {
+            *wi = StandardNormal.sample(&mut rng);
+        }
+        if let Some(s) = states.as_mut() {
+            for i in 0..n {
+                s[(k, i)] = x[i];
+            }
+        }
+        for i in 0..m {
+            let mut acc = 0.0;
+            for j in 0..n {
+                acc += c[(i, j)] * x[j];
+            }
+            for j in 0..q {
+                acc += h[(i, j)] * w[j];
+            }
+            for j in 0..mu {
+                acc += d[(i, j)] * u[(k, j)];
+            }
+            outputs[(k, i)] = acc;
+        }
+        for i in 0..n {
+            let mut acc = 0.0;
+            for j in 0..n {
+                acc += a[(i, j)] * x[j];
+            }
+            for j in 0..q {
+                acc += g[(i, j)] * w[j];
+            }
+            for j in 0..mu {
+                acc += b[(i, j)] * u[(k, j)];
+            }
+            next[i] = acc;
+        }
+        if !next.iter().chain(outputs.row(k).iter()).all(|v| v.is_finite()) {
+            return Err(Error::Diverged { name: "A".into(), step: k, rho: spectral_radius(a)? });
+        }
+        std::mem::swap(&mut x, &mut next);
+    }
+    Ok(Trajectory { outputs, states })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -318,6 +420,43 @@ mod tests {
                 assert!(got.outputs == y && got.states == Some(x), "n = {n}, m = {m}, q = {q}, seed {seed}");
             }
         }
+    }
+
+    #[test]
+    fn an_input_adds_its_deterministic_response_to_the_same_noise() {
+        // x+ = 0.5 x + 2 u + 0.3 e, y = x + 0.7 u + e: y minus the output-only trajectory of the
+        // seed is the input's response through (A, B, C, D) from x_0 = 0.
+        let base = InnovationsModel::new(mat![[0.5]], mat![[1.0]], mat![[0.3]], mat![[2.0]]).unwrap();
+        let with = base.clone().with_inputs(mat![[2.0]], mat![[0.7]]).unwrap();
+        let u = Mat::from_fn(300, 1, |k, _| ((k * k) as f64 * 0.1).sin());
+        let got = simulate_with_inputs(&SystemModel::Innovations(with), u.as_ref(), 4, true).unwrap();
+        let noise = simulate_innovations(&base, 300, 4, true).unwrap();
+        let mut x = 0.0;
+        for k in 0..300 {
+            let y = x + 0.7 * u[(k, 0)];
+            assert!((got.outputs[(k, 0)] - noise.outputs[(k, 0)] - y).abs() < 1e-12, "step {k}");
+            x = 0.5 * x + 2.0 * u[(k, 0)];
+        }
+        // Without inputs (m_u = 0) it is the output-only simulator, draw for draw.
+        let empty = Mat::<f64>::zeros(300, 0);
+        let same = simulate_with_inputs(&SystemModel::Innovations(base), empty.as_ref(), 4, false).unwrap();
+        let diff = (&same.outputs - &noise.outputs).norm_max();
+        assert!(diff < 1e-12, "{diff:e}");
+    }
+
+    #[test]
+    fn inputs_of_the_wrong_width_or_not_finite_are_named() {
+        let m = InnovationsModel::new(mat![[0.5]], mat![[1.0]], mat![[0.3]], mat![[2.0]])
+            .unwrap()
+            .with_inputs(mat![[1.0]], mat![[0.0]])
+            .unwrap();
+        let sys = SystemModel::Innovations(m);
+        let e = simulate_with_inputs(&sys, Mat::<f64>::zeros(10, 2).as_ref(), 0, false).unwrap_err();
+        assert!(matches!(&e, Error::Shape { name, .. } if name == "u"), "{e}");
+        let mut u = Mat::<f64>::zeros(10, 1);
+        u[(3, 0)] = f64::NAN;
+        let e = simulate_with_inputs(&sys, u.as_ref(), 0, false).unwrap_err();
+        assert!(matches!(&e, Error::NonFinite { name, .. } if name == "u"), "{e}");
     }
 
     #[test]
