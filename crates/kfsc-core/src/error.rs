@@ -217,6 +217,22 @@ pub enum Error {
         /// Iterations taken.
         iterations: u32,
     },
+    /// A measured input is not persistently exciting of the order identification needs.
+    #[error(
+        "input `{name}` is not persistently exciting of order {order}: the covariance of its windows of {order} \
+         samples has rank {rank}, but {needed} is needed (a constant or a single sinusoid is not enough; use a \
+         richer input, such as white noise or a PRBS, or shorter horizons)"
+    )]
+    InsufficientExcitation {
+        /// The input (`u`, or `u column j`).
+        name: String,
+        /// The order of persistence of excitation needed (`past + future`).
+        order: usize,
+        /// The numerical rank found.
+        rank: usize,
+        /// The rank needed (`m_u (past + future)`, or `past + future` for one column).
+        needed: usize,
+    },
 }
 
 impl Error {
@@ -236,6 +252,7 @@ impl Error {
                 | Error::SingularCovariance { .. }
                 | Error::OverBudget { .. }
                 | Error::Diverged { .. }
+                | Error::InsufficientExcitation { .. }
         )
     }
 

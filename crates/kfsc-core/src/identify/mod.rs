@@ -37,9 +37,11 @@ use crate::linalg::{check_finite, pseudo_inverse, symmetric_function, symmetrize
 use crate::model::InnovationsModel;
 
 pub mod covariance;
+pub mod inputs;
 pub mod pem;
 
 pub use covariance::NoiseCovariances;
+pub use inputs::{identify_with_inputs, Detrend, InputOptions, InputReport};
 pub use pem::{PemOptions, PemReport};
 
 /// The weighting `W` of the SVD step (D.2).
@@ -253,12 +255,15 @@ pub struct IdentifiedModel {
     /// `observability` is `O_f(A, C)` of the refined model on `f` block rows, since the
     /// refined state basis is no longer exactly that of the SVD.
     pub refinement: Option<PemReport>,
+    /// What identification with measured inputs ([`inputs`]) recorded: the means removed,
+    /// whether `D` was estimated, the initial states (`None` for output-only data).
+    pub inputs: Option<InputReport>,
 }
 
 /// Sums over one trajectory's windows: the joint Gram matrix of `[Y-; Y+]`.
 ///
 /// Block `(a, b)` (`m x m`, `0 <= a, b < s = p + f`) is `sum_{j=0}^{N-1} y_{j+a} y_{j+b}'`.
-fn accumulate_gram(y: MatRef<'_, f64>, s: usize, gram: &mut Mat<f64>) {
+pub(crate) fn accumulate_gram(y: MatRef<'_, f64>, s: usize, gram: &mut Mat<f64>) {
     let (t, m) = (y.nrows(), y.ncols());
     let cols = t + 1 - s;
     // Contiguous columns let the lagged dot products run over slices; strided input is
@@ -453,7 +458,7 @@ fn validate(trajectories: &[MatRef<'_, f64>], opts: &IdentifyOptions, data: bool
 
 /// Checks `1 <= n <= min(m p, m f)` and `(f - 1) m >= n` (or that some order fits, for
 /// [`Order::Auto`]).
-fn check_order(order: Order, m: usize, p: usize, f: usize) -> Result<()> {
+pub(crate) fn check_order(order: Order, m: usize, p: usize, f: usize) -> Result<()> {
     let n = match order {
         Order::Fixed(n) => n,
         Order::Auto => 1,
@@ -476,7 +481,7 @@ fn check_order(order: Order, m: usize, p: usize, f: usize) -> Result<()> {
 }
 
 /// Bauer's singular value criterion on the canonical correlations.
-fn select_order(
+pub(crate) fn select_order(
     sigma_pp: MatRef<'_, f64>,
     sigma_fp: MatRef<'_, f64>,
     sigma_ff: MatRef<'_, f64>,
@@ -660,6 +665,7 @@ pub fn realize(
         noise: opts.noise,
         noise_covariances,
         refinement: None,
+        inputs: None,
     })
 }
 
