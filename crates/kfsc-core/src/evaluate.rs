@@ -26,6 +26,10 @@
 //! Every result says how it was computed ([`Method`]), in particular when a static filter's
 //! `J` had to use the direct coordinates `[x; x~]` (orders differ, or `S` ill-conditioned).
 
+pub mod inputs;
+
+pub use inputs::{evaluate_empirical_with_inputs, evaluate_with_inputs};
+
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatRef, Par};
 
@@ -432,7 +436,7 @@ mod tests {
         let truth = paper();
         // A deliberately mistuned static gain.
         let wrong =
-            StaticPredictor { a: truth.a().to_owned(), c: truth.c().to_owned(), gain: mat![[1.2], [0.7], [0.25]] };
+            StaticPredictor::output_only(truth.a().to_owned(), truth.c().to_owned(), mat![[1.2], [0.7], [0.25]]);
         let p = Predictor::Static(wrong);
         let id = Mat::<f64>::identity(3, 3);
         let exact = evaluate(&truth, &p, id.as_ref()).unwrap();

@@ -7,6 +7,12 @@
 //!
 //! Robust (Sec. 4, problem (7)): the FIR predictor `x~_k = - sum_{t=1}^{T_h} Phi_v,t y_{k-t}`
 //! (`y_j = 0` for `j < 0`), designed by [`crate::sls`].
+//!
+//! With a measured input (a model with `m_u > 0`): the CE predictor is
+//! `x~_{k+1} = A^ x~_k + B^ u_k + L (y_k - C^ x~_k - D^ u_k)`, `y^_k = C^ x~_k + D^ u_k`, and the
+//! FIR predictor adds the input taps `Gamma_t = Phi_w,t B^ + Phi_v,t D^`
+//! ([`crate::sls::fir_input_taps`]): `x~_k = - sum_t Phi_v,t y_{k-t} + sum_t Gamma_t u_{k-t}`.
+//! Problem (7) is unchanged; the input cancels from the estimation error of the exact model.
 
 use faer::{Mat, MatRef};
 
@@ -14,9 +20,13 @@ use crate::error::{Error, Result};
 use crate::linalg::spectral_radius;
 use crate::model::InnovationsModel;
 use crate::riccati::dare;
-use crate::sls::{design_robust as design_sls, fir_predict_state, PolicyApplied, RobustOptions, SlsSolution};
+use crate::sls::{
+    design_robust as design_sls, fir_add_input_part, fir_input_taps, fir_predict_state, PolicyApplied, RobustOptions,
+    SlsSolution,
+};
 
-/// A static-gain predictor `x~+ = A x~ + L (y - C x~)`, `y^ = C x~`.
+/// A static-gain predictor `x~+ = A x~ + B u + L (y - C x~ - D u)`, `y^ = C x~ + D u`
+/// (`B`, `D` with no columns without an input).
 #[derive(Debug, Clone, PartialEq)]
 pub struct StaticPredictor {
     /// `A^` of the model it was designed on.
@@ -25,15 +35,41 @@ pub struct StaticPredictor {
     pub c: Mat<f64>,
     /// The gain `L` (`n x m`).
     pub gain: Mat<f64>,
+    /// `B^` of the model (`n x m_u`; `n x 0` without an input).
+    pub b: Mat<f64>,
+    /// `D^` of the model (`m x m_u`; `m x 0` without an input).
+    pub d: Mat<f64>,
 }
 
-/// An FIR predictor `x~_k = - sum_{t=1}^{T_h} Phi_v,t y_{k-t}`, `y^_k = C x~_k`.
+impl StaticPredictor {
+    /// The output-only predictor `(A, C, L)` (`m_u = 0`).
+    pub fn output_only(a: Mat<f64>, c: Mat<f64>, gain: Mat<f64>) -> Self {
+        let (n, m) = (a.nrows(), c.nrows());
+        Self { a, c, gain, b: Mat::zeros(n, 0), d: Mat::zeros(m, 0) }
+    }
+}
+
+/// An FIR predictor `x~_k = - sum_{t=1}^{T_h} Phi_v,t y_{k-t} + sum_t Gamma_t u_{k-t}`,
+/// `y^_k = C x~_k + D u_k`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FirPredictor {
     /// `C^` of the model.
     pub c: Mat<f64>,
     /// `Phi_v,t`, `t = 1 .. T_h` (index 0 is `t = 1`), each `n x m`.
     pub phi_v: Vec<Mat<f64>>,
+    /// The input taps `Gamma_t = Phi_w,t B^ + Phi_v,t D^`, each `n x m_u` (empty without an
+    /// input).
+    pub input_taps: Vec<Mat<f64>>,
+    /// `D^` of the model (`m x m_u`; `m x 0` without an input).
+    pub d: Mat<f64>,
+}
+
+impl FirPredictor {
+    /// The output-only FIR predictor (`m_u = 0`).
+    pub fn output_only(c: Mat<f64>, phi_v: Vec<Mat<f64>>) -> Self {
+        let m = c.nrows();
+        Self { c, phi_v, input_taps: Vec::new(), d: Mat::zeros(m, 0) }
+    }
 }
 
 /// Either kind of predictor; what evaluation and running over data need.
@@ -70,9 +106,30 @@ impl Predictor {
         }
     }
 
+    /// `D^` of the model (`m x m_u`).
+    pub fn d(&self) -> MatRef<'_, f64> {
+        match self {
+            Predictor::Static(s) => s.d.as_ref(),
+            Predictor::Fir(f) => f.d.as_ref(),
+        }
+    }
+
+    /// Input dimension `m_u` (0 for an output-only predictor).
+    pub fn inputs(&self) -> usize {
+        self.d().ncols()
+    }
+
     /// State predictions `x~_k` over data `y` (`T x m`): row `k` of the result is `x~_k`,
-    /// computed from `y_0 .. y_{k-1}`.
+    /// computed from `y_0 .. y_{k-1}`. For a predictor with inputs use
+    /// [`Predictor::predict_states_with_inputs`]; here that is an error naming `u`.
     pub fn predict_states(&self, y: MatRef<'_, f64>) -> Result<Mat<f64>> {
+        if self.inputs() > 0 {
+            return Err(Error::Shape {
+                name: "u".into(),
+                expected: format!("T x {} (the predictor's model has measured inputs)", self.inputs()),
+                got: "no input".into(),
+            });
+        }
         crate::linalg::check_shape("y", y, y.nrows(), self.outputs(), "T x m")?;
         crate::linalg::check_finite("y", y)?;
         Ok(match self {
@@ -86,6 +143,60 @@ impl Predictor {
         let x = self.predict_states(y)?;
         Ok(x * self.c().transpose())
     }
+
+    /// State predictions over outputs `y` (`T x m`) and the measured inputs `u` (`T x m_u`)
+    /// that drove them; row `k` is `x~_k`, computed from `y_0 .. y_{k-1}`, `u_0 .. u_{k-1}`.
+    pub fn predict_states_with_inputs(&self, y: MatRef<'_, f64>, u: MatRef<'_, f64>) -> Result<Mat<f64>> {
+        let mu = self.inputs();
+        crate::linalg::check_shape("y", y, y.nrows(), self.outputs(), "T x m")?;
+        crate::linalg::check_shape("u", u, y.nrows(), mu, "T x m_u (a row per row of y)")?;
+        crate::linalg::check_finite("y", y)?;
+        crate::linalg::check_finite("u", u)?;
+        Ok(match self {
+            Predictor::Static(s) => run_static_with_inputs(s, y, u),
+            Predictor::Fir(f) => {
+                let mut x = fir_predict_state(&f.phi_v, y);
+                fir_add_input_part(&f.input_taps, u, &mut x);
+                x
+            }
+        })
+    }
+
+    /// One-step output predictions `y^_k = C^ x~_k + D^ u_k` over `y` and `u`.
+    pub fn predict_outputs_with_inputs(&self, y: MatRef<'_, f64>, u: MatRef<'_, f64>) -> Result<Mat<f64>> {
+        let x = self.predict_states_with_inputs(y, u)?;
+        Ok(x * self.c().transpose() + u * self.d().transpose())
+    }
+}
+
+/// `x~_{k+1} = (A - L C) x~_k + L y_k + (B - L D) u_k`, from `x~_0 = 0`.
+fn run_static_with_inputs(s: &StaticPredictor, y: MatRef<'_, f64>, u: MatRef<'_, f64>) -> Mat<f64> {
+    let closed = &s.a - &s.gain * &s.c;
+    let input_gain = &s.b - &s.gain * &s.d;
+    let (t, n, m, mu) = (y.nrows(), s.a.nrows(), s.c.nrows(), u.ncols());
+    let mut out = Mat::zeros(t, n);
+    let mut x = vec![0.0; n];
+    let mut next = vec![0.0; n];
+    for k in 0..t {
+        for i in 0..n {
+            out[(k, i)] = x[i];
+        }
+        for i in 0..n {
+            let mut acc = 0.0;
+            for j in 0..n {
+                acc += closed[(i, j)] * x[j];
+            }
+            for j in 0..m {
+                acc += s.gain[(i, j)] * y[(k, j)];
+            }
+            for j in 0..mu {
+                acc += input_gain[(i, j)] * u[(k, j)];
+            }
+            next[i] = acc;
+        }
+        std::mem::swap(&mut x, &mut next);
+    }
+    out
 }
 
 /// `x~_{k+1} = (A - L C) x~_k + L y_k`, from `x~_0 = 0`, without allocating per step.
@@ -140,7 +251,13 @@ pub fn design_ce(model: &InnovationsModel) -> Result<CeFilter> {
     let rho_model = model.rho_closed_loop()?;
     if rho_model < 1.0 {
         return Ok(CeFilter {
-            predictor: StaticPredictor { a: a.to_owned(), c: c.to_owned(), gain: k.to_owned() },
+            predictor: StaticPredictor {
+                a: a.to_owned(),
+                c: c.to_owned(),
+                gain: k.to_owned(),
+                b: model.b().to_owned(),
+                d: model.d().to_owned(),
+            },
             used_riccati: false,
             rho_closed_loop: rho_model,
             riccati_solution: Mat::zeros(model.n(), model.n()),
@@ -152,7 +269,13 @@ pub fn design_ce(model: &InnovationsModel) -> Result<CeFilter> {
     let closed = a - &sol.gain * c;
     let rho = spectral_radius(closed.as_ref())?;
     Ok(CeFilter {
-        predictor: StaticPredictor { a: a.to_owned(), c: c.to_owned(), gain: sol.gain },
+        predictor: StaticPredictor {
+            a: a.to_owned(),
+            c: c.to_owned(),
+            gain: sol.gain,
+            b: model.b().to_owned(),
+            d: model.d().to_owned(),
+        },
         used_riccati: true,
         rho_closed_loop: rho,
         riccati_solution: sol.p,
@@ -182,7 +305,18 @@ pub fn design_robust(model: &InnovationsModel, options: &RobustOptions) -> Resul
     let design = design_sls(model.a(), model.c(), model.k(), options)?;
     let (predictor, fallback) = match (&design.solution, &design.policy_applied) {
         (Some(sol), _) => {
-            (Predictor::Fir(FirPredictor { c: model.c().to_owned(), phi_v: sol.responses.phi_v.clone() }), None)
+            let input_taps = if model.inputs() > 0 {
+                fir_input_taps(&sol.responses.phi_w, &sol.responses.phi_v, model.b(), model.d())
+            } else {
+                Vec::new()
+            };
+            let fir = FirPredictor {
+                c: model.c().to_owned(),
+                phi_v: sol.responses.phi_v.clone(),
+                input_taps,
+                d: model.d().to_owned(),
+            };
+            (Predictor::Fir(fir), None)
         }
         (None, PolicyApplied::FellBackToCe) => {
             let ce = design_ce(model)?;
@@ -232,6 +366,37 @@ mod tests {
         let f = design_ce(&m).unwrap();
         assert!(f.used_riccati);
         assert!(f.rho_closed_loop < 1.0);
+    }
+
+    #[test]
+    fn both_filters_of_the_exact_model_track_a_noise_free_input_response() {
+        // x+ = A x + B u, y = C x + D u from x_0 = 0: the CE predictor and the FIR predictor
+        // with input taps Gamma_t = Phi_w,t B + Phi_v,t D reproduce x_k (the input cancels).
+        let model = paper().with_inputs(mat![[1.0], [0.5], [-0.2]], mat![[0.7]]).unwrap();
+        let t = 200;
+        let u = Mat::from_fn(t, 1, |k, _| ((k * k) as f64 * 0.13).sin());
+        let (mut x, mut states, mut y) = (Mat::<f64>::zeros(3, 1), Mat::zeros(t, 3), Mat::zeros(t, 1));
+        for k in 0..t {
+            for i in 0..3 {
+                states[(k, i)] = x[(i, 0)];
+            }
+            y[(k, 0)] = (model.c() * &x)[(0, 0)] + 0.7 * u[(k, 0)];
+            x = model.a() * &x + model.b() * u[(k, 0)];
+        }
+        let ce = Predictor::Static(design_ce(&model).unwrap().predictor);
+        let robust = design_robust(&model, &RobustOptions::default()).unwrap().predictor;
+        assert!(matches!(robust, Predictor::Fir(_)));
+        for p in [&ce, &robust] {
+            let got = p.predict_states_with_inputs(y.as_ref(), u.as_ref()).unwrap();
+            let err = (&got - &states).norm_max() / states.norm_max();
+            assert!(err < 1e-10, "relative state error {err:e}");
+            let out = p.predict_outputs_with_inputs(y.as_ref(), u.as_ref()).unwrap();
+            assert!((&out - &y).norm_max() < 1e-9 * y.norm_max());
+            // Without the input it is an error naming u, not a silent output-only run.
+            assert!(matches!(p.predict_states(y.as_ref()), Err(Error::Shape { name, .. }) if name == "u"));
+        }
+        let e = ce.predict_states_with_inputs(y.as_ref(), u.as_ref().subrows(0, 10)).unwrap_err();
+        assert!(matches!(&e, Error::Shape { name, .. } if name == "u"), "{e}");
     }
 
     #[test]

@@ -85,7 +85,7 @@ mod verify;
 mod tests;
 
 pub use clarabel::MAX_RESPONSE_ENTRIES as MAX_CLARABEL_RESPONSE_ENTRIES;
-pub use fir::fir_predict_state;
+pub use fir::{fir_add_input_part, fir_input_taps, fir_predict_state};
 pub use verify::ResponseChecks;
 
 use lq::{Problem, Workspace};

@@ -1,0 +1,348 @@
+//! Exact and empirical `J` for a system driven by a measured input.
+//!
+//! With `x+ = A x + B u + K e`, `y = C x + D u + e` and a filter with inputs
+//! ([`crate::filter`]), every state is a sum of the response to the innovations `e` and the
+//! response to `u`. For an input that is white Gaussian with covariance `Sigma_u` and
+//! independent of `e`, the two responses are uncorrelated, so
+//!
+//! ```text
+//! J^2 = J_e^2 + J_u^2
+//! ```
+//!
+//! with `J_e` the output-only error of [`super::evaluate`] (the noise response does not involve
+//! `B, D`) and `J_u` the input response's error, which depends on `B - S B^`, `D - D^`
+//! (zero for the exact model):
+//!
+//! * Static filter: the joint state `[x; x~]` of the input response has
+//!   `F = [[A, 0], [L C, A^ - L C^]]`, input matrix `H = [B; L D + B^ - L D^]`; one Lyapunov
+//!   equation `Sigma = F Sigma F' + H Sigma_u H'` (in the error coordinates `[x; x - S x~]`
+//!   when `S` is invertible, so that a small error is not a difference of large ones), and
+//!   `J_u,state^2 = tr(E Sigma E')`. The output error `C x - C^ x~ + (D - D^) u_k` adds
+//!   `tr((D - D^) Sigma_u (D - D^)')`, since `u_k` is independent of the states at `k`.
+//! * FIR filter: the error's impulse response on `u`, with `H_0 = D`, `H_i = C A^{i-1} B` and
+//!   the input taps `Gamma_t`:
+//!   `E_j = A^{j-1} B - S Gamma_j + S sum_{t<=j} Phi_v,t H_{j-t}` for `j <= T_h`, and
+//!   `E_{T_h+1+i} = X A^i B` beyond, `X = A^{T_h} + S sum_t Phi_v,t C A^{T_h-t}`:
+//!   `J_u,state^2 = sum_j ||E_j Sigma_u^{1/2}||_F^2 + tr(X Gamma_u X')`,
+//!   `Gamma_u = A Gamma_u A' + B Sigma_u B'` (C and C^ in place of I and S for the output).
+
+use faer::Mat;
+use faer::MatRef;
+
+use super::{evaluate, Evaluation, Method};
+use crate::error::{Error, Result};
+use crate::filter::{FirPredictor, Predictor, StaticPredictor};
+use crate::linalg::{check_finite, check_shape, check_symmetric, solve_left, symmetric_eigenvalues};
+use crate::lyapunov::discrete_lyapunov;
+use crate::model::{InnovationsModel, SystemModel};
+use crate::simulate::simulate_with_inputs;
+
+/// The input response's part of `J` (squared): `(J_u,state^2, J_u,output^2)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct InputErrorPart {
+    /// `J_u,state^2`.
+    pub state: f64,
+    /// `J_u,output^2`.
+    pub output: f64,
+}
+
+fn check_dimensions(truth: &InnovationsModel, predictor: &Predictor, input_covariance: MatRef<'_, f64>) -> Result<()> {
+    let mu = truth.inputs();
+    if predictor.inputs() != mu {
+        return Err(Error::Shape {
+            name: "filter".into(),
+            expected: format!("{mu} inputs (the true system's)"),
+            got: format!("{} inputs", predictor.inputs()),
+        });
+    }
+    check_shape("input covariance", input_covariance, mu, mu, "m_u x m_u")?;
+    check_finite("input covariance", input_covariance)?;
+    check_symmetric("input covariance", input_covariance)?;
+    let ev = symmetric_eigenvalues(input_covariance)?;
+    if let Some(&min) = ev.first() {
+        if min < -1e-12 * ev[ev.len() - 1].abs().max(1.0) {
+            return Err(Error::NotPositiveSemidefinite { name: "input covariance".into(), min_eigenvalue: min });
+        }
+    }
+    Ok(())
+}
+
+/// Exact `J_state`, `J_output` of a predictor with inputs against the true system driven by a
+/// white Gaussian input of covariance `input_covariance` (`m_u x m_u`); `s` the alignment.
+pub fn evaluate_with_inputs(
+    truth: &InnovationsModel,
+    predictor: &Predictor,
+    s: MatRef<'_, f64>,
+    input_covariance: MatRef<'_, f64>,
+) -> Result<Evaluation> {
+    check_dimensions(truth, predictor, input_covariance)?;
+    let noise = evaluate(truth, predictor, s)?;
+    if !noise.stable || truth.inputs() == 0 {
+        return Ok(noise);
+    }
+    let part = input_error(truth, predictor, s, input_covariance)?;
+    Ok(Evaluation {
+        j_state: (noise.j_state.powi(2) + part.state).sqrt(),
+        j_output: (noise.j_output.powi(2) + part.output).sqrt(),
+        ..noise
+    })
+}
+
+/// The input response's part of `J^2` ([`InputErrorPart`]) for a stable predictor and system.
+pub fn input_error(
+    truth: &InnovationsModel,
+    predictor: &Predictor,
+    s: MatRef<'_, f64>,
+    input_covariance: MatRef<'_, f64>,
+) -> Result<InputErrorPart> {
+    check_dimensions(truth, predictor, input_covariance)?;
+    check_shape("S", s, truth.n(), predictor.order(), "n (true) x n^ (model)")?;
+    let d_err = truth.d() - predictor.d();
+    let lag0 = (&d_err * input_covariance * d_err.transpose()).diagonal().column_vector().iter().sum::<f64>();
+    let (state, output) = match predictor {
+        Predictor::Static(p) => static_part(truth, p, s, input_covariance)?,
+        Predictor::Fir(p) => fir_part(truth, p, s, input_covariance)?,
+    };
+    Ok(InputErrorPart { state: state.max(0.0), output: (output + lag0).max(0.0) })
+}
+
+fn trace_of(e: MatRef<'_, f64>, sigma: MatRef<'_, f64>) -> f64 {
+    (e * sigma * e.transpose()).diagonal().column_vector().iter().sum()
+}
+
+fn unstable() -> Error {
+    Error::Verification {
+        what: "input part of J".into(),
+        detail: "the joint system of the input response is not stable".into(),
+    }
+}
+
+fn static_part(
+    truth: &InnovationsModel,
+    p: &StaticPredictor,
+    s: MatRef<'_, f64>,
+    sigma_u: MatRef<'_, f64>,
+) -> Result<(f64, f64)> {
+    let (n, nh) = (truth.n(), p.a.nrows());
+    let (a, b, c, d) = (truth.a(), truth.b(), truth.c(), truth.d());
+    let closed = &p.a - &p.gain * &p.c;
+    let lc = &p.gain * c;
+    let h_hat = &p.gain * d + &p.b - &p.gain * &p.d;
+    let dim = n + nh;
+    let mut f = Mat::<f64>::zeros(dim, dim);
+    f.as_mut().submatrix_mut(0, 0, n, n).copy_from(a);
+    f.as_mut().submatrix_mut(n, 0, nh, n).copy_from(&lc);
+    f.as_mut().submatrix_mut(n, n, nh, nh).copy_from(&closed);
+    let mut h = Mat::<f64>::zeros(dim, truth.inputs());
+    h.as_mut().subrows_mut(0, n).copy_from(b);
+    h.as_mut().subrows_mut(n, nh).copy_from(&h_hat);
+    // Error coordinates [x; x - S x~] when S is square and invertible: T = [[I, 0], [I, -S]].
+    let s_inv = if n == nh && crate::linalg::rank(s)? == n {
+        Some(solve_left(s, Mat::<f64>::identity(n, n).as_ref()))
+    } else {
+        None
+    };
+    let (f, h, e_state, e_out) = match &s_inv {
+        Some(si) => {
+            let mut t = Mat::<f64>::identity(dim, dim);
+            let mut t_inv = Mat::<f64>::identity(dim, dim);
+            t.as_mut().submatrix_mut(n, 0, n, n).copy_from(Mat::<f64>::identity(n, n));
+            t.as_mut().submatrix_mut(n, n, n, n).copy_from(-s.to_owned());
+            t_inv.as_mut().submatrix_mut(n, 0, n, n).copy_from(si);
+            t_inv.as_mut().submatrix_mut(n, n, n, n).copy_from(-si.clone());
+            let f2 = &t * &f * &t_inv;
+            let h2 = &t * &h;
+            let mut e_state = Mat::<f64>::zeros(n, dim);
+            e_state.as_mut().submatrix_mut(0, n, n, n).copy_from(Mat::<f64>::identity(n, n));
+            // C x - C^ x~ = (C - C^ S^{-1}) x + C^ S^{-1} eps.
+            let chs = &p.c * si;
+            let mut e_out = Mat::<f64>::zeros(truth.m(), dim);
+            e_out.as_mut().subcols_mut(0, n).copy_from(c - &chs);
+            e_out.as_mut().subcols_mut(n, n).copy_from(&chs);
+            (f2, h2, e_state, e_out)
+        }
+        None => {
+            let mut e_state = Mat::<f64>::zeros(n, dim);
+            e_state.as_mut().subcols_mut(0, n).copy_from(Mat::<f64>::identity(n, n));
+            e_state.as_mut().subcols_mut(n, nh).copy_from(-s.to_owned());
+            let mut e_out = Mat::<f64>::zeros(truth.m(), dim);
+            e_out.as_mut().subcols_mut(0, n).copy_from(c);
+            e_out.as_mut().subcols_mut(n, nh).copy_from(-p.c.clone());
+            (f, h, e_state, e_out)
+        }
+    };
+    let w = &h * sigma_u * h.transpose();
+    let sigma = discrete_lyapunov(f.as_ref(), w.as_ref())?.ok_or_else(unstable)?;
+    Ok((trace_of(e_state.as_ref(), sigma.as_ref()), trace_of(e_out.as_ref(), sigma.as_ref())))
+}
+
+fn fir_part(
+    truth: &InnovationsModel,
+    p: &FirPredictor,
+    s: MatRef<'_, f64>,
+    sigma_u: MatRef<'_, f64>,
+) -> Result<(f64, f64)> {
+    let (a, b, c, d) = (truth.a(), truth.b(), truth.c(), truth.d());
+    let th = p.phi_v.len();
+    // H_0 = D, H_i = C A^{i-1} B; powers A^{j-1} B.
+    let mut a_pow_b = vec![b.to_owned()];
+    for _ in 1..=th {
+        let next = a * a_pow_b.last().expect("nonempty");
+        a_pow_b.push(next);
+    }
+    let markov = |i: usize| if i == 0 { d.to_owned() } else { c * &a_pow_b[i - 1] };
+    let markovs: Vec<Mat<f64>> = (0..th).map(markov).collect();
+    let (mut state, mut output) = (0.0, 0.0);
+    for j in 1..=th {
+        let mut inner = -p.input_taps[j - 1].clone();
+        for t in 1..=j {
+            inner += &p.phi_v[t - 1] * &markovs[j - t];
+        }
+        let e = &a_pow_b[j - 1] + s * &inner;
+        let o = c * &a_pow_b[j - 1] + &p.c * &inner;
+        state += trace_of(e.as_ref(), sigma_u);
+        output += trace_of(o.as_ref(), sigma_u);
+    }
+    // The tail: X A^i B, X = A^{T_h} + S sum_t Phi_v,t C A^{T_h-t}.
+    let n = truth.n();
+    let mut a_pows = vec![Mat::<f64>::identity(n, n)];
+    for _ in 0..th {
+        let next = a * a_pows.last().expect("nonempty");
+        a_pows.push(next);
+    }
+    let mut sum = Mat::<f64>::zeros(p.c.ncols(), n);
+    for t in 1..=th {
+        sum += &p.phi_v[t - 1] * c * &a_pows[th - t];
+    }
+    let x = &a_pows[th] + s * &sum;
+    let xo = c * &a_pows[th] + &p.c * &sum;
+    let bsb = b * sigma_u * b.transpose();
+    let gamma_u = discrete_lyapunov(a, bsb.as_ref())?.ok_or_else(unstable)?;
+    state += trace_of(x.as_ref(), gamma_u.as_ref());
+    output += trace_of(xo.as_ref(), gamma_u.as_ref());
+    Ok((state, output))
+}
+
+/// Empirical `J` on a simulated run of the true system driven by the given input `u`
+/// (`T x m_u`, any signal): the mean of `||x_k - S x~_k||^2` and of
+/// `||C x_k + D u_k - C^ x~_k - D^ u_k||^2` over `k >= burn_in`.
+pub fn evaluate_empirical_with_inputs(
+    truth: &InnovationsModel,
+    predictor: &Predictor,
+    s: MatRef<'_, f64>,
+    u: MatRef<'_, f64>,
+    burn_in: usize,
+    seed: u64,
+) -> Result<Evaluation> {
+    check_shape("S", s, truth.n(), predictor.order(), "n (true) x n^ (model)")?;
+    let samples = u.nrows();
+    if burn_in >= samples {
+        return Err(Error::invalid("burn_in", burn_in, format!("fewer than the input's {samples} rows")));
+    }
+    let traj = simulate_with_inputs(&SystemModel::Innovations(truth.clone()), u, seed, true)?;
+    let x = traj.states.unwrap_or_else(|| Mat::zeros(samples, truth.n()));
+    let x_hat = predictor.predict_states_with_inputs(traj.outputs.as_ref(), u)?;
+    let aligned = &x_hat * s.transpose();
+    let y_true = &x * truth.c().transpose() + u * truth.d().transpose();
+    let y_hat = predictor.predict_outputs_with_inputs(traj.outputs.as_ref(), u)?;
+    let count = (samples - burn_in) as f64;
+    let mse = |p: MatRef<'_, f64>, q: MatRef<'_, f64>| {
+        let mut acc = 0.0;
+        for j in 0..p.ncols() {
+            for i in burn_in..samples {
+                acc += (p[(i, j)] - q[(i, j)]).powi(2);
+            }
+        }
+        acc / count
+    };
+    let j_state = mse(x.as_ref(), aligned.as_ref()).sqrt();
+    let j_output = mse(y_true.as_ref(), y_hat.as_ref()).sqrt();
+    Ok(Evaluation { j_state, j_output, stable: j_state.is_finite() && j_output.is_finite(), method: Method::Empirical })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::filter::{design_ce, design_robust};
+    use crate::sls::RobustOptions;
+    use faer::mat;
+    use rand::rngs::StdRng;
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, StandardNormal};
+
+    /// The paper's system with a two-input B and a feedthrough.
+    fn truth() -> InnovationsModel {
+        crate::test_systems::paper().with_inputs(mat![[1.0, 0.0], [0.5, -1.0], [0.2, 0.3]], mat![[0.3, -0.1]]).unwrap()
+    }
+
+    fn white(t: usize, scale: f64, seed: u64) -> Mat<f64> {
+        let mut rng = StdRng::seed_from_u64(seed);
+        Mat::from_fn(t, 2, |_, _| {
+            let v: f64 = StandardNormal.sample(&mut rng);
+            scale * v
+        })
+    }
+
+    #[test]
+    fn the_exact_model_has_no_input_error_for_ce_and_robust() {
+        let truth = truth();
+        let id = Mat::<f64>::identity(3, 3);
+        let cov = mat![[4.0, 1.0], [1.0, 2.0]];
+        let ce = Predictor::Static(design_ce(&truth).unwrap().predictor);
+        let e = evaluate_with_inputs(&truth, &ce, id.as_ref(), cov.as_ref()).unwrap();
+        assert!(e.j_state < 1e-9 && e.j_output < 1e-9, "{e:?}");
+        let robust = design_robust(&truth, &RobustOptions::default()).unwrap().predictor;
+        let part = input_error(&truth, &robust, id.as_ref(), cov.as_ref()).unwrap();
+        // Relative to the input response's own size (tr Gamma_u is about 1e3 here).
+        assert!(part.state < 1e-16 * 1e6 && part.output < 1e-10, "{part:?}");
+        // The FIR filter's own error (from the noise) is what the output-only evaluation gives.
+        let with = evaluate_with_inputs(&truth, &robust, id.as_ref(), cov.as_ref()).unwrap();
+        let without = evaluate(&truth, &robust, id.as_ref()).unwrap();
+        assert!((with.j_state - without.j_state).abs() < 1e-9 * without.j_state.max(1.0));
+    }
+
+    #[test]
+    fn a_wrong_b_costs_what_the_formula_says_and_a_simulation_confirms() {
+        let truth = truth();
+        let wrong = InnovationsModel::new(
+            truth.a().to_owned(),
+            truth.c().to_owned(),
+            truth.k().to_owned(),
+            truth.r().to_owned(),
+        )
+        .unwrap()
+        .with_inputs(mat![[0.8, 0.1], [0.5, -1.0], [0.2, 0.3]], mat![[0.3, 0.0]])
+        .unwrap();
+        let id = Mat::<f64>::identity(3, 3);
+        let ce = Predictor::Static(design_ce(&wrong).unwrap().predictor);
+        let robust = design_robust(&wrong, &RobustOptions::default()).unwrap().predictor;
+        for p in [&ce, &robust] {
+            let one = input_error(&truth, p, id.as_ref(), Mat::<f64>::identity(2, 2).as_ref()).unwrap();
+            // J_u^2 is linear in Sigma_u: scaling the input by 3 scales it by 9.
+            let nine = input_error(&truth, p, id.as_ref(), (Mat::<f64>::identity(2, 2) * 9.0).as_ref()).unwrap();
+            assert!((nine.state - 9.0 * one.state).abs() < 1e-9 * nine.state, "{one:?} {nine:?}");
+            for (scale, seed) in [(1.0, 5), (3.0, 6)] {
+                let cov = Mat::<f64>::identity(2, 2) * (scale * scale);
+                let exact = evaluate_with_inputs(&truth, p, id.as_ref(), cov.as_ref()).unwrap();
+                let u = white(400_000, scale, seed);
+                let emp = evaluate_empirical_with_inputs(&truth, p, id.as_ref(), u.as_ref(), 2000, seed + 100).unwrap();
+                // 400k samples of a short-memory process: about 1% standard error on J^2.
+                for (x, y) in [(exact.j_state, emp.j_state), (exact.j_output, emp.j_output)] {
+                    assert!((x * x - y * y).abs() < 0.04 * x * x, "scale {scale}: exact {x}, empirical {y}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn mismatched_inputs_are_named() {
+        let truth = truth();
+        let ce = Predictor::Static(design_ce(&crate::test_systems::paper()).unwrap().predictor);
+        let id = Mat::<f64>::identity(3, 3);
+        let e = evaluate_with_inputs(&truth, &ce, id.as_ref(), Mat::<f64>::identity(2, 2).as_ref()).unwrap_err();
+        assert!(matches!(&e, Error::Shape { name, .. } if name == "filter"), "{e}");
+        let ce = Predictor::Static(design_ce(&truth).unwrap().predictor);
+        let e = evaluate_with_inputs(&truth, &ce, id.as_ref(), mat![[1.0, 2.0], [2.0, 1.0]].as_ref()).unwrap_err();
+        assert!(matches!(&e, Error::NotPositiveSemidefinite { .. }), "{e}");
+    }
+}
