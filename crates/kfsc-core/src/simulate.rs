@@ -328,6 +328,68 @@ pub fn simulate_with_inputs(
     Ok(Trajectory { outputs, states })
 }
 
+/// The seed of an input drawn for a simulation seeded with `seed`: a different stream from
+/// the noise's (drawing both from one seed would make the input equal to the noise).
+pub fn input_seed(seed: u64) -> u64 {
+    // SplitMix64's finaliser of seed + a fixed odd constant: a bijection of the seeds.
+    let mut z = seed.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// White Gaussian input `u_k ~ N(0, covariance)` for `samples` steps (`T x m_u`).
+pub fn white_input(covariance: MatRef<'_, f64>, samples: usize, seed: u64) -> Result<Mat<f64>> {
+    let mu = covariance.nrows();
+    crate::linalg::check_shape("covariance", covariance, mu, mu, "m_u x m_u")?;
+    crate::linalg::check_finite("covariance", covariance)?;
+    crate::linalg::check_symmetric("covariance", covariance)?;
+    check_trajectory(samples, mu, "samples")?;
+    let l = psd_factor("covariance", covariance)?;
+    let mut rng = StdRng::seed_from_u64(seed);
+    let mut n = vec![0.0; mu];
+    let mut u = Mat::zeros(samples, mu);
+    for k in 0..samples {
+        for v in n.iter_mut() {
+            *v = StandardNormal.sample(&mut rng);
+        }
+        for i in 0..mu {
+            u[(k, i)] = (0..mu).map(|j| l[(i, j)] * n[j]).sum();
+        }
+    }
+    Ok(u)
+}
+
+/// A pseudo-random binary sequence: each of `columns` inputs `+amplitude` or `-amplitude`
+/// with probability 1/2, redrawn every `period` samples.
+pub fn prbs_input(amplitude: f64, period: usize, columns: usize, samples: usize, seed: u64) -> Result<Mat<f64>> {
+    use rand::Rng;
+    if !(amplitude.is_finite() && amplitude > 0.0) {
+        return Err(Error::invalid("amplitude", amplitude, "a finite number > 0"));
+    }
+    if period == 0 {
+        return Err(Error::invalid("period", period, "a whole number of samples >= 1"));
+    }
+    if columns == 0 {
+        return Err(Error::invalid("columns", columns, "at least 1 input column"));
+    }
+    check_trajectory(samples, columns, "samples")?;
+    let mut rng = StdRng::seed_from_u64(seed);
+    let mut level = vec![amplitude; columns];
+    let mut u = Mat::zeros(samples, columns);
+    for k in 0..samples {
+        if k % period == 0 {
+            for l in level.iter_mut() {
+                *l = if rng.random::<bool>() { amplitude } else { -amplitude };
+            }
+        }
+        for (j, l) in level.iter().enumerate() {
+            u[(k, j)] = *l;
+        }
+    }
+    Ok(u)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -442,6 +504,21 @@ mod tests {
         let same = simulate_with_inputs(&SystemModel::Innovations(base), empty.as_ref(), 4, false).unwrap();
         let diff = (&same.outputs - &noise.outputs).norm_max();
         assert!(diff < 1e-12, "{diff:e}");
+    }
+
+    #[test]
+    fn generated_inputs_have_their_statistics() {
+        let cov = mat![[4.0, 1.0], [1.0, 2.0]];
+        let u = white_input(cov.as_ref(), 200_000, input_seed(1)).unwrap();
+        let sample = u.transpose() * &u * (1.0 / 200_000.0);
+        // Standard error of a sample covariance entry: about sqrt(2 * 16 / 2e5) = 0.013.
+        assert!((&sample - &cov).norm_max() < 0.06, "{sample:?}");
+        let p = prbs_input(0.5, 3, 2, 3000, 7).unwrap();
+        assert!(p.col(0).iter().chain(p.col(1).iter()).all(|v| v.abs() == 0.5));
+        assert!((0..3000).all(|k| k % 3 == 0 || p[(k, 0)] == p[(k - 1, 0)]));
+        assert!(p.col(0).iter().sum::<f64>().abs() < 0.5 * 0.1 * 3000.0);
+        assert!(matches!(prbs_input(1.0, 0, 1, 10, 0), Err(Error::InvalidOption { .. })));
+        assert_ne!(input_seed(3), 3);
     }
 
     #[test]

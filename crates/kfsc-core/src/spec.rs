@@ -9,6 +9,12 @@
 //! R = [[10.6414]]
 //!
 //! allow_unstable = false   # true: simulate and run a system with rho(A) >= 1
+//! # B = [[1.0], [0.5], [0.0]]   # optional: a measured input u (n x m_u) and feedthrough
+//! # D = [[0.0]]                 # D (m x m_u, default 0); then [input] says what drives u
+//!
+//! [input]                  # with B: "white" (covariance), "prbs" (amplitude, period) or "file" (path)
+//! kind = "white"
+//! covariance = [[1.0]]
 //!
 //! [identification]         # all optional
 //! order = 3                # or "auto"; default: the true order when [system] is given
@@ -36,6 +42,7 @@
 use std::collections::BTreeMap;
 use std::fmt;
 
+use faer::Mat;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
@@ -64,6 +71,9 @@ pub struct Spec {
     pub experiment: ExperimentSpec,
     /// A recorded trajectory, in place of `[system]`.
     pub data: Option<DataSpec>,
+    /// `[input]`: the measured input that drives a `[system]` with `B` (absent: no input).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub input: Option<InputSpec>,
     /// `[sweep]`: dotted keys (see [`SWEEP_KEYS`]) to the values they take; the run covers
     /// their Cartesian product (empty: one point, the spec as written).
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
@@ -421,6 +431,49 @@ pub struct SystemSpec {
     /// finite numbers still stops with an error.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub allow_unstable: bool,
+    /// Input matrix (`n x m_u`): the system has a measured input, described by `[input]`.
+    #[serde(rename = "B", default, skip_serializing_if = "Option::is_none")]
+    pub b: Option<Rows>,
+    /// Feedthrough (`m x m_u`; default 0; only with `B`).
+    #[serde(rename = "D", default, skip_serializing_if = "Option::is_none")]
+    pub d: Option<Rows>,
+}
+
+/// `[input]`: what drives the measured input `u` of a system with `B`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, tag = "kind", rename_all = "lowercase")]
+pub enum InputSpec {
+    /// White Gaussian `u_k ~ N(0, covariance)`, i.i.d.
+    White {
+        /// `m_u x m_u`, symmetric positive semidefinite.
+        covariance: Rows,
+    },
+    /// A pseudo-random binary sequence: each input column independently `+amplitude` or
+    /// `-amplitude` with probability 1/2, redrawn every `period` samples (the clock period).
+    Prbs {
+        /// The level (default 1).
+        #[serde(default = "one")]
+        amplitude: f64,
+        /// Clock period in samples (default 1).
+        #[serde(default = "one_sample")]
+        period: usize,
+        /// Number of input columns `m_u` (default: the columns of `B`).
+        #[serde(default)]
+        columns: Option<usize>,
+    },
+    /// A recorded input (CSV, one row per time step, `m_u` columns); front ends read it.
+    File {
+        /// The CSV path (relative to the working directory).
+        path: String,
+    },
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+fn one_sample() -> usize {
+    1
 }
 
 /// The order key: a number or `"auto"`.
@@ -536,16 +589,37 @@ impl SystemSpec {
         let m = |name: &str, rows: &Rows| mat_from_rows(name, rows);
         let build = || -> Result<SystemModel> {
             let (a, c, r) = (m("A", &self.a)?, m("C", &self.c)?, m("R", &self.r)?);
+            let outs = c.nrows();
+            let inputs = match (&self.b, &self.d) {
+                (None, None) => None,
+                (None, Some(_)) => return Err(Error::invalid("D", "given without B", "B (n x m_u) with D")),
+                (Some(b), d) => {
+                    let b = m("B", b)?;
+                    let d = match d {
+                        Some(d) => m("D", d)?,
+                        None => Mat::zeros(outs, b.ncols()),
+                    };
+                    Some((b, d))
+                }
+            };
             match (&self.k, &self.q) {
                 (Some(k), None) => {
                     if self.s.is_some() {
                         return Err(Error::invalid("S", "given with K", "S only in noise form (A, C, Q, R, S)"));
                     }
-                    Ok(SystemModel::Innovations(InnovationsModel::new(a, c, m("K", k)?, r)?))
+                    let model = InnovationsModel::new(a, c, m("K", k)?, r)?;
+                    Ok(SystemModel::Innovations(match inputs {
+                        Some((b, d)) => model.with_inputs(b, d)?,
+                        None => model,
+                    }))
                 }
                 (None, Some(q)) => {
                     let s = self.s.as_ref().map(|s| m("S", s)).transpose()?;
-                    Ok(SystemModel::Noise(NoiseModel::new(a, c, m("Q", q)?, r, s)?))
+                    let model = NoiseModel::new(a, c, m("Q", q)?, r, s)?;
+                    Ok(SystemModel::Noise(match inputs {
+                        Some((b, d)) => model.with_inputs(b, d)?,
+                        None => model,
+                    }))
                 }
                 (Some(_), Some(_)) => Err(Error::invalid(
                     "K",
@@ -560,6 +634,41 @@ impl SystemSpec {
             }
         };
         build().map_err(|e| in_table("system", e))
+    }
+}
+
+impl InputSpec {
+    /// The input for `samples` steps of a system with `inputs` input columns, from `seed`
+    /// ([`crate::simulate::input_seed`] gives a stream distinct from the noise's). `File`
+    /// inputs are read by the front ends: here they are an error.
+    pub fn generate(&self, samples: usize, inputs: usize, seed: u64) -> Result<Mat<f64>> {
+        use crate::simulate::{prbs_input, white_input};
+        let build = || match self {
+            InputSpec::White { covariance } => {
+                white_input(mat_from_rows("covariance", covariance)?.as_ref(), samples, seed)
+            }
+            InputSpec::Prbs { amplitude, period, columns } => {
+                let cols = columns.unwrap_or(inputs);
+                if cols != inputs {
+                    return Err(Error::invalid("columns", cols, format!("the {inputs} columns of system.B")));
+                }
+                prbs_input(*amplitude, *period, cols, samples, seed)
+            }
+            InputSpec::File { path } => Err(Error::invalid(
+                "kind",
+                format!("\"file\" ({path})"),
+                "\"white\" or \"prbs\" here: a file input is read by the command line or Python front end",
+            )),
+        };
+        let u = build().map_err(|e| in_table("input", e))?;
+        if u.ncols() != inputs {
+            return Err(Error::Shape {
+                name: "input.covariance".into(),
+                expected: format!("{inputs} x {inputs} (m_u x m_u, the columns of system.B)"),
+                got: format!("{} columns", u.ncols()),
+            });
+        }
+        Ok(u)
     }
 }
 
@@ -629,7 +738,17 @@ mod tests {
     use super::*;
 
     fn sys(k: Option<Rows>, q: Option<Rows>) -> SystemSpec {
-        SystemSpec { a: vec![vec![0.5]], c: vec![vec![1.0]], k, r: vec![vec![1.0]], q, s: None, allow_unstable: false }
+        SystemSpec {
+            a: vec![vec![0.5]],
+            c: vec![vec![1.0]],
+            k,
+            r: vec![vec![1.0]],
+            q,
+            s: None,
+            allow_unstable: false,
+            b: None,
+            d: None,
+        }
     }
 
     #[test]
@@ -728,5 +847,32 @@ mod tests {
             let e = spec.to_options(Some(3)).unwrap_err();
             assert!(e.to_string().contains(key), "{e}");
         }
+    }
+
+    #[test]
+    fn system_inputs_and_the_input_table() {
+        let spec: Spec = toml_like(
+            r#"{"system": {"A": [[0.5]], "C": [[1.0]], "K": [[0.3]], "R": [[1.0]], "B": [[2.0]]},
+                "input": {"kind": "prbs", "amplitude": 2.0, "period": 4}}"#,
+        );
+        let model = spec.system.as_ref().unwrap().to_model().unwrap();
+        assert_eq!(model.inputs(), 1);
+        let u = spec.input.as_ref().unwrap().generate(100, 1, 5).unwrap();
+        assert!(u.col(0).iter().all(|v| v.abs() == 2.0));
+        let white: Spec = toml_like(r#"{"input": {"kind": "white", "covariance": [[1.0, 0.0], [0.0, 1.0]]}}"#);
+        let e = white.input.as_ref().unwrap().generate(10, 1, 0).unwrap_err();
+        assert!(e.to_string().contains("input.covariance"), "{e}");
+        let file: Spec = toml_like(r#"{"input": {"kind": "file", "path": "u.csv"}}"#);
+        assert!(file.input.as_ref().unwrap().generate(10, 1, 0).is_err());
+        let bad = serde_json::from_str::<Spec>(r#"{"input": {"kind": "sine"}}"#);
+        assert!(bad.is_err());
+        let d_only: Spec =
+            toml_like(r#"{"system": {"A": [[0.5]], "C": [[1.0]], "K": [[0.3]], "R": [[1.0]], "D": [[2.0]]}}"#);
+        let e = d_only.system.as_ref().unwrap().to_model().unwrap_err();
+        assert!(e.to_string().contains("system.D"), "{e}");
+    }
+
+    fn toml_like(json: &str) -> Spec {
+        serde_json::from_str(json).unwrap()
     }
 }

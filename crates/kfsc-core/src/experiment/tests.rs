@@ -109,6 +109,8 @@ fn paper_spec(sweep: bool) -> Spec {
             q: None,
             s: None,
             allow_unstable: false,
+            b: None,
+            d: None,
         }),
         ..Default::default()
     };
