@@ -137,6 +137,9 @@ pub struct SimulateArgs {
     /// Output CSV (stdout when absent).
     #[arg(short, long)]
     pub output: Option<PathBuf>,
+    /// For a system with B: write the input u the simulation used (CSV) here.
+    #[arg(long)]
+    pub inputs_out: Option<PathBuf>,
 }
 
 /// The weighting of the SVD step.
@@ -166,6 +169,15 @@ pub enum RefineArg {
     None,
 }
 
+/// Mean removal before identification with inputs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum DetrendArg {
+    /// Remove the means of y and u and record them in the model (default with --inputs).
+    Mean,
+    /// Leave the data alone.
+    None,
+}
+
 /// `kfsc identify`.
 #[derive(Debug, Args)]
 pub struct IdentifyArgs {
@@ -190,11 +202,22 @@ pub struct IdentifyArgs {
     #[arg(long, value_enum, default_value_t = NoiseRouteArg::Covariance)]
     pub noise_route: NoiseRouteArg,
     /// Refinement of the subspace estimate: prediction-error minimisation, or none (the paper's).
-    #[arg(long, value_enum, default_value_t = RefineArg::Pem)]
-    pub refine: RefineArg,
+    /// Default pem; with --inputs the default is none (pem is not yet supported with inputs).
+    #[arg(long, value_enum)]
+    pub refine: Option<RefineArg>,
     /// Write the model JSON here instead of stdout.
     #[arg(short, long)]
     pub output: Option<PathBuf>,
+    /// Measured inputs (CSV, one row per time step, m_u columns): one file per output file,
+    /// in the same order.
+    #[arg(long, num_args = 1..)]
+    pub inputs: Vec<PathBuf>,
+    /// With --inputs: fix the feedthrough D = 0 (strictly proper plants).
+    #[arg(long)]
+    pub no_feedthrough: bool,
+    /// With --inputs: mean removal (default mean).
+    #[arg(long, value_enum)]
+    pub detrend: Option<DetrendArg>,
 }
 
 /// Which filter to design.
@@ -269,6 +292,13 @@ pub struct EvaluateArgs {
     /// Write the JSON here instead of stdout.
     #[arg(short, long)]
     pub output: Option<PathBuf>,
+    /// With a [system] B and an [input] table that is not white: the length of the simulated
+    /// run of the empirical J.
+    #[arg(long, default_value_t = 200_000)]
+    pub samples: usize,
+    /// With an empirical J: the seed of the simulated run.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
 }
 
 /// `kfsc filter`.
@@ -285,6 +315,10 @@ pub struct FilterArgs {
     /// Output CSV of the predictions y^_k (stdout when absent).
     #[arg(short, long)]
     pub output: Option<PathBuf>,
+    /// The measured inputs (CSV, a row per row of DATA) of a filter designed on a model with
+    /// inputs.
+    #[arg(long)]
+    pub inputs: Option<PathBuf>,
 }
 
 /// A filter's kind in a filter file.

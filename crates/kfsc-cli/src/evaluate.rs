@@ -3,8 +3,15 @@
 //! `S = O_f^+ O^_f` (28) when its model carries `O^_f`; a model marked `basis = "true"` uses
 //! `S = I`; otherwise `S = O_f^+ O_f(A^, C^)` from the model's own matrices, and the output
 //! says so in `basis`.
+//!
+//! A system with inputs (`[system] B`) is evaluated with its `[input]` table: a white input
+//! gives the exact `J` ([`kfsc_core::evaluate::evaluate_with_inputs`]); any other input an
+//! empirical `J` on one simulated run of `--samples` steps (`--seed`), and `input` in the
+//! output says which.
 
-use kfsc_core::evaluate::{alignment, evaluate, Basis};
+use kfsc_core::evaluate::{alignment, evaluate, evaluate_empirical_with_inputs, evaluate_with_inputs, Basis};
+use kfsc_core::linalg::mat_from_rows;
+use kfsc_core::spec::{InputSpec, Spec};
 use kfsc_core::{Evaluation, InnovationsModel};
 use serde_json::{json, Value};
 
@@ -13,11 +20,14 @@ use crate::error::{CliError, CliResult};
 use crate::files::{json_text, number, read_filters, read_system, write_output, FilterDoc};
 
 pub fn run(args: &EvaluateArgs) -> CliResult<()> {
-    let (_, _, truth) = read_system(&args.spec)?;
+    let (spec, _, truth) = read_system(&args.spec)?;
     let origin = args.filter.display().to_string();
     let file = read_filters(&args.filter)?;
-    let results =
-        file.filters().into_iter().map(|f| evaluate_one(&truth, f, &origin)).collect::<CliResult<Vec<_>>>()?;
+    let results = file
+        .filters()
+        .into_iter()
+        .map(|f| evaluate_one(&truth, &spec, f, &origin, args))
+        .collect::<CliResult<Vec<_>>>()?;
     let out = if results.len() == 1 {
         results.into_iter().next().unwrap_or(Value::Null)
     } else {
@@ -26,7 +36,13 @@ pub fn run(args: &EvaluateArgs) -> CliResult<()> {
     write_output(args.output.as_ref(), &json_text(&out))
 }
 
-fn evaluate_one(truth: &InnovationsModel, doc: &FilterDoc, origin: &str) -> CliResult<Value> {
+fn evaluate_one(
+    truth: &InnovationsModel,
+    spec: &Spec,
+    doc: &FilterDoc,
+    origin: &str,
+    args: &EvaluateArgs,
+) -> CliResult<Value> {
     let predictor = doc.predictor(origin)?;
     let model_doc = doc.model();
     let model = model_doc.to_model(origin)?;
@@ -52,12 +68,37 @@ fn evaluate_one(truth: &InnovationsModel, doc: &FilterDoc, origin: &str) -> CliR
         Basis::Model => "model (no O^_f in the file)",
         other => other.name(),
     };
-    let Evaluation { j_state, j_output, stable, .. } = evaluate(truth, &predictor, s.as_ref()).map_err(core)?;
+    if truth.inputs() == 0 {
+        let Evaluation { j_state, j_output, stable, .. } = evaluate(truth, &predictor, s.as_ref()).map_err(core)?;
+        return Ok(json!({
+            "kind": doc.kind(),
+            "j_state": number(j_state),
+            "j_output": number(j_output),
+            "stable": stable,
+            "basis": basis,
+        }));
+    }
+    let spec_origin = args.spec.display().to_string();
+    let (evaluation, input) = match &spec.input {
+        Some(InputSpec::White { covariance }) => {
+            let cov = mat_from_rows("input.covariance", covariance).map_err(|e| CliError::core(&spec_origin, e))?;
+            (evaluate_with_inputs(truth, &predictor, s.as_ref(), cov.as_ref()).map_err(core)?, "white (exact)")
+        }
+        _ => {
+            let u = crate::simulate::input_for(spec, truth.inputs(), args.samples, args.seed, &spec_origin)?;
+            let burn_in = (args.samples / 100).max(1).min(args.samples.saturating_sub(1));
+            let e = evaluate_empirical_with_inputs(truth, &predictor, s.as_ref(), u.as_ref(), burn_in, args.seed)
+                .map_err(core)?;
+            (e, "empirical (one simulated run)")
+        }
+    };
+    let Evaluation { j_state, j_output, stable, .. } = evaluation;
     Ok(json!({
         "kind": doc.kind(),
         "j_state": number(j_state),
         "j_output": number(j_output),
         "stable": stable,
         "basis": basis,
+        "input": input,
     }))
 }

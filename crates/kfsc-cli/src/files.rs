@@ -199,6 +199,15 @@ pub struct ModelDoc {
     /// Canonical correlations and criterion, when the order was `auto`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub order_selection: Option<OrderSelectionDoc>,
+    /// `B^` (`n x m_u`), for a model with measured inputs.
+    #[serde(rename = "B", default, skip_serializing_if = "Option::is_none")]
+    pub b: Option<Rows>,
+    /// `D^` (`m x m_u`), for a model with measured inputs.
+    #[serde(rename = "D", default, skip_serializing_if = "Option::is_none")]
+    pub d: Option<Rows>,
+    /// What identification with inputs recorded: the means removed, feedthrough, refinement.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inputs: Option<crate::identify::InputsDoc>,
 }
 
 /// How `--order auto` chose.
@@ -238,14 +247,18 @@ impl ModelDoc {
                 criterion: s.criterion.clone(),
                 order: s.order,
             }),
+            b: (m.inputs() > 0).then(|| mat_to_rows(m.b())),
+            d: (m.inputs() > 0).then(|| mat_to_rows(m.d())),
+            inputs: id.inputs.as_ref().map(|r| crate::identify::InputsDoc::from_report(r, id)),
         }
     }
 
     /// The validated model; `origin` names the file in errors.
     pub fn to_model(&self, origin: &str) -> CliResult<InnovationsModel> {
         let m = |name: &str, rows: &Rows| mat_from_rows(name, rows).map_err(|e| CliError::core(origin, e));
-        InnovationsModel::new(m("A", &self.a)?, m("C", &self.c)?, m("K", &self.k)?, m("R", &self.r)?)
-            .map_err(|e| CliError::core(origin, e))
+        let model = InnovationsModel::new(m("A", &self.a)?, m("C", &self.c)?, m("K", &self.k)?, m("R", &self.r)?)
+            .map_err(|e| CliError::core(origin, e))?;
+        crate::identify::with_input_matrices(model, self, origin)
     }
 
     /// `O^_f`, if the model carries it.
@@ -382,7 +395,13 @@ impl FilterDoc {
             if gain.nrows() != model.n() || gain.ncols() != model.m() {
                 return Err(shape_err("gain", &gain));
             }
-            Ok(Predictor::Static(StaticPredictor { a: model.a().to_owned(), c: model.c().to_owned(), gain }))
+            Ok(Predictor::Static(StaticPredictor {
+                a: model.a().to_owned(),
+                c: model.c().to_owned(),
+                gain,
+                b: model.b().to_owned(),
+                d: model.d().to_owned(),
+            }))
         };
         match self {
             FilterDoc::Ce(d) => static_pred(&d.gain),
@@ -403,7 +422,13 @@ impl FilterDoc {
                             Ok(p)
                         })
                         .collect::<CliResult<Vec<_>>>()?;
-                    Ok(Predictor::Fir(FirPredictor { c: model.c().to_owned(), phi_v }))
+                    let input_taps = crate::filter::input_taps(&model, &d.phi_w, &phi_v, origin)?;
+                    Ok(Predictor::Fir(FirPredictor {
+                        c: model.c().to_owned(),
+                        phi_v,
+                        input_taps,
+                        d: model.d().to_owned(),
+                    }))
                 }
                 _ => Err(CliError::input(format!(
                     "{origin}: a robust filter needs either `phi_v` (FIR) or, after a CE fallback, `gain` with empty `phi_v`"

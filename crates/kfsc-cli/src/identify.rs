@@ -1,22 +1,111 @@
-//! `kfsc identify DATA... --order n|auto --past p --future f [--noise-route r] [--refine r]`:
+//! `kfsc identify DATA... --order n|auto --past p --future f [--noise-route r] [--refine r]
+//! [--inputs U... [--no-feedthrough] [--detrend mean|none]]`:
 //! Algorithm 1 on one or more trajectories, the chosen noise route and refinement; writes the
 //! model JSON (and prints the singular values to stderr for `--order auto`, so that the user
 //! can judge the choice, and the refinement's cost before and after for `--refine pem`).
+//!
+//! With `--inputs` (one input CSV per output CSV) the identification is that of
+//! [`kfsc_core::identify::inputs`]: PO-MOESP, `B, D` by least squares, `K, R` by the covariance
+//! route. Its defaults differ from the output-only ones and are recorded in the model's
+//! `inputs` entry: `--detrend mean` (the means of y and u are removed and stored as `y_mean`,
+//! `u_mean`, which `kfsc filter` applies) and no refinement (`--refine pem` is an error).
 
 use faer::MatRef;
-use kfsc_core::identify::{NoiseRoute, Refine};
-use kfsc_core::{identify, IdentifyOptions, Order, Weighting};
+use kfsc_core::identify::{identify_with_inputs, Detrend, InputOptions, InputReport, NoiseRoute, Refine};
+use kfsc_core::linalg::mat_from_rows;
+use kfsc_core::{identify, IdentifiedModel, IdentifyOptions, InnovationsModel, Order, Weighting};
+use serde::{Deserialize, Serialize};
 
-use crate::args::{IdentifyArgs, NoiseRouteArg, RefineArg, WeightingArg};
+use crate::args::{DetrendArg, IdentifyArgs, NoiseRouteArg, RefineArg, WeightingArg};
 use crate::error::{CliError, CliResult};
 use crate::files::{json_text, read_csv, write_output, ModelDoc};
 
+/// What identification with inputs recorded, as stored in `model.json` under `inputs`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InputsDoc {
+    /// `mean` or `none`.
+    pub detrend: String,
+    /// Output means removed before identification (added back to the predictions).
+    pub y_mean: Vec<f64>,
+    /// Input means removed before identification (subtracted from the inputs).
+    pub u_mean: Vec<f64>,
+    /// Whether `D` was estimated (false: fixed at 0).
+    pub feedthrough: bool,
+    /// The refinement applied: always `none` with inputs.
+    pub refine: String,
+    /// The estimated initial state of each trajectory.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub initial_states: Option<Vec<Vec<f64>>>,
+    /// The rank of the input's window covariance (`m_u (past + future)`).
+    pub excitation_rank: usize,
+}
+
+impl InputsDoc {
+    /// The document of an identification's input report.
+    pub fn from_report(r: &InputReport, id: &IdentifiedModel) -> Self {
+        InputsDoc {
+            detrend: r.detrend.to_string(),
+            y_mean: r.y_mean.clone(),
+            u_mean: r.u_mean.clone(),
+            feedthrough: r.feedthrough,
+            refine: if id.refinement.is_some() { "pem" } else { "none" }.into(),
+            initial_states: r.initial_states.clone(),
+            excitation_rank: r.excitation_rank,
+        }
+    }
+}
+
+/// The model of a document with its `B`, `D` (both or neither), and the recorded means
+/// matching them in length.
+pub fn with_input_matrices(model: InnovationsModel, doc: &ModelDoc, origin: &str) -> CliResult<InnovationsModel> {
+    let core = |e| CliError::core(origin, e);
+    let model = match (&doc.b, &doc.d) {
+        (None, None) => model,
+        (Some(b), Some(d)) => model
+            .with_inputs(mat_from_rows("B", b).map_err(core)?, mat_from_rows("D", d).map_err(core)?)
+            .map_err(core)?,
+        _ => return Err(CliError::input(format!("{origin}: a model with inputs needs both `B` and `D`"))),
+    };
+    if let Some(inputs) = &doc.inputs {
+        if inputs.y_mean.len() != model.m() || inputs.u_mean.len() != model.inputs() {
+            return Err(CliError::input(format!(
+                "{origin}: inputs.y_mean has {} entries and inputs.u_mean {}, expected m = {} and m_u = {}",
+                inputs.y_mean.len(),
+                inputs.u_mean.len(),
+                model.m(),
+                model.inputs()
+            )));
+        }
+    }
+    Ok(model)
+}
+
 pub fn run(args: &IdentifyArgs) -> CliResult<()> {
     let order: Order = args.order.parse().map_err(|e| CliError::core("--order", e))?;
+    let with_inputs = !args.inputs.is_empty();
+    if !with_inputs && (args.no_feedthrough || args.detrend.is_some()) {
+        return Err(CliError::input("--no-feedthrough and --detrend apply to identification with --inputs"));
+    }
+    if with_inputs && args.inputs.len() != args.data.len() {
+        return Err(CliError::input(format!(
+            "--inputs: {} input files for {} output files; give one input file per output file, in the same order",
+            args.inputs.len(),
+            args.data.len()
+        )));
+    }
     let data = args.data.iter().map(|p| read_csv(p)).collect::<CliResult<Vec<_>>>()?;
     let views: Vec<MatRef<'_, f64>> = data.iter().map(|m| m.as_ref()).collect();
     kfsc_core::budget::check_identification(views[0].ncols(), args.past, args.future, "--past / --future")
         .map_err(|e| CliError::core("--past / --future", e))?;
+    let refine = match (args.refine, with_inputs) {
+        (Some(RefineArg::Pem), true) => return Err(CliError::input(
+            "--refine pem: prediction-error refinement is not yet supported with measured inputs; use --refine none \
+                 (the default with --inputs)",
+        )),
+        (Some(RefineArg::Pem), false) | (None, false) => Refine::Pem,
+        (Some(RefineArg::None), _) | (None, true) => Refine::None,
+    };
     let opts = IdentifyOptions {
         order,
         past: args.past,
@@ -29,13 +118,29 @@ pub fn run(args: &IdentifyArgs) -> CliResult<()> {
             NoiseRouteArg::Covariance => NoiseRoute::Covariance,
             NoiseRouteArg::Algorithm1 => NoiseRoute::Algorithm1,
         },
-        refine: match args.refine {
-            RefineArg::Pem => Refine::Pem,
-            RefineArg::None => Refine::None,
-        },
+        refine,
     };
     let names: Vec<String> = args.data.iter().map(|p| p.display().to_string()).collect();
-    let id = identify(&views, &opts).map_err(|e| CliError::core(names.join(", "), e))?;
+    let id = if with_inputs {
+        let inputs = args.inputs.iter().map(|p| read_csv(p)).collect::<CliResult<Vec<_>>>()?;
+        let input_views: Vec<MatRef<'_, f64>> = inputs.iter().map(|m| m.as_ref()).collect();
+        let input_opts = InputOptions {
+            feedthrough: !args.no_feedthrough,
+            detrend: match args.detrend {
+                Some(DetrendArg::Mean) | None => Detrend::Mean,
+                Some(DetrendArg::None) => Detrend::None,
+            },
+            initial_state: true,
+        };
+        let all: Vec<String> = names
+            .iter()
+            .chain(&args.inputs.iter().map(|p| p.display().to_string()).collect::<Vec<_>>())
+            .cloned()
+            .collect();
+        identify_with_inputs(&views, &input_views, &opts, &input_opts).map_err(|e| CliError::core(all.join(", "), e))?
+    } else {
+        identify(&views, &opts).map_err(|e| CliError::core(names.join(", "), e))?
+    };
     if let Some(sel) = &id.order_selection {
         eprintln!("kfsc: --order auto chose n = {} (Bauer's singular value criterion)", sel.order);
         eprintln!("  singular values of G^ W:  {}", fmt_list(&id.singular_values));

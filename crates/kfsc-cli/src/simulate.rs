@@ -1,16 +1,48 @@
-//! `kfsc simulate SPEC --samples T --seed S`: one CSV row per time step, m columns.
+//! `kfsc simulate SPEC --samples T --seed S [--inputs-out u.csv]`: one CSV row per time step,
+//! m columns.
 //!
 //! The output's size is checked against the memory budget first; a system with
 //! `rho(A) >= 1` is an error unless `--allow-unstable` (or `[system] allow_unstable = true`)
 //! asks for it, and a trajectory that leaves the finite numbers stops with an error naming
 //! the step and `rho(A)`. The CSV is streamed to the file or stdout.
+//!
+//! A `[system]` with `B` is driven by the `[input]` table: `white` and `prbs` inputs are drawn
+//! from the seed's input stream ([`kfsc_core::simulate::input_seed`], distinct from the
+//! noise's), a `file` input supplies its first T rows. `--inputs-out` writes the input used.
 
+use faer::Mat;
 use kfsc_core::budget::check_trajectory;
-use kfsc_core::simulate::simulate;
+use kfsc_core::simulate::{input_seed, simulate, simulate_with_inputs};
+use kfsc_core::spec::{InputSpec, Spec};
 
 use crate::args::SimulateArgs;
 use crate::error::{CliError, CliResult};
-use crate::files::{read_system, write_csv};
+use crate::files::{read_csv, read_system, write_csv};
+
+/// The input of `samples` steps for a system with `inputs` input columns, as `[input]` says;
+/// `origin` names the spec in errors.
+pub fn input_for(spec: &Spec, inputs: usize, samples: usize, seed: u64, origin: &str) -> CliResult<Mat<f64>> {
+    let table = spec.input.as_ref().ok_or_else(|| {
+        CliError::input(format!(
+            "{origin}: [system] has B ({inputs} inputs) but there is no [input] table; add one with kind = \"white\", \
+             \"prbs\" or \"file\""
+        ))
+    })?;
+    match table {
+        InputSpec::File { path } => {
+            let u = read_csv(std::path::Path::new(path))?;
+            if u.ncols() != inputs || u.nrows() < samples {
+                return Err(CliError::input(format!(
+                    "{origin}: [input] path = {path:?} is {} x {}, expected at least {samples} rows and {inputs} columns",
+                    u.nrows(),
+                    u.ncols()
+                )));
+            }
+            Ok(u.as_ref().subrows(0, samples).to_owned())
+        }
+        other => other.generate(samples, inputs, input_seed(seed)).map_err(|e| CliError::core(origin, e)),
+    }
+}
 
 pub fn run(args: &SimulateArgs) -> CliResult<()> {
     if args.samples == 0 {
@@ -27,6 +59,20 @@ pub fn run(args: &SimulateArgs) -> CliResult<()> {
              (or set [system] allow_unstable = true) to simulate it anyway"
         )));
     }
-    let traj = simulate(&model, args.samples, args.seed, false).map_err(|e| CliError::core(&origin, e))?;
+    if model.inputs() == 0 {
+        if spec.input.is_some() {
+            return Err(CliError::input(format!("{origin}: an [input] table needs [system] B (n x m_u)")));
+        }
+        if args.inputs_out.is_some() {
+            return Err(CliError::input(format!("--inputs-out: the system in {origin} has no input (no [system] B)")));
+        }
+        let traj = simulate(&model, args.samples, args.seed, false).map_err(|e| CliError::core(&origin, e))?;
+        return write_csv(args.output.as_ref(), traj.outputs.as_ref());
+    }
+    let u = input_for(&spec, model.inputs(), args.samples, args.seed, &origin)?;
+    let traj = simulate_with_inputs(&model, u.as_ref(), args.seed, false).map_err(|e| CliError::core(&origin, e))?;
+    if let Some(path) = &args.inputs_out {
+        write_csv(Some(path), u.as_ref())?;
+    }
     write_csv(args.output.as_ref(), traj.outputs.as_ref())
 }

@@ -1,0 +1,144 @@
+//! The `kfsc` verbs with measured inputs: simulate with `[input]`, identify `--inputs`,
+//! design, evaluate, filter; the defaults recorded in the model and the errors of bad input.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use serde_json::Value;
+
+fn kfsc(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_kfsc")).args(args).output().expect("run kfsc")
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn path(dir: &Path, name: &str) -> String {
+    dir.join(name).display().to_string()
+}
+
+#[track_caller]
+fn ok(out: &Output) -> String {
+    assert!(out.status.success(), "kfsc failed: {}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8(out.stdout.clone()).unwrap()
+}
+
+#[track_caller]
+fn bad(out: &Output, code: i32, needle: &str) {
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(code), "stderr: {err}");
+    assert!(err.contains(needle), "expected {needle:?} in: {err}");
+}
+
+const SYSTEM: &str = r#"
+[system]
+A = [[0.8, 0.2, 0.0], [0.0, -0.5, 0.0], [0.0, 0.0, 0.3]]
+C = [[1.0, 1.0, 1.0]]
+K = [[0.5], [-0.3], [0.1]]
+R = [[1.0]]
+B = [[1.0], [1.0], [1.0]]
+D = [[0.4]]
+"#;
+
+fn read_csv(p: &str) -> Vec<f64> {
+    std::fs::read_to_string(p).unwrap().lines().map(|l| l.trim().parse::<f64>().unwrap()).collect()
+}
+
+fn write_csv(p: &str, v: &[f64]) {
+    std::fs::write(p, v.iter().map(|x| format!("{x:e}\n")).collect::<String>()).unwrap();
+}
+
+#[test]
+fn the_pipeline_runs_with_inputs_and_applies_the_recorded_means() {
+    let d = scratch("inputs_pipeline");
+    let spec = path(&d, "sys.toml");
+    std::fs::write(&spec, format!("{SYSTEM}\n[input]\nkind = \"white\"\ncovariance = [[1.0]]\n")).unwrap();
+    let (y, u) = (path(&d, "y.csv"), path(&d, "u.csv"));
+    ok(&kfsc(&["simulate", &spec, "--samples", "20000", "--seed", "3", "-o", &y, "--inputs-out", &u]));
+    let model = path(&d, "model.json");
+    ok(&kfsc(&["identify", &y, "--inputs", &u, "--order", "3", "--past", "8", "--future", "8", "-o", &model]));
+    let doc: Value = serde_json::from_str(&std::fs::read_to_string(&model).unwrap()).unwrap();
+    // The defaults with inputs are recorded, not silently substituted.
+    assert_eq!(doc["inputs"]["detrend"], "mean");
+    assert_eq!(doc["inputs"]["refine"], "none");
+    assert_eq!(doc["inputs"]["feedthrough"], true);
+    let d_hat = doc["D"][0][0].as_f64().unwrap();
+    assert!((d_hat - 0.4).abs() < 0.05, "D^ = {d_hat}");
+    let filters = path(&d, "filter.json");
+    ok(&kfsc(&["design", &model, "--method", "both", "-o", &filters]));
+    let eval: Value = serde_json::from_str(&ok(&kfsc(&["evaluate", &spec, &filters]))).unwrap();
+    for r in eval["results"].as_array().unwrap() {
+        assert_eq!(r["input"], "white (exact)");
+        let j = r["j_state"].as_f64().unwrap();
+        assert!(j > 0.0 && j < 0.5, "{r}");
+    }
+    // Predictions on data shifted by constants are the predictions shifted by the output's
+    // constant: the filter applies the means the model recorded.
+    let yhat = path(&d, "yhat.csv");
+    ok(&kfsc(&["filter", &filters, &y, "--inputs", &u, "-o", &yhat]));
+    let (ys, us) = (path(&d, "ys.csv"), path(&d, "us.csv"));
+    write_csv(&ys, &read_csv(&y).iter().map(|v| v + 5.0).collect::<Vec<_>>());
+    write_csv(&us, &read_csv(&u).iter().map(|v| v - 2.0).collect::<Vec<_>>());
+    let (model_s, filters_s, yhat_s) = (path(&d, "model_s.json"), path(&d, "filter_s.json"), path(&d, "yhat_s.csv"));
+    ok(&kfsc(&["identify", &ys, "--inputs", &us, "--order", "3", "--past", "8", "--future", "8", "-o", &model_s]));
+    ok(&kfsc(&["design", &model_s, "--method", "both", "-o", &filters_s]));
+    ok(&kfsc(&["filter", &filters_s, &ys, "--inputs", &us, "-o", &yhat_s]));
+    let (a, b) = (read_csv(&yhat), read_csv(&yhat_s));
+    let worst = a.iter().zip(&b).map(|(p, q)| (q - p - 5.0).abs()).fold(0.0, f64::max);
+    assert!(worst < 1e-6, "largest difference from the shift: {worst:e}");
+    // Without the inputs the filter is an error, not an output-only run.
+    bad(&kfsc(&["filter", &filters, &y]), 2, "pass them with --inputs");
+}
+
+#[test]
+fn the_exact_model_has_zero_error_and_a_prbs_input_is_evaluated_empirically() {
+    let d = scratch("inputs_exact");
+    let spec = path(&d, "sys.toml");
+    std::fs::write(&spec, format!("{SYSTEM}\n[input]\nkind = \"prbs\"\namplitude = 2.0\nperiod = 3\n")).unwrap();
+    let model = path(&d, "truth.json");
+    std::fs::write(
+        &model,
+        r#"{"A": [[0.8, 0.2, 0.0], [0.0, -0.5, 0.0], [0.0, 0.0, 0.3]], "C": [[1.0, 1.0, 1.0]],
+            "K": [[0.5], [-0.3], [0.1]], "R": [[1.0]], "B": [[1.0], [1.0], [1.0]], "D": [[0.4]], "basis": "true"}"#,
+    )
+    .unwrap();
+    let filters = path(&d, "filter.json");
+    ok(&kfsc(&["design", &model, "--method", "ce", "-o", &filters]));
+    let eval: Value = serde_json::from_str(&ok(&kfsc(&["evaluate", &spec, &filters, "--samples", "20000"]))).unwrap();
+    assert_eq!(eval["input"], "empirical (one simulated run)");
+    assert!(eval["j_state"].as_f64().unwrap() < 1e-9, "{eval}");
+    // The PRBS the simulation used takes the two levels only.
+    let (y, u) = (path(&d, "y.csv"), path(&d, "u.csv"));
+    ok(&kfsc(&["simulate", &spec, "--samples", "300", "-o", &y, "--inputs-out", &u]));
+    assert!(read_csv(&u).iter().all(|v| v.abs() == 2.0));
+}
+
+#[test]
+fn bad_inputs_are_clear_errors() {
+    let d = scratch("inputs_bad");
+    let spec = path(&d, "sys.toml");
+    std::fs::write(&spec, format!("{SYSTEM}\n[input]\nkind = \"white\"\ncovariance = [[1.0]]\n")).unwrap();
+    let (y, u) = (path(&d, "y.csv"), path(&d, "u.csv"));
+    ok(&kfsc(&["simulate", &spec, "--samples", "3000", "-o", &y, "--inputs-out", &u]));
+    bad(&kfsc(&["identify", &y, "--inputs", &u, &u, "--order", "3"]), 2, "2 input files for 1 output files");
+    bad(&kfsc(&["identify", &y, "--inputs", &u, "--order", "3", "--refine", "pem"]), 2, "not yet supported");
+    bad(&kfsc(&["identify", &y, "--order", "3", "--no-feedthrough"]), 2, "apply to identification with --inputs");
+    let constant = path(&d, "constant.csv");
+    write_csv(&constant, &vec![1.0; 3000]);
+    bad(&kfsc(&["identify", &y, "--inputs", &constant, "--order", "3"]), 2, "not persistently exciting of order 10");
+    let short = path(&d, "short.csv");
+    write_csv(&short, &read_csv(&u)[..2999]);
+    bad(&kfsc(&["identify", &y, "--inputs", &short, "--order", "3"]), 2, "`u` has shape 2999 x 1");
+    let nan = path(&d, "nan.csv");
+    std::fs::write(&nan, "1.0\nnan\n".repeat(1500)).unwrap();
+    let out = kfsc(&["identify", &y, "--inputs", &nan, "--order", "3"]);
+    assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stderr));
+    // No [input] table for a system with B.
+    let no_table = path(&d, "no_table.toml");
+    std::fs::write(&no_table, SYSTEM).unwrap();
+    bad(&kfsc(&["simulate", &no_table, "--samples", "10"]), 2, "no [input] table");
+}
