@@ -38,6 +38,10 @@ use crate::model::innovations_of;
 /// basis : {None, "true"}, default None
 ///     ``"true"`` when the filter's model is in the true state basis (``S = I``; the
 ///     orders must agree).
+/// input_covariance : array_like, shape (m_u, m_u), optional
+///     For a true system with measured inputs (``B``): the covariance of a white Gaussian
+///     input; ``J^2`` is then the noise part plus the input part, which depends on
+///     ``B - S B^`` and ``D - D^`` (zero for the exact model; docs/inputs.md).
 ///
 /// Returns
 /// -------
@@ -55,12 +59,13 @@ use crate::model::innovations_of;
 /// RiccatiError
 ///     A noise-form truth without a stabilizing Riccati solution.
 #[pyfunction]
-#[pyo3(signature = (true_model, filter, basis = None))]
+#[pyo3(signature = (true_model, filter, basis = None, input_covariance = None))]
 pub(crate) fn evaluate<'py>(
     py: Python<'py>,
     true_model: &Bound<'py, PyAny>,
     filter: PyRef<'py, PyFilter>,
     basis: Option<&str>,
+    input_covariance: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let truth = innovations_of("true_model", true_model)?;
     let model = &filter.source.model;
@@ -82,7 +87,19 @@ pub(crate) fn evaluate<'py>(
     let (s, basis) = alignment(&truth, model, observability, true_basis, None).map_err(to_py)?;
     let basis = basis.name();
     let predictor = &filter.predictor;
-    let j = core_call(py, || kfsc_core::evaluate(&truth, predictor, s.as_ref()))?;
+    let j = match (input_covariance, truth.inputs()) {
+        (None, 0) => core_call(py, || kfsc_core::evaluate(&truth, predictor, s.as_ref()))?,
+        (None, mu) => {
+            return Err(PyValueError::new_err(format!(
+                "the true system has {mu} measured inputs: pass `input_covariance` ({mu}, {mu}), the covariance of a \
+                 white input"
+            )))
+        }
+        (Some(cov), _) => {
+            let cov = crate::convert::matrix("input_covariance", cov, "(m_u, m_u)")?;
+            core_call(py, || kfsc_core::evaluate::evaluate_with_inputs(&truth, predictor, s.as_ref(), cov.as_ref()))?
+        }
+    };
     let out = PyDict::new(py);
     out.set_item("j_state", j.j_state)?;
     out.set_item("j_output", j.j_output)?;

@@ -19,15 +19,21 @@ use crate::model::PyInnovationsModel;
 pub(crate) struct DesignModel {
     pub(crate) model: InnovationsModel,
     pub(crate) observability: Option<Mat<f64>>,
+    /// `(y_mean, u_mean)` recorded by identification with inputs, applied by `predict`.
+    pub(crate) means: Option<(Vec<f64>, Vec<f64>)>,
 }
 
 fn design_model(obj: &Bound<'_, PyAny>) -> PyResult<DesignModel> {
     if let Ok(id) = obj.cast::<PyIdentifiedModel>() {
         let id = &id.get().inner;
-        return Ok(DesignModel { model: id.model.clone(), observability: Some(id.observability.clone()) });
+        return Ok(DesignModel {
+            model: id.model.clone(),
+            observability: Some(id.observability.clone()),
+            means: id.inputs.as_ref().map(|r| (r.y_mean.clone(), r.u_mean.clone())),
+        });
     }
     if let Ok(m) = obj.cast::<PyInnovationsModel>() {
-        return Ok(DesignModel { model: m.get().inner.clone(), observability: None });
+        return Ok(DesignModel { model: m.get().inner.clone(), observability: None, means: None });
     }
     Err(PyTypeError::new_err(format!(
         "`model` must be an InnovationsModel or an IdentifiedModel, not {}",
@@ -222,16 +228,29 @@ impl PyFilter {
     /// filter, or ``x~_k = - sum_{t=1}^{T_h} Phi_v,t y_{k-t}`` (``y_j = 0`` for ``j < 0``)
     /// of the FIR filter. Releases the GIL.
     ///
+    /// With measured inputs (a model with ``B``) ``u`` is required, and the predictions are
+    /// ``y^_k = C^ x~_k + D^ u_k`` with the input terms ``B^ u`` (static) or the input taps
+    /// ``Phi_w,t B^ + Phi_v,t D^`` (FIR); means recorded by ``identify(..., detrend="mean")``
+    /// are removed from ``y`` and ``u`` and ``y_mean`` added to the predictions.
+    ///
     /// Parameters
     /// ----------
     /// y : array_like, shape (T, m)
     ///     Outputs, one row per time step (a 1-D array is read as ``(T, 1)``).
+    /// u : array_like, shape (T, m_u), optional
+    ///     The measured inputs, for a filter on a model with inputs.
     ///
     /// Returns
     /// -------
     /// numpy.ndarray, shape (T, m)
     ///     The predictions.
-    fn predict<'py>(&self, py: Python<'py>, y: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    #[pyo3(signature = (y, u = None))]
+    fn predict<'py>(
+        &self,
+        py: Python<'py>,
+        y: &Bound<'py, PyAny>,
+        u: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let y = trajectory("y", y)?;
         let m = self.predictor.outputs();
         if y.ncols() != m {
@@ -241,7 +260,34 @@ impl PyFilter {
                 y.ncols()
             )));
         }
-        let out = core_call(py, || self.predictor.predict_outputs(y.as_ref()))?;
+        let mu = self.predictor.inputs();
+        let out = match (u, mu) {
+            (None, 0) => core_call(py, || self.predictor.predict_outputs(y.as_ref()))?,
+            (None, _) => {
+                return Err(PyValueError::new_err(format!(
+                    "this filter's model has {mu} measured inputs: pass `u` with shape (T, {mu})"
+                )))
+            }
+            (Some(_), 0) => {
+                return Err(PyValueError::new_err("`u` was given but this filter's model has no input"));
+            }
+            (Some(u), _) => {
+                let u = trajectory("u", u)?;
+                let (y_mean, u_mean) = self.source.means.clone().unwrap_or_else(|| (vec![0.0; m], vec![0.0; mu]));
+                if u.ncols() != mu || u.nrows() != y.nrows() {
+                    return Err(PyValueError::new_err(format!(
+                        "`u` must have shape ({}, {mu}), got ({}, {})",
+                        y.nrows(),
+                        u.nrows(),
+                        u.ncols()
+                    )));
+                }
+                let yc = Mat::from_fn(y.nrows(), m, |k, j| y[(k, j)] - y_mean[j]);
+                let uc = Mat::from_fn(u.nrows(), mu, |k, j| u[(k, j)] - u_mean[j]);
+                let pred = core_call(py, || self.predictor.predict_outputs_with_inputs(yc.as_ref(), uc.as_ref()))?;
+                Mat::from_fn(pred.nrows(), m, |k, j| pred[(k, j)] + y_mean[j])
+            }
+        };
         Ok(array2(py, out.as_ref()))
     }
 

@@ -5,7 +5,9 @@ use numpy::{PyArray1, PyArray2};
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
-use kfsc_core::identify::{OrderSelection, PemReport};
+use kfsc_core::identify::{
+    identify_with_inputs, Detrend, InputOptions, InputReport, OrderSelection, PemReport, Refine,
+};
 use kfsc_core::{IdentifiedModel, IdentifyOptions, InnovationsModel, Weighting};
 
 use crate::convert::{array1, array2, count, matrix, trajectories};
@@ -48,9 +50,20 @@ use crate::model::PyInnovationsModel;
 ///     How ``K^, R^`` are obtained: from the residual covariances ``Q, S, R`` of the
 ///     estimated state sequence and the regular Riccati equation (``"covariance"``), or as
 ///     Algorithm 1 states them (``"algorithm1"``, the paper's).
-/// refine : {"pem", "none"}, default "pem"
+/// refine : {"pem", "none"}, optional
 ///     Prediction-error refinement of ``(A, C, K)`` from the subspace estimate
 ///     (Levenberg-Marquardt), or none (the paper's). See ``refinement`` of the result.
+///     Default ``"pem"``, and ``"none"`` with ``u``: refinement with measured inputs is not
+///     yet supported, and ``refine="pem"`` with ``u`` raises ``ValueError``.
+/// u : array_like, shape (T, m_u), or list of such arrays, optional
+///     The measured inputs that drove ``y`` (one array per output trajectory, the same
+///     rows): identifies ``x+ = A x + B u + K e``, ``y = C x + D u + e`` by PO-MOESP, ``B, D``
+///     by least squares and ``K, R`` by the covariance route (docs/inputs.md).
+/// feedthrough : bool, default True
+///     With ``u``: estimate ``D``; False fixes ``D = 0``.
+/// detrend : {"none", "mean"}, default "none"
+///     With ``u``: ``"mean"`` removes the means of ``y`` and ``u`` and records them
+///     (``y_mean``, ``u_mean``); the filters' ``predict`` applies them.
 ///
 /// Returns
 /// -------
@@ -72,8 +85,12 @@ use crate::model::PyInnovationsModel;
 /// (1, 1)
 #[pyfunction]
 #[pyo3(
-    signature = (y, order, past = None, future = None, weighting = "moesp", noise = "covariance", refine = "pem"),
-    text_signature = "(y, order, past=5, future=5, weighting='moesp', noise='covariance', refine='pem')"
+    signature = (
+        y, order, past = None, future = None, weighting = "moesp", noise = "covariance", refine = None, u = None,
+        feedthrough = true, detrend = "none"
+    ),
+    text_signature = "(y, order, past=5, future=5, weighting='moesp', noise='covariance', refine=None, u=None, \
+                      feedthrough=True, detrend='none')"
 )]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn identify(
@@ -84,21 +101,45 @@ pub(crate) fn identify(
     future: Option<&Bound<'_, PyAny>>,
     weighting: &str,
     noise: &str,
-    refine: &str,
+    refine: Option<&str>,
+    u: Option<&Bound<'_, PyAny>>,
+    feedthrough: bool,
+    detrend: &str,
 ) -> PyResult<PyIdentifiedModel> {
     let data = trajectories("y", y)?;
+    let refine = match (refine, u.is_some()) {
+        (Some(r), _) => r.parse().map_err(to_py)?,
+        (None, false) => Refine::Pem,
+        (None, true) => Refine::None,
+    };
     let options = IdentifyOptions {
         order: crate::convert::order(order)?,
         past: past.map_or(Ok(5), |p| count("past", p, 1))?,
         future: future.map_or(Ok(5), |f| count("future", f, 1))?,
         weighting: weighting.parse().map_err(to_py)?,
         noise: noise.parse().map_err(to_py)?,
-        refine: refine.parse().map_err(to_py)?,
+        refine,
     };
+    let detrend: Detrend = detrend.parse().map_err(to_py)?;
     let m = data.first().map_or(1, |y| y.ncols());
     kfsc_core::budget::check_identification(m, options.past, options.future, "past / future").map_err(to_py)?;
     let views: Vec<MatRef<'_, f64>> = data.iter().map(|m| m.as_ref()).collect();
-    let inner = core_call(py, || kfsc_core::identify(&views, &options))?;
+    let inner = match u {
+        None => {
+            if !feedthrough || detrend != Detrend::None {
+                return Err(pyo3::exceptions::PyValueError::new_err(
+                    "`feedthrough` and `detrend` apply to identification with measured inputs `u`",
+                ));
+            }
+            core_call(py, || kfsc_core::identify(&views, &options))?
+        }
+        Some(u) => {
+            let inputs = trajectories("u", u)?;
+            let input_views: Vec<MatRef<'_, f64>> = inputs.iter().map(|m| m.as_ref()).collect();
+            let input_opts = InputOptions { feedthrough, detrend, initial_state: true };
+            core_call(py, || identify_with_inputs(&views, &input_views, &options, &input_opts))?
+        }
+    };
     Ok(PyIdentifiedModel { inner })
 }
 
@@ -208,6 +249,31 @@ impl PyIdentifiedModel {
         self.inner.refinement.as_ref().map(|r| refinement_dict(py, r)).transpose()
     }
 
+    /// ``B^``, shape (n, m_u) (``m_u = 0`` without measured inputs).
+    #[getter(B)]
+    fn b<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        array2(py, self.inner.model.b())
+    }
+
+    /// ``D^``, shape (m, m_u).
+    #[getter(D)]
+    fn d<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        array2(py, self.inner.model.d())
+    }
+
+    /// The output means removed with ``detrend="mean"`` (zeros with ``"none"``); ``None``
+    /// without measured inputs.
+    #[getter]
+    fn y_mean<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray1<f64>>> {
+        self.inner.inputs.as_ref().map(|r| array1(py, &r.y_mean))
+    }
+
+    /// The input means removed with ``detrend="mean"``; ``None`` without measured inputs.
+    #[getter]
+    fn u_mean<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray1<f64>>> {
+        self.inner.inputs.as_ref().map(|r| array1(py, &r.u_mean))
+    }
+
     /// How ``order="auto"`` chose the order; ``None`` for a fixed order.
     #[getter]
     fn order_selection(&self) -> Option<PyOrderSelection> {
@@ -229,6 +295,13 @@ impl PyIdentifiedModel {
             (id.past, id.future, id.weighting.to_string(), id.samples, id.columns),
             selection,
             (id.noise.to_string(), id.refinement.as_ref().map(refinement_tuple)),
+            id.inputs.as_ref().map(|r| {
+                (
+                    (array2(py, m.b()), array2(py, m.d())),
+                    (r.detrend.to_string(), r.y_mean.clone(), r.u_mean.clone(), r.feedthrough),
+                    (r.initial_states.clone(), r.excitation_rank),
+                )
+            }),
         );
         let restore = py.import("kfsc._kfsc")?.getattr("_restore_identified_model")?;
         (restore, state).into_pyobject(py)
@@ -287,6 +360,8 @@ type Settings = (usize, usize, String, usize, usize);
 type Selection = Option<(Vec<f64>, Vec<f64>, usize)>;
 type RefinementState = (usize, usize, usize, f64, f64, f64, f64, bool);
 type Extras = (String, Option<RefinementState>);
+type InputState<'py> =
+    ((Bound<'py, PyAny>, Bound<'py, PyAny>), (String, Vec<f64>, Vec<f64>, bool), (Option<Vec<Vec<f64>>>, usize));
 
 fn refinement_tuple(r: &PemReport) -> RefinementState {
     (
@@ -325,6 +400,7 @@ fn restore_identified_model(
     settings: Settings,
     selection: Selection,
     extras: Extras,
+    inputs: Option<InputState<'_>>,
 ) -> PyResult<PyIdentifiedModel> {
     let (a, c, k, r) = matrices;
     let model = InnovationsModel::new(
@@ -334,6 +410,21 @@ fn restore_identified_model(
         matrix("R", &r, "(m, m)")?,
     )
     .map_err(to_py)?;
+    let (model, inputs) = match inputs {
+        None => (model, None),
+        Some(((b, d), (detrend, y_mean, u_mean, feedthrough), (initial_states, excitation_rank))) => {
+            let model = model.with_inputs(matrix("B", &b, "(n, m_u)")?, matrix("D", &d, "(m, m_u)")?).map_err(to_py)?;
+            let report = InputReport {
+                detrend: detrend.parse().map_err(to_py)?,
+                y_mean,
+                u_mean,
+                feedthrough,
+                initial_states,
+                excitation_rank,
+            };
+            (model, Some(report))
+        }
+    };
     let (past, future, weighting, samples, columns) = settings;
     let weighting: Weighting = weighting.parse().map_err(to_py)?;
     let order_selection = selection.map(|(canonical_correlations, criterion, order)| OrderSelection {
@@ -364,6 +455,7 @@ fn restore_identified_model(
             log_det_after: r.6,
             converged: r.7,
         }),
+        inputs,
     };
     Ok(PyIdentifiedModel { inner })
 }

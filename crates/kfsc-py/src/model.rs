@@ -7,8 +7,9 @@ use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
-use kfsc_core::simulate::{simulate_innovations, simulate_noise};
-use kfsc_core::{InnovationsModel, NoiseModel};
+use faer::Mat;
+use kfsc_core::simulate::{simulate_innovations, simulate_noise, simulate_with_inputs};
+use kfsc_core::{InnovationsModel, NoiseModel, SystemModel};
 
 use crate::convert::{array2, count, matrix};
 use crate::errors::{core_call, to_py};
@@ -34,6 +35,10 @@ use crate::errors::{core_call, to_py};
 ///     Kalman gain.
 /// R : array_like, shape (m, m)
 ///     Innovation covariance, symmetric positive definite.
+/// B : array_like, shape (n, m_u), optional
+///     Input matrix of a measured input ``u``: ``x_{k+1} = A x_k + B u_k + K e_k``.
+/// D : array_like, shape (m, m_u), optional
+///     Feedthrough, ``y_k = C x_k + D u_k + e_k`` (default zero; only with ``B``).
 ///
 /// Raises
 /// ------
@@ -57,9 +62,16 @@ pub(crate) struct PyInnovationsModel {
 #[pymethods]
 impl PyInnovationsModel {
     #[new]
-    #[pyo3(signature = (A, C, K, R))]
+    #[pyo3(signature = (A, C, K, R, B = None, D = None))]
     #[allow(non_snake_case)]
-    fn new(A: &Bound<'_, PyAny>, C: &Bound<'_, PyAny>, K: &Bound<'_, PyAny>, R: &Bound<'_, PyAny>) -> PyResult<Self> {
+    fn new(
+        A: &Bound<'_, PyAny>,
+        C: &Bound<'_, PyAny>,
+        K: &Bound<'_, PyAny>,
+        R: &Bound<'_, PyAny>,
+        B: Option<&Bound<'_, PyAny>>,
+        D: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
         let model = InnovationsModel::new(
             matrix("A", A, "(n, n)")?,
             matrix("C", C, "(m, n)")?,
@@ -67,7 +79,23 @@ impl PyInnovationsModel {
             matrix("R", R, "(m, m)")?,
         )
         .map_err(to_py)?;
-        Ok(Self { inner: model })
+        let inner = match input_matrices(B, D, model.m())? {
+            Some((b, d)) => model.with_inputs(b, d).map_err(to_py)?,
+            None => model,
+        };
+        Ok(Self { inner })
+    }
+
+    /// Input matrix ``B``, shape (n, m_u) (``m_u = 0`` without a measured input).
+    #[getter(B)]
+    fn b<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        array2(py, self.inner.b())
+    }
+
+    /// Feedthrough ``D``, shape (m, m_u).
+    #[getter(D)]
+    fn d<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        array2(py, self.inner.d())
     }
 
     /// State matrix ``A``, shape (n, n).
@@ -151,8 +179,8 @@ impl PyInnovationsModel {
     /// numpy.ndarray, shape (T, m)
     ///     Row ``k`` is ``y_k``.
     #[pyo3(
-        signature = (samples, seed = None, allow_unstable = false),
-        text_signature = "($self, samples, seed=0, allow_unstable=False)"
+        signature = (samples, seed = None, allow_unstable = false, u = None),
+        text_signature = "($self, samples, seed=0, allow_unstable=False, u=None)"
     )]
     fn simulate<'py>(
         &self,
@@ -160,17 +188,22 @@ impl PyInnovationsModel {
         samples: &Bound<'py, PyAny>,
         seed: Option<&Bound<'py, PyAny>>,
         allow_unstable: bool,
+        u: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let rho = self.inner.rho_a().map_err(to_py)?;
-        checked_simulation(py, rho, samples, seed, allow_unstable, |t, s| {
-            simulate_innovations(&self.inner, t, s, false)
+        let system = SystemModel::Innovations(self.inner.clone());
+        let u = checked_input(u, self.inner.inputs())?;
+        checked_simulation(py, rho, samples, seed, allow_unstable, |t, s| match &u {
+            None => simulate_innovations(&self.inner, t, s, false),
+            Some(u) => simulate_with_inputs(&system, input_rows(u, t)?, s, false),
         })
     }
 
     fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
         let py = slf.py();
         let m = &slf.get().inner;
-        let args = (array2(py, m.a()), array2(py, m.c()), array2(py, m.k()), array2(py, m.r()));
+        let (b, d) = reduce_inputs(py, m.b(), m.d());
+        let args = (array2(py, m.a()), array2(py, m.c()), array2(py, m.k()), array2(py, m.r()), b, d);
         (slf.get_type(), args).into_pyobject(py)
     }
 
@@ -208,6 +241,10 @@ impl PyInnovationsModel {
 ///     Measurement noise covariance, symmetric positive definite.
 /// S : array_like, shape (n, m), optional
 ///     Cross covariance ``E[w v']``; ``None`` means zero.
+/// B : array_like, shape (n, m_u), optional
+///     Input matrix of a measured input ``u``: ``z_{k+1} = A z_k + B u_k + w_k``.
+/// D : array_like, shape (m, m_u), optional
+///     Feedthrough, ``y_k = C z_k + D u_k + v_k`` (default zero; only with ``B``).
 ///
 /// Raises
 /// ------
@@ -222,14 +259,16 @@ pub(crate) struct PyNoiseModel {
 #[pymethods]
 impl PyNoiseModel {
     #[new]
-    #[pyo3(signature = (A, C, Q, R, S = None))]
-    #[allow(non_snake_case)]
+    #[pyo3(signature = (A, C, Q, R, S = None, B = None, D = None))]
+    #[allow(non_snake_case, clippy::too_many_arguments)]
     fn new(
         A: &Bound<'_, PyAny>,
         C: &Bound<'_, PyAny>,
         Q: &Bound<'_, PyAny>,
         R: &Bound<'_, PyAny>,
         S: Option<&Bound<'_, PyAny>>,
+        B: Option<&Bound<'_, PyAny>>,
+        D: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let s = S.map(|s| matrix("S", s, "(n, m)")).transpose()?;
         let model = NoiseModel::new(
@@ -240,7 +279,23 @@ impl PyNoiseModel {
             s,
         )
         .map_err(to_py)?;
-        Ok(Self { inner: model })
+        let inner = match input_matrices(B, D, model.m())? {
+            Some((b, d)) => model.with_inputs(b, d).map_err(to_py)?,
+            None => model,
+        };
+        Ok(Self { inner })
+    }
+
+    /// Input matrix ``B``, shape (n, m_u) (``m_u = 0`` without a measured input).
+    #[getter(B)]
+    fn b<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        array2(py, self.inner.b())
+    }
+
+    /// Feedthrough ``D``, shape (m, m_u).
+    #[getter(D)]
+    fn d<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        array2(py, self.inner.d())
     }
 
     /// State matrix ``A``, shape (n, n).
@@ -341,8 +396,8 @@ impl PyNoiseModel {
     /// numpy.ndarray, shape (T, m)
     ///     Row ``k`` is ``y_k``.
     #[pyo3(
-        signature = (samples, seed = None, allow_unstable = false),
-        text_signature = "($self, samples, seed=0, allow_unstable=False)"
+        signature = (samples, seed = None, allow_unstable = false, u = None),
+        text_signature = "($self, samples, seed=0, allow_unstable=False, u=None)"
     )]
     fn simulate<'py>(
         &self,
@@ -350,15 +405,23 @@ impl PyNoiseModel {
         samples: &Bound<'py, PyAny>,
         seed: Option<&Bound<'py, PyAny>>,
         allow_unstable: bool,
+        u: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let rho = self.inner.rho_a().map_err(to_py)?;
-        checked_simulation(py, rho, samples, seed, allow_unstable, |t, s| simulate_noise(&self.inner, t, s, false))
+        let system = SystemModel::Noise(self.inner.clone());
+        let u = checked_input(u, self.inner.inputs())?;
+        checked_simulation(py, rho, samples, seed, allow_unstable, |t, s| match &u {
+            None => simulate_noise(&self.inner, t, s, false),
+            Some(u) => simulate_with_inputs(&system, input_rows(u, t)?, s, false),
+        })
     }
 
     fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
         let py = slf.py();
         let m = &slf.get().inner;
-        let args = (array2(py, m.a()), array2(py, m.c()), array2(py, m.q()), array2(py, m.r()), array2(py, m.s()));
+        let (b, d) = reduce_inputs(py, m.b(), m.d());
+        let args =
+            (array2(py, m.a()), array2(py, m.c()), array2(py, m.q()), array2(py, m.r()), array2(py, m.s()), b, d);
         (slf.get_type(), args).into_pyobject(py)
     }
 
@@ -399,4 +462,65 @@ fn checked_simulation<'py>(
     }
     let trajectory = core_call(py, || run(samples, seed))?;
     Ok(array2(py, trajectory.outputs.as_ref()))
+}
+
+/// `B` and `D` of a constructor (`D` defaults to zero; `D` without `B` is an error).
+pub(crate) fn input_matrices(
+    b: Option<&Bound<'_, PyAny>>,
+    d: Option<&Bound<'_, PyAny>>,
+    m: usize,
+) -> PyResult<Option<(Mat<f64>, Mat<f64>)>> {
+    match (b, d) {
+        (None, None) => Ok(None),
+        (None, Some(_)) => {
+            Err(pyo3::exceptions::PyValueError::new_err("`D` was given without `B`: pass B (n, m_u) too"))
+        }
+        (Some(b), d) => {
+            let b = matrix("B", b, "(n, m_u)")?;
+            let d = match d {
+                Some(d) => matrix("D", d, "(m, m_u)")?,
+                None => Mat::zeros(m, b.ncols()),
+            };
+            Ok(Some((b, d)))
+        }
+    }
+}
+
+/// `(B, D)` for pickling: `None` for a model without inputs.
+fn reduce_inputs<'py>(
+    py: Python<'py>,
+    b: faer::MatRef<'_, f64>,
+    d: faer::MatRef<'_, f64>,
+) -> (Option<Bound<'py, PyArray2<f64>>>, Option<Bound<'py, PyArray2<f64>>>) {
+    if b.ncols() == 0 {
+        (None, None)
+    } else {
+        (Some(array2(py, b)), Some(array2(py, d)))
+    }
+}
+
+/// The input `u` of `simulate`: required exactly when the model has inputs.
+fn checked_input(u: Option<&Bound<'_, PyAny>>, inputs: usize) -> PyResult<Option<Mat<f64>>> {
+    match (u, inputs) {
+        (None, 0) => Ok(None),
+        (None, mu) => Err(pyo3::exceptions::PyValueError::new_err(format!(
+            "the model has {mu} measured inputs: pass `u` with shape (samples, {mu})"
+        ))),
+        (Some(_), 0) => Err(pyo3::exceptions::PyValueError::new_err(
+            "`u` was given but the model has no input (build it with B=...)",
+        )),
+        (Some(u), _) => Ok(Some(crate::convert::trajectory("u", u)?)),
+    }
+}
+
+/// The first `samples` rows of the input, which must have them.
+fn input_rows(u: &Mat<f64>, samples: usize) -> kfsc_core::Result<faer::MatRef<'_, f64>> {
+    if u.nrows() != samples {
+        return Err(kfsc_core::Error::Shape {
+            name: "u".into(),
+            expected: format!("({samples}, m_u): a row per simulated step"),
+            got: format!("({}, {})", u.nrows(), u.ncols()),
+        });
+    }
+    Ok(u.as_ref())
 }

@@ -38,7 +38,19 @@ class SolverError(RuntimeError): ...
 
 @final
 class InnovationsModel:
-    def __new__(cls, A: ArrayLike, C: ArrayLike, K: ArrayLike, R: ArrayLike) -> InnovationsModel: ...
+    def __new__(
+        cls,
+        A: ArrayLike,
+        C: ArrayLike,
+        K: ArrayLike,
+        R: ArrayLike,
+        B: ArrayLike | None = None,
+        D: ArrayLike | None = None,
+    ) -> InnovationsModel: ...
+    @property
+    def B(self) -> _Float2D: ...
+    @property
+    def D(self) -> _Float2D: ...
     @property
     def A(self) -> _Float2D: ...
     @property
@@ -56,13 +68,26 @@ class InnovationsModel:
     @property
     def rho_closed_loop(self) -> float: ...
     def to_innovations(self) -> InnovationsModel: ...
-    def simulate(self, samples: int, seed: int = 0, allow_unstable: bool = False) -> _Float2D: ...
+    def simulate(
+        self, samples: int, seed: int = 0, allow_unstable: bool = False, u: ArrayLike | None = None
+    ) -> _Float2D: ...
 
 @final
 class NoiseModel:
     def __new__(
-        cls, A: ArrayLike, C: ArrayLike, Q: ArrayLike, R: ArrayLike, S: ArrayLike | None = None
+        cls,
+        A: ArrayLike,
+        C: ArrayLike,
+        Q: ArrayLike,
+        R: ArrayLike,
+        S: ArrayLike | None = None,
+        B: ArrayLike | None = None,
+        D: ArrayLike | None = None,
     ) -> NoiseModel: ...
+    @property
+    def B(self) -> _Float2D: ...
+    @property
+    def D(self) -> _Float2D: ...
     @property
     def A(self) -> _Float2D: ...
     @property
@@ -82,7 +107,9 @@ class NoiseModel:
     @property
     def rho_closed_loop(self) -> float: ...
     def to_innovations(self) -> InnovationsModel: ...
-    def simulate(self, samples: int, seed: int = 0, allow_unstable: bool = False) -> _Float2D: ...
+    def simulate(
+        self, samples: int, seed: int = 0, allow_unstable: bool = False, u: ArrayLike | None = None
+    ) -> _Float2D: ...
 
 @final
 class OrderSelection:
@@ -105,6 +132,14 @@ class IdentifiedModel:
     def K(self) -> _Float2D: ...
     @property
     def R(self) -> _Float2D: ...
+    @property
+    def B(self) -> _Float2D: ...
+    @property
+    def D(self) -> _Float2D: ...
+    @property
+    def y_mean(self) -> NDArray[np.float64] | None: ...
+    @property
+    def u_mean(self) -> NDArray[np.float64] | None: ...
     @property
     def singular_values(self) -> NDArray[np.float64]: ...
     @property
@@ -143,7 +178,7 @@ class DareSolution:
 
 @final
 class Filter:
-    def predict(self, y: ArrayLike) -> _Float2D: ...
+    def predict(self, y: ArrayLike, u: ArrayLike | None = None) -> _Float2D: ...
     @property
     def kind(self) -> Literal["ce", "robust"]: ...
     @property
@@ -196,7 +231,10 @@ def identify(
     future: int = 5,
     weighting: Literal["moesp", "identity"] = "moesp",
     noise: Literal["covariance", "algorithm1"] = "covariance",
-    refine: Literal["pem", "none"] = "pem",
+    refine: Literal["pem", "none"] | None = None,
+    u: ArrayLike | Sequence[NDArray[np.generic]] | None = None,
+    feedthrough: bool = True,
+    detrend: Literal["none", "mean"] = "none",
 ) -> IdentifiedModel: ...
 def dare(
     A: ArrayLike, C: ArrayLike, Q: ArrayLike, R: ArrayLike, S: ArrayLike | None = None
@@ -211,7 +249,10 @@ def robust_filter(
     solver: Literal["structured", "clarabel"] = "structured",
 ) -> Filter: ...
 def evaluate(
-    true_model: InnovationsModel | NoiseModel, filter: Filter, basis: Literal["true"] | None = None
+    true_model: InnovationsModel | NoiseModel,
+    filter: Filter,
+    basis: Literal["true"] | None = None,
+    input_covariance: ArrayLike | None = None,
 ) -> _Evaluation: ...
 
 # Building blocks of kfsc.run (specs, plans, rows and reports cross as JSON text).
@@ -228,4 +269,10 @@ def _restore_identified_model(
     settings: tuple[int, int, str, int, int],
     selection: tuple[Sequence[float], Sequence[float], int] | None,
     extras: tuple[str, tuple[int, int, int, float, float, float, float, bool] | None],
+    inputs: tuple[
+        tuple[ArrayLike, ArrayLike],
+        tuple[str, Sequence[float], Sequence[float], bool],
+        tuple[Sequence[Sequence[float]] | None, int],
+    ]
+    | None,
 ) -> IdentifiedModel: ...
