@@ -6,6 +6,10 @@
 //! it: true order, p = f = 5, T = 500, 2000, 10000, on the paper's system and on `noise2x4`
 //! (2 outputs, 4 states). `identify_cov` is the same without the refinement, so the
 //! difference is the PEM's cost.
+//!
+//! `identify_inputs`: identification with a measured input (PO-MOESP, `B, D` by least
+//! squares, the covariance route) on the paper's system with `B = [1, 0.5, 0.2]'`, `D = 0.3`
+//! and a white unit input, p = f = 10, T = 1e4, 1e5, 1e6.
 
 mod common;
 
@@ -13,7 +17,8 @@ use std::hint::black_box;
 
 use criterion::{BenchmarkId, Criterion, Throughput};
 use faer::mat;
-use kfsc_core::identify::Refine;
+use kfsc_core::identify::{identify_with_inputs, InputOptions, NoiseRoute, Refine};
+use kfsc_core::simulate::{input_seed, simulate_with_inputs, white_input};
 use kfsc_core::{identify, IdentifyOptions, NoiseModel, Order, SystemModel};
 
 fn bench(c: &mut Criterion) {
@@ -64,9 +69,28 @@ fn bench_pem(c: &mut Criterion) {
     }
 }
 
+fn bench_inputs(c: &mut Criterion) {
+    let truth = common::paper().with_inputs(mat![[1.0], [0.5], [0.2]], mat![[0.3]]).expect("valid B, D");
+    let system = SystemModel::Innovations(truth);
+    let opts = IdentifyOptions { refine: Refine::None, noise: NoiseRoute::Covariance, ..common::options(3, 10) };
+    let mut group = c.benchmark_group("identify_inputs");
+    for samples in [10_000usize, 100_000, 1_000_000] {
+        let u = white_input(mat![[1.0]].as_ref(), samples, input_seed(1)).expect("white input");
+        let y = simulate_with_inputs(&system, u.as_ref(), 1, false).expect("simulation").outputs;
+        group.throughput(Throughput::Bytes((samples * 2 * 8) as u64));
+        group.bench_with_input(BenchmarkId::new("m1_mu1_p10", samples), &(y, u), |b, (y, u)| {
+            b.iter(|| {
+                identify_with_inputs(&[black_box(y.as_ref())], &[u.as_ref()], &opts, &InputOptions::default()).unwrap()
+            })
+        });
+    }
+    group.finish();
+}
+
 fn main() {
     let mut criterion = common::config();
     bench(&mut criterion);
     bench_pem(&mut criterion);
+    bench_inputs(&mut criterion);
     criterion.final_summary();
 }

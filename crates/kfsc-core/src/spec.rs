@@ -866,6 +866,9 @@ mod tests {
         assert!(file.input.as_ref().unwrap().generate(10, 1, 0).is_err());
         let bad = serde_json::from_str::<Spec>(r#"{"input": {"kind": "sine"}}"#);
         assert!(bad.is_err());
+        // The Monte Carlo experiment refuses a system with inputs rather than dropping them.
+        let e = crate::experiment::plan::plan(&spec).unwrap_err();
+        assert!(e.to_string().contains("does not yet support measured inputs"), "{e}");
         let d_only: Spec =
             toml_like(r#"{"system": {"A": [[0.5]], "C": [[1.0]], "K": [[0.3]], "R": [[1.0]], "D": [[2.0]]}}"#);
         let e = d_only.system.as_ref().unwrap().to_model().unwrap_err();

@@ -145,6 +145,16 @@ fn run_size(spec: &Spec, points: &[SweepPoint], samples: &[usize]) -> Result<Run
         .ok_or_else(|| Error::invalid("system", "missing", "a [system] to simulate"))?
         .to_model()?
         .to_innovations()?;
+    // The trials simulate output-only systems: a system with inputs must not run as if it
+    // had none (issue 14; docs/inputs.md).
+    if truth.inputs() > 0 || spec.input.is_some() {
+        return Err(Error::invalid(
+            "system.B / [input]",
+            "given",
+            "an output-only [system]: the Monte Carlo experiment does not yet support measured inputs (simulate, \
+             identify, design and evaluate them with the single commands; docs/inputs.md)",
+        ));
+    }
     let (n, m) = (truth.n(), truth.m());
     let mut size = RunSize {
         outputs: m,

@@ -499,6 +499,8 @@ fn input_matrices(
                 obs[i * n + j] = c[(i, j)];
             }
         }
+        let obs_floor = 1e-100 * c.norm_max();
+        let mut obs_live = true;
         for k in 0..z.nrows() {
             // Regressor rows: [C X_k, D columns, C A^k].
             phi.iter_mut().for_each(|v| *v = 0.0);
@@ -550,7 +552,14 @@ fn input_matrices(
                 }
             }
             std::mem::swap(&mut x, &mut x_next);
-            if opts.initial_state {
+            // C A^k decays to the subnormal numbers, where arithmetic is about 100 times
+            // slower; below 1e-100 of C its terms (squared: 1e-200) cannot move the normal
+            // equations, so it is set to zero and no longer propagated.
+            if opts.initial_state && obs_live && obs.iter().all(|v| v.abs() < obs_floor) {
+                obs.iter_mut().for_each(|v| *v = 0.0);
+                obs_live = false;
+            }
+            if opts.initial_state && obs_live {
                 for i in 0..m {
                     for j in 0..n {
                         let mut acc = 0.0;
