@@ -486,12 +486,15 @@ pub(crate) fn input_matrices(
     }
 }
 
+/// An optional matrix argument of a constructor, as pickled.
+type MaybeArray<'py> = Option<Bound<'py, PyArray2<f64>>>;
+
 /// `(B, D)` for pickling: `None` for a model without inputs.
 fn reduce_inputs<'py>(
     py: Python<'py>,
     b: faer::MatRef<'_, f64>,
     d: faer::MatRef<'_, f64>,
-) -> (Option<Bound<'py, PyArray2<f64>>>, Option<Bound<'py, PyArray2<f64>>>) {
+) -> (MaybeArray<'py>, MaybeArray<'py>) {
     if b.ncols() == 0 {
         (None, None)
     } else {

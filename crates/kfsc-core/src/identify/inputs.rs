@@ -278,7 +278,7 @@ pub fn identify_deterministic(
     let svd =
         gw.thin_svd().map_err(|_| Error::Decomposition { what: "singular value decomposition of G^ W".into() })?;
     let sv: Vec<f64> = svd.S().column_vector().iter().copied().collect();
-    if sv.len() < n || !(sv[n - 1] > RANK_TOL * sv[0]) {
+    if sv.len() < n || sv[n - 1].is_nan() || sv[n - 1] <= RANK_TOL * sv[0] {
         return Err(Error::SingularCovariance {
             what: format!("n = {n} leading singular values of G^ W (the data do not carry an order-{n} system)"),
             rcond: if sv[0] > 0.0 { sv.get(n - 1).copied().unwrap_or(0.0) / sv[0] } else { 0.0 },
@@ -439,7 +439,7 @@ fn pseudo_functions(m: MatRef<'_, f64>) -> Result<(Mat<f64>, Mat<f64>)> {
     let u = evd.U();
     let dim = m.nrows();
     let max = (0..dim).map(|i| s[i]).fold(0.0, f64::max);
-    if !(max > 0.0) {
+    if max.is_nan() || max <= 0.0 {
         return Err(Error::SingularCovariance { what: "past covariance given the future inputs".into(), rcond: 0.0 });
     }
     let keep = |x: f64| x > RANK_TOL * max;
@@ -468,7 +468,7 @@ fn input_matrices(
 ) -> Result<(Mat<f64>, Mat<f64>, Option<Vec<Vec<f64>>>)> {
     let (n, m) = (a.nrows(), c.nrows());
     let rho = spectral_radius(a)?;
-    if !(rho < 1.0) {
+    if rho.is_nan() || rho >= 1.0 {
         return Err(Error::Verification {
             what: "least squares for B, D".into(),
             detail: format!(
@@ -601,7 +601,7 @@ fn input_matrices(
     // Verify the solve: the normal equations' residual relative to their size.
     let res = (&h_shared * &theta - &g_shared).norm_l2();
     let scale = h_shared.norm_l2() * theta.norm_l2() + g_shared.norm_l2();
-    if !(res <= 1e-9 * scale.max(f64::MIN_POSITIVE)) {
+    if res.is_nan() || res > 1e-9 * scale.max(f64::MIN_POSITIVE) {
         return Err(Error::Verification {
             what: "least squares for B, D".into(),
             detail: format!("normal-equation residual {res:e} relative to {scale:e}"),

@@ -95,11 +95,9 @@ fn noise_free_data_give_the_markov_parameters_to_rounding() {
             let x0_hat = &real.report.initial_states.as_ref().unwrap()[0];
             let x0_hat = Mat::from_fn(3, 1, |i, _| x0_hat[i]);
             let x0 = Mat::from_fn(3, 1, |i, _| x0[i]);
-            for (ta, ea) in [(truth.a().to_owned(), real.a.clone())] {
-                let want = truth.c() * &ta * &x0;
-                let got = &real.c * &ea * &x0_hat;
-                assert!((&want - &got).norm_max() < 1e-8, "C A x_0: {want:?} vs {got:?}");
-            }
+            let want = truth.c() * truth.a() * &x0;
+            let got = &real.c * &real.a * &x0_hat;
+            assert!((&want - &got).norm_max() < 1e-8, "C A x_0: {want:?} vs {got:?}");
             assert_eq!(real.report.excitation_rank, truth.inputs() * 2 * p);
         }
     }

@@ -9,8 +9,9 @@
 //!
 //! Why these taps: the model's deterministic response is `x_k = sum_{s>=1} A^{s-1} B u_{k-s}`,
 //! and the recursion of problem (7) gives `Phi_w,s = A^{s-1} + sum_{t<s} Phi_v,t C A^{s-1-t}`,
-//! so the coefficient of `u_{k-s}` in `x_k - x~_k` is `A^{s-1} B + sum_{t<s} Phi_v,t C A^{s-t-1} B
-//! + Phi_v,s D - Gamma_s = 0` for `s <= T_h`, and for `s > T_h` it is
+//! so the coefficient of `u_{k-s}` in `x_k - x~_k`, which is
+//! `A^{s-1} B + sum_{t<s} Phi_v,t C A^{s-t-1} B + Phi_v,s D - Gamma_s`, is zero for `s <= T_h`,
+//! and for `s > T_h` it is
 //! `(Phi_w,T_h A + Phi_v,T_h C) A^{s-T_h-1} B = 0` by the terminal constraint. The input
 //! therefore cancels exactly from the estimation error of the exact model: problem (7) is
 //! unchanged, and the error depends on the noise only.
