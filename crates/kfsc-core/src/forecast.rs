@@ -123,11 +123,11 @@ mod tests {
         .unwrap();
         let truth = paper();
         let optimal = Predictor::Static(design_ce(&truth).unwrap().predictor);
-        let half = Predictor::Static(StaticPredictor {
-            a: truth.a().to_owned(),
-            c: truth.c().to_owned(),
-            gain: truth.k().to_owned() * 0.5,
-        });
+        let half = Predictor::Static(StaticPredictor::output_only(
+            truth.a().to_owned(),
+            truth.c().to_owned(),
+            truth.k().to_owned() * 0.5,
+        ));
         let two_ce = Predictor::Static(design_ce(&two).unwrap().predictor);
         for (model, f) in [(&truth, &optimal), (&truth, &half), (&two, &two_ce)] {
             let (fc, empirical) = monte_carlo(model, f, 300, 12, reps);

@@ -8,6 +8,11 @@
 //! step and `rho(A)`; whether an unstable system may be simulated at all is the front ends'
 //! policy (`[system] allow_unstable`). The output's size is checked against the memory
 //! budget ([`crate::budget`]) before it is allocated.
+//!
+//! With a measured input `u` (`T x m_u`, row k is `u_k`) the model's `B u_k` and `D u_k` are
+//! added to the state and output equations ([`simulate_with_inputs`]). The noise is drawn
+//! from the same stream in the same order as without an input, so for a seed the trajectory
+//! is the output-only one plus the input's deterministic response.
 
 use faer::{Mat, MatRef};
 use rand::rngs::StdRng;
@@ -226,6 +231,165 @@ pub fn simulate(model: &SystemModel, samples: usize, seed: u64, keep_states: boo
     }
 }
 
+/// The noise factors `(G, H)` with `x+ = A x + G n`, `y = C x + H n`, `n ~ N(0, I)`, of either
+/// form, as [`simulate_innovations`] and [`simulate_noise`] draw them.
+fn noise_factors(model: &SystemModel) -> Result<(Mat<f64>, Mat<f64>)> {
+    match model {
+        SystemModel::Innovations(m) => {
+            let l = psd_factor("R", m.r())?;
+            Ok((m.k() * &l, l))
+        }
+        SystemModel::Noise(model) => {
+            let (n, m) = (model.n(), model.m());
+            let joint = Mat::from_fn(n + m, n + m, |i, j| match (i < n, j < n) {
+                (true, true) => model.q()[(i, j)],
+                (true, false) => model.s()[(i, j - n)],
+                (false, true) => model.s()[(j, i - n)],
+                (false, false) => model.r()[(i - n, j - n)],
+            });
+            let l = psd_factor("[[Q, S], [S', R]]", joint.as_ref())?;
+            Ok((l.as_ref().subrows(0, n).to_owned(), l.as_ref().subrows(n, m).to_owned()))
+        }
+    }
+}
+
+/// Simulates either form driven by a measured input `u` (`T x m_u`, `T = u.nrows()` steps):
+/// `x_{k+1} = A x_k + B u_k + G n_k`, `y_k = C x_k + D u_k + H n_k` from `x_0 = 0`, with the
+/// noise of [`simulate`] (same seed, same draws).
+///
+/// Errors: `u` must have the model's `m_u` columns and finite entries.
+pub fn simulate_with_inputs(
+    model: &SystemModel,
+    u: MatRef<'_, f64>,
+    seed: u64,
+    keep_states: bool,
+) -> Result<Trajectory> {
+    let (a, b, c, d) = match model {
+        SystemModel::Innovations(m) => (m.a(), m.b(), m.c(), m.d()),
+        SystemModel::Noise(m) => (m.a(), m.b(), m.c(), m.d()),
+    };
+    let (n, m, mu) = (a.nrows(), c.nrows(), b.ncols());
+    if u.ncols() != mu {
+        return Err(Error::Shape {
+            name: "u".into(),
+            expected: format!("T x {mu} (one column per input of the model)"),
+            got: format!("{} x {}", u.nrows(), u.ncols()),
+        });
+    }
+    crate::linalg::check_finite("u", u)?;
+    let samples = u.nrows();
+    check_trajectory(samples, m + if keep_states { n } else { 0 }, "samples")?;
+    let (g, h) = noise_factors(model)?;
+    let q = g.ncols();
+    let mut rng = StdRng::seed_from_u64(seed);
+    let mut outputs = Mat::zeros(samples, m);
+    let mut states = keep_states.then(|| Mat::zeros(samples, n));
+    let (mut x, mut next, mut w) = (vec![0.0; n], vec![0.0; n], vec![0.0; q]);
+    for k in 0..samples {
+        for wi in w.iter_mut() {
+            *wi = StandardNormal.sample(&mut rng);
+        }
+        if let Some(s) = states.as_mut() {
+            for i in 0..n {
+                s[(k, i)] = x[i];
+            }
+        }
+        for i in 0..m {
+            let mut acc = 0.0;
+            for j in 0..n {
+                acc += c[(i, j)] * x[j];
+            }
+            for j in 0..q {
+                acc += h[(i, j)] * w[j];
+            }
+            for j in 0..mu {
+                acc += d[(i, j)] * u[(k, j)];
+            }
+            outputs[(k, i)] = acc;
+        }
+        for i in 0..n {
+            let mut acc = 0.0;
+            for j in 0..n {
+                acc += a[(i, j)] * x[j];
+            }
+            for j in 0..q {
+                acc += g[(i, j)] * w[j];
+            }
+            for j in 0..mu {
+                acc += b[(i, j)] * u[(k, j)];
+            }
+            next[i] = acc;
+        }
+        if !next.iter().chain(outputs.row(k).iter()).all(|v| v.is_finite()) {
+            return Err(Error::Diverged { name: "A".into(), step: k, rho: spectral_radius(a)? });
+        }
+        std::mem::swap(&mut x, &mut next);
+    }
+    Ok(Trajectory { outputs, states })
+}
+
+/// The seed of an input drawn for a simulation seeded with `seed`: a different stream from
+/// the noise's (drawing both from one seed would make the input equal to the noise).
+pub fn input_seed(seed: u64) -> u64 {
+    // SplitMix64's finaliser of seed + a fixed odd constant: a bijection of the seeds.
+    let mut z = seed.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// White Gaussian input `u_k ~ N(0, covariance)` for `samples` steps (`T x m_u`).
+pub fn white_input(covariance: MatRef<'_, f64>, samples: usize, seed: u64) -> Result<Mat<f64>> {
+    let mu = covariance.nrows();
+    crate::linalg::check_shape("covariance", covariance, mu, mu, "m_u x m_u")?;
+    crate::linalg::check_finite("covariance", covariance)?;
+    crate::linalg::check_symmetric("covariance", covariance)?;
+    check_trajectory(samples, mu, "samples")?;
+    let l = psd_factor("covariance", covariance)?;
+    let mut rng = StdRng::seed_from_u64(seed);
+    let mut n = vec![0.0; mu];
+    let mut u = Mat::zeros(samples, mu);
+    for k in 0..samples {
+        for v in n.iter_mut() {
+            *v = StandardNormal.sample(&mut rng);
+        }
+        for i in 0..mu {
+            u[(k, i)] = (0..mu).map(|j| l[(i, j)] * n[j]).sum();
+        }
+    }
+    Ok(u)
+}
+
+/// A pseudo-random binary sequence: each of `columns` inputs `+amplitude` or `-amplitude`
+/// with probability 1/2, redrawn every `period` samples.
+pub fn prbs_input(amplitude: f64, period: usize, columns: usize, samples: usize, seed: u64) -> Result<Mat<f64>> {
+    use rand::Rng;
+    if !(amplitude.is_finite() && amplitude > 0.0) {
+        return Err(Error::invalid("amplitude", amplitude, "a finite number > 0"));
+    }
+    if period == 0 {
+        return Err(Error::invalid("period", period, "a whole number of samples >= 1"));
+    }
+    if columns == 0 {
+        return Err(Error::invalid("columns", columns, "at least 1 input column"));
+    }
+    check_trajectory(samples, columns, "samples")?;
+    let mut rng = StdRng::seed_from_u64(seed);
+    let mut level = vec![amplitude; columns];
+    let mut u = Mat::zeros(samples, columns);
+    for k in 0..samples {
+        if k % period == 0 {
+            for l in level.iter_mut() {
+                *l = if rng.random::<bool>() { amplitude } else { -amplitude };
+            }
+        }
+        for (j, l) in level.iter().enumerate() {
+            u[(k, j)] = *l;
+        }
+    }
+    Ok(u)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -318,6 +482,58 @@ mod tests {
                 assert!(got.outputs == y && got.states == Some(x), "n = {n}, m = {m}, q = {q}, seed {seed}");
             }
         }
+    }
+
+    #[test]
+    fn an_input_adds_its_deterministic_response_to_the_same_noise() {
+        // x+ = 0.5 x + 2 u + 0.3 e, y = x + 0.7 u + e: y minus the output-only trajectory of the
+        // seed is the input's response through (A, B, C, D) from x_0 = 0.
+        let base = InnovationsModel::new(mat![[0.5]], mat![[1.0]], mat![[0.3]], mat![[2.0]]).unwrap();
+        let with = base.clone().with_inputs(mat![[2.0]], mat![[0.7]]).unwrap();
+        let u = Mat::from_fn(300, 1, |k, _| ((k * k) as f64 * 0.1).sin());
+        let got = simulate_with_inputs(&SystemModel::Innovations(with), u.as_ref(), 4, true).unwrap();
+        let noise = simulate_innovations(&base, 300, 4, true).unwrap();
+        let mut x = 0.0;
+        for k in 0..300 {
+            let y = x + 0.7 * u[(k, 0)];
+            assert!((got.outputs[(k, 0)] - noise.outputs[(k, 0)] - y).abs() < 1e-12, "step {k}");
+            x = 0.5 * x + 2.0 * u[(k, 0)];
+        }
+        // Without inputs (m_u = 0) it is the output-only simulator, draw for draw.
+        let empty = Mat::<f64>::zeros(300, 0);
+        let same = simulate_with_inputs(&SystemModel::Innovations(base), empty.as_ref(), 4, false).unwrap();
+        let diff = (&same.outputs - &noise.outputs).norm_max();
+        assert!(diff < 1e-12, "{diff:e}");
+    }
+
+    #[test]
+    fn generated_inputs_have_their_statistics() {
+        let cov = mat![[4.0, 1.0], [1.0, 2.0]];
+        let u = white_input(cov.as_ref(), 200_000, input_seed(1)).unwrap();
+        let sample = u.transpose() * &u * (1.0 / 200_000.0);
+        // Standard error of a sample covariance entry: about sqrt(2 * 16 / 2e5) = 0.013.
+        assert!((&sample - &cov).norm_max() < 0.06, "{sample:?}");
+        let p = prbs_input(0.5, 3, 2, 3000, 7).unwrap();
+        assert!(p.col(0).iter().chain(p.col(1).iter()).all(|v| v.abs() == 0.5));
+        assert!((0..3000).all(|k| k % 3 == 0 || p[(k, 0)] == p[(k - 1, 0)]));
+        assert!(p.col(0).iter().sum::<f64>().abs() < 0.5 * 0.1 * 3000.0);
+        assert!(matches!(prbs_input(1.0, 0, 1, 10, 0), Err(Error::InvalidOption { .. })));
+        assert_ne!(input_seed(3), 3);
+    }
+
+    #[test]
+    fn inputs_of_the_wrong_width_or_not_finite_are_named() {
+        let m = InnovationsModel::new(mat![[0.5]], mat![[1.0]], mat![[0.3]], mat![[2.0]])
+            .unwrap()
+            .with_inputs(mat![[1.0]], mat![[0.0]])
+            .unwrap();
+        let sys = SystemModel::Innovations(m);
+        let e = simulate_with_inputs(&sys, Mat::<f64>::zeros(10, 2).as_ref(), 0, false).unwrap_err();
+        assert!(matches!(&e, Error::Shape { name, .. } if name == "u"), "{e}");
+        let mut u = Mat::<f64>::zeros(10, 1);
+        u[(3, 0)] = f64::NAN;
+        let e = simulate_with_inputs(&sys, u.as_ref(), 0, false).unwrap_err();
+        assert!(matches!(&e, Error::NonFinite { name, .. } if name == "u"), "{e}");
     }
 
     #[test]

@@ -90,11 +90,11 @@ fn predicted_error_is_r_for_the_true_kalman_gain_and_matches_evaluate() {
     // A suboptimal gain and an FIR filter: tr(Sigma) = J_state^2 of evaluate (S = I), an
     // independent closed form.
     let identity = Mat::<f64>::identity(3, 3);
-    let half = Predictor::Static(crate::filter::StaticPredictor {
-        a: truth.a().to_owned(),
-        c: truth.c().to_owned(),
-        gain: truth.k().to_owned() * 0.5,
-    });
+    let half = Predictor::Static(crate::filter::StaticPredictor::output_only(
+        truth.a().to_owned(),
+        truth.c().to_owned(),
+        truth.k().to_owned() * 0.5,
+    ));
     let robust = design_robust(&truth, &RobustOptions::default()).unwrap().predictor;
     // A short horizon and a tight bound, so that the FIR filter is far from the Kalman
     // filter and Sigma is not negligible.
