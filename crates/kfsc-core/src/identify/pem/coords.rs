@@ -1,0 +1,63 @@
+//! Coordinates of the refinement: `theta = (A, C, K)` packed, the similarity orbit's tangent
+//! space and the data-driven local coordinates (DDLC) orthogonal to it (module docs of
+//! [`super`]).
+
+use faer::{Mat, MatRef};
+
+use crate::error::{Error, Result};
+
+/// `theta = [vec_r A; vec_r C; vec_r K]` (row-major entries).
+pub(super) fn pack(a: MatRef<'_, f64>, c: MatRef<'_, f64>, k: MatRef<'_, f64>) -> Vec<f64> {
+    let mut theta = Vec::with_capacity(a.nrows() * a.ncols() + c.nrows() * c.ncols() + k.nrows() * k.ncols());
+    for x in [a, c, k] {
+        for i in 0..x.nrows() {
+            for j in 0..x.ncols() {
+                theta.push(x[(i, j)]);
+            }
+        }
+    }
+    theta
+}
+
+pub(super) fn unpack(theta: &[f64], n: usize, m: usize) -> (Mat<f64>, Mat<f64>, Mat<f64>) {
+    let a = Mat::from_fn(n, n, |i, j| theta[i * n + j]);
+    let c = Mat::from_fn(m, n, |i, j| theta[n * n + i * n + j]);
+    let k = Mat::from_fn(n, m, |i, j| theta[n * n + m * n + i * m + j]);
+    (a, c, k)
+}
+
+/// The tangent space of the similarity orbit `(T^{-1} A T, C T, T^{-1} K)` at `theta`: the
+/// `P x n^2` matrix whose column `(i, j)` is `(A E_ij - E_ij A, C E_ij, -E_ij K)` packed.
+pub(super) fn similarity_tangent(theta: &[f64], n: usize, m: usize) -> Mat<f64> {
+    let (a, c, k) = unpack(theta, n, m);
+    let mut tangent = Mat::<f64>::zeros(theta.len(), n * n);
+    for i in 0..n {
+        for j in 0..n {
+            // A E_ij puts A[:, i] in column j; E_ij A puts A[j, :] in row i.
+            let da = Mat::from_fn(n, n, |r, s| {
+                (if s == j { a[(r, i)] } else { 0.0 }) - if r == i { a[(j, s)] } else { 0.0 }
+            });
+            let dc = Mat::from_fn(m, n, |r, s| if s == j { c[(r, i)] } else { 0.0 });
+            let dk = Mat::from_fn(n, m, |r, s| if r == i { -k[(j, s)] } else { 0.0 });
+            for (p, v) in pack(da.as_ref(), dc.as_ref(), dk.as_ref()).into_iter().enumerate() {
+                tangent[(p, i * n + j)] = v;
+            }
+        }
+    }
+    tangent
+}
+
+/// Data-driven local coordinates: an orthonormal basis `Q` (`P x d`) of the orthogonal
+/// complement of [`similarity_tangent`] at `theta`, so that steps `theta + Q s` change the
+/// model's input-output behaviour only (`d = 2 n m` for a minimal model, the dimension of the
+/// set of `n`-state innovations models).
+pub(super) fn ddlc_basis(theta: &[f64], n: usize, m: usize) -> Result<Mat<f64>> {
+    let tangent = similarity_tangent(theta, n, m);
+    let np = theta.len();
+    let svd =
+        tangent.svd().map_err(|_| Error::Decomposition { what: "SVD of the similarity tangent space (PEM)".into() })?;
+    let sv = svd.S().column_vector();
+    let top = if sv.nrows() > 0 { sv[0] } else { 0.0 };
+    let rank = (0..sv.nrows()).filter(|&p| sv[p] > 1e-10 * top).count();
+    Ok(svd.U().subcols(rank, np - rank).to_owned())
+}

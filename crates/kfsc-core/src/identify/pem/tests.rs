@@ -1,0 +1,192 @@
+//! Tests of the refinement: gradients, DDLC, monotone cost, the true model, guards.
+
+use super::coords::similarity_tangent;
+use super::*;
+use crate::simulate::simulate_innovations;
+use crate::test_systems::paper;
+use faer::mat;
+
+fn two_output() -> InnovationsModel {
+    InnovationsModel::new(
+        mat![[0.9, 0.3, 0.0], [-0.3, 0.9, 0.0], [0.0, 0.0, 0.6]],
+        mat![[1.0, 0.0, 1.0], [0.0, 1.0, 0.5]],
+        mat![[0.5, 0.1], [0.0, 0.4], [0.3, 0.0]],
+        mat![[1.0, 0.2], [0.2, 0.8]],
+    )
+    .unwrap()
+}
+
+/// A point away from the optimum (so that the gradient is not small), its data and weight.
+fn perturbed(truth: &InnovationsModel, seed: u64) -> (Problem, Vec<f64>, Mat<f64>) {
+    let y = simulate_innovations(truth, 400, seed, false).unwrap().outputs;
+    let problem = Problem::new(&[y.as_ref()], truth.n(), truth.m(), 3);
+    let mut theta = pack(truth.a(), truth.c(), truth.k());
+    for (i, t) in theta.iter_mut().enumerate() {
+        *t += 0.02 * ((i * 7 % 5) as f64 - 2.0);
+    }
+    assert!(problem.spectral_radius(&theta).unwrap() < 1.0);
+    (problem, theta, whitening(truth.r()).unwrap())
+}
+
+#[test]
+fn the_gradient_matches_finite_differences() {
+    // In the full coordinates (Q = I, every entry of A, C, K) and in the DDLC ones.
+    for (truth, seed) in [(paper(), 1), (two_output(), 2)] {
+        let (n, m) = (truth.n(), truth.m());
+        let (problem, theta, whiten) = perturbed(&truth, seed);
+        let np = theta.len();
+        let full = Mat::<f64>::identity(np, np);
+        let ddlc = ddlc_basis(&theta, n, m).unwrap();
+        let lin_full = problem.linearise(&theta, whiten.as_ref(), full.as_ref());
+        let scale = lin_full.gradient.iter().map(|g| g.abs()).fold(0.0, f64::max);
+        for basis in [full.as_ref(), ddlc.as_ref()] {
+            let lin = problem.linearise(&theta, whiten.as_ref(), basis);
+            assert!((lin.cost - problem.cost(&theta, whiten.as_ref())).abs() < 1e-12 * lin.cost);
+            for q in 0..basis.ncols() {
+                let h = 1e-6;
+                let up: Vec<f64> = theta.iter().enumerate().map(|(p, t)| t + h * basis[(p, q)]).collect();
+                let down: Vec<f64> = theta.iter().enumerate().map(|(p, t)| t - h * basis[(p, q)]).collect();
+                let fd = (problem.cost(&up, whiten.as_ref()) - problem.cost(&down, whiten.as_ref())) / (2.0 * h);
+                assert!(
+                    (fd - lin.gradient[q]).abs() < 1e-6 * scale,
+                    "m = {m}, direction {q} of {}: analytic {} vs central difference {fd}",
+                    basis.ncols(),
+                    lin.gradient[q]
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn the_ddlc_step_is_orthogonal_to_the_similarity_tangent_space() {
+    for (truth, seed) in [(paper(), 3), (two_output(), 4)] {
+        let (n, m) = (truth.n(), truth.m());
+        let (problem, theta, whiten) = perturbed(&truth, seed);
+        let np = theta.len();
+        let tangent = similarity_tangent(&theta, n, m);
+        let tangent_size = tangent.norm_max();
+        // V is invariant along the orbit (x^_0 = 0 maps to 0), so the full gradient is
+        // orthogonal to every tangent direction: a check of the tangent's formula.
+        let full = Mat::<f64>::identity(np, np);
+        let g = problem.linearise(&theta, whiten.as_ref(), full.as_ref()).gradient;
+        let g_size = g.iter().map(|v| v * v).sum::<f64>().sqrt();
+        for j in 0..n * n {
+            let along: f64 = (0..np).map(|p| g[p] * tangent[(p, j)]).sum();
+            assert!(along.abs() < 1e-9 * g_size * tangent_size * np as f64, "tangent {j}: g' t = {along:e}");
+        }
+        // An orthonormal basis of the complement, of dimension 2 n m for a minimal model.
+        let basis = ddlc_basis(&theta, n, m).unwrap();
+        assert_eq!(basis.ncols(), 2 * n * m);
+        let gram = basis.transpose() * &basis;
+        assert!((&gram - Mat::<f64>::identity(2 * n * m, 2 * n * m)).norm_max() < 1e-12);
+        assert!((tangent.transpose() * &basis).norm_max() < 1e-12 * tangent_size);
+        // And the Levenberg-Marquardt steps lie in it, at every damping.
+        let lin = problem.linearise(&theta, whiten.as_ref(), basis.as_ref());
+        for lambda in [0.0, 1e-3, 1.0, 1e3] {
+            let step = lm_step(&lin, basis.as_ref(), lambda).unwrap();
+            let step_size = step.iter().map(|v| v * v).sum::<f64>().sqrt();
+            assert!(step_size > 0.0);
+            for j in 0..n * n {
+                let along: f64 = (0..np).map(|p| step[p] * tangent[(p, j)]).sum();
+                assert!(
+                    along.abs() < 1e-12 * step_size * tangent_size * np as f64,
+                    "lambda {lambda}, tangent {j}: step' t = {along:e} for |step| = {step_size:e}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn the_cost_never_increases() {
+    let truth = paper();
+    for seed in 0..20 {
+        let y = simulate_innovations(&truth, 500, 100 + seed, false).unwrap().outputs;
+        let opts = crate::identify::IdentifyOptions {
+            refine: crate::identify::Refine::None,
+            ..crate::identify::IdentifyOptions::with_order(crate::identify::Order::Fixed(3))
+        };
+        let id = crate::identify::identify(&[y.as_ref()], &opts).unwrap();
+        let (model, report) = refine(&[y.as_ref()], &id.model, &PemOptions::default()).unwrap();
+        assert!(report.cost_after <= report.cost_before, "seed {seed}: {report:?}");
+        assert!((report.cost_before - 1.0).abs() < 1e-12, "V starts at m = 1: {report:?}");
+        assert!(report.log_det_after <= report.log_det_before + 1e-12, "seed {seed}: {report:?}");
+        assert!(model.rho_closed_loop().unwrap() < 1.0);
+        // The result's R is the residual covariance, and V is its ratio to the start's.
+        let r_ratio = model.r()[(0, 0)] / report.log_det_before.exp();
+        assert!((r_ratio - report.cost_after).abs() < 1e-9, "{r_ratio} vs {}", report.cost_after);
+    }
+}
+
+#[test]
+fn started_at_the_truth_with_long_data_it_stays_near() {
+    // The minimiser of the sample cost is within O(1/sqrt(T)) of the truth; at T = 1e5 the
+    // Markov parameters (basis-free) move by a few 1e-3 of their size, R by less.
+    for (truth, seed) in [(paper(), 7), (two_output(), 8)] {
+        let y = simulate_innovations(&truth, 100_000, seed, false).unwrap().outputs;
+        let (model, report) = refine(&[y.as_ref()], &truth, &PemOptions::default()).unwrap();
+        assert!(report.cost_after <= report.cost_before);
+        let want = crate::identify::markov_parameters(truth.a(), truth.c(), truth.k(), 10);
+        let got = crate::identify::markov_parameters(model.a(), model.c(), model.k(), 10);
+        let size = want.iter().map(|w| w.norm_max()).fold(0.0, f64::max);
+        let err = want.iter().zip(&got).map(|(w, g)| (w - g).norm_max()).fold(0.0, f64::max);
+        assert!(err < 2e-2 * size, "Markov error {err:e} of {size}");
+        let r_err = (model.r() - truth.r()).norm_max() / truth.r().norm_max();
+        assert!(r_err < 1e-2, "R error {r_err:e}");
+        // The truth is already near-optimal: the cost falls by O(P / T) only.
+        assert!(report.cost_before - report.cost_after < 1e-3 * report.cost_before, "{report:?}");
+    }
+}
+
+#[test]
+fn a_near_unit_pole_zero_cancellation_is_not_taken() {
+    // The trial of the accuracy benchmark (arma22, T = 2000, seed 854771084) where an
+    // unconstrained PEM moved an eigenvalue of A - K C to 0.9999999 (nearly cancelled by
+    // one of A) for a 0.4 % lower cost and a J_output 100x the start's.
+    let truth =
+        InnovationsModel::new(mat![[1.48, 1.0], [-0.49, 0.0]], mat![[1.0, 0.0]], mat![[1.18], [-0.67]], mat![[1.0]])
+            .unwrap();
+    let y = simulate_innovations(&truth, 2000, 854_771_084, false).unwrap().outputs;
+    let opts = crate::identify::IdentifyOptions::with_order(crate::identify::Order::Fixed(2));
+    let start = crate::identify::identify(
+        &[y.as_ref()],
+        &crate::identify::IdentifyOptions { refine: crate::identify::Refine::None, ..opts },
+    )
+    .unwrap();
+    let id = crate::identify::identify(&[y.as_ref()], &opts).unwrap();
+    let rho = id.model.rho_closed_loop().unwrap();
+    assert!(rho <= 1.0 - 10.0 / 2000.0 + 1e-12, "rho(A - K C) = {rho}");
+    let j = |m: &InnovationsModel| {
+        let p = crate::filter::Predictor::Static(crate::filter::design_ce(m).unwrap().predictor);
+        let s = crate::evaluate::alignment(&truth, m, None, false, None).unwrap().0;
+        crate::evaluate::evaluate(&truth, &p, s.as_ref()).unwrap().j_output
+    };
+    let (j0, j1) = (j(&start.model), j(&id.model));
+    assert!(j1 < 3.0 * j0, "J_output {j1} after PEM against {j0} before");
+}
+
+#[test]
+fn a_work_cap_too_small_for_one_iteration_returns_the_start() {
+    let truth = paper();
+    let y = simulate_innovations(&truth, 1000, 4, false).unwrap().outputs;
+    let opts = PemOptions { max_work: 1.0, ..PemOptions::default() };
+    let (model, report) = refine(&[y.as_ref()], &truth, &opts).unwrap();
+    assert_eq!((report.iteration_cap, report.iterations, report.evaluations), (0, 0, 1));
+    assert_eq!((model.a(), model.c(), model.k()), (truth.a(), truth.c(), truth.k()));
+    assert_eq!(report.cost_before, report.cost_after);
+    assert!(!report.converged);
+}
+
+#[test]
+fn bad_inputs_are_named() {
+    let truth = paper();
+    let y = Mat::<f64>::zeros(10, 2);
+    assert!(matches!(refine(&[y.as_ref()], &truth, &PemOptions::default()), Err(Error::Shape { .. })));
+    let y = Mat::<f64>::from_fn(10, 1, |k, _| k as f64);
+    let bad = PemOptions { tolerance: f64::NAN, ..PemOptions::default() };
+    assert!(matches!(refine(&[y.as_ref()], &truth, &bad), Err(Error::InvalidOption { .. })));
+    let unstable = InnovationsModel::new(mat![[1.5]], mat![[1.0]], mat![[0.1]], mat![[1.0]]).unwrap();
+    let y1 = Mat::<f64>::from_fn(10, 1, |k, _| (k as f64).sin());
+    assert!(matches!(refine(&[y1.as_ref()], &unstable, &PemOptions::default()), Err(Error::InvalidOption { .. })));
+}
