@@ -65,9 +65,11 @@ use crate::linalg::{check_finite, symmetrize};
 use crate::model::InnovationsModel;
 
 mod coords;
+mod lagged;
 mod recursion;
 
 use coords::{ddlc_basis, pack, unpack};
+use lagged::Lagged;
 use recursion::Problem;
 
 /// Options of the prediction-error refinement.
@@ -122,6 +124,17 @@ pub fn refine(
     start: &InnovationsModel,
     options: &PemOptions,
 ) -> Result<(InnovationsModel, PemReport)> {
+    refine_with(trajectories, start, options, true)
+}
+
+/// [`refine`], with the lagged form ([`lagged`]) where it is the cheaper or, for
+/// `lagged_form = false`, the exact recursions throughout (a reference for the tests).
+fn refine_with(
+    trajectories: &[MatRef<'_, f64>],
+    start: &InnovationsModel,
+    options: &PemOptions,
+    lagged_form: bool,
+) -> Result<(InnovationsModel, PemReport)> {
     if !(options.tolerance.is_finite() && options.tolerance >= 0.0) {
         return Err(Error::invalid("tolerance", options.tolerance, "a finite number >= 0"));
     }
@@ -149,81 +162,239 @@ pub fn refine(
             format!("more than burn_in = {} samples", options.burn_in),
         ));
     }
-    let mut theta = pack(start.a(), start.c(), start.k());
-    let r0 = problem.residual_covariance(&theta);
+    let theta0 = pack(start.a(), start.c(), start.k());
+    let r0 = problem.residual_covariance(&theta0);
     let whiten = whitening(r0.as_ref())?;
     let log_det_before = log_det(r0.as_ref())?;
-    let mut basis = ddlc_basis(&theta, n, m)?;
-    let d = basis.ncols();
-    let per_linearisation = problem.counted as f64 * (d * n * (2 * n + 3 * m) + d * d * m + 1) as f64;
-    let iteration_cap = options.max_iterations.min((options.max_work / per_linearisation).floor() as usize);
-
+    // V at the start, exactly: tr(U R_0 U') = m up to rounding.
+    let cost_before = weighted_trace(whiten.as_ref(), r0.as_ref());
+    let d = 2 * n * m;
+    let exact_per_linearisation = problem.counted as f64 * (d * n * (2 * n + 3 * m) + d * d * m + 1) as f64;
+    let iteration_cap = options.max_iterations.min((options.max_work / exact_per_linearisation).floor() as usize);
     // The predictor's memory 1 / (1 - rho) must stay well inside the record: a pole of
     // A - K C near the unit circle, nearly cancelled by one of A, barely changes V (the data
     // cannot tell it from a slow drift) but makes a poor filter. Steps beyond
     // rho_max = max(rho_0, 1 - 10 / T_min) are rejected like unstable ones.
     let rho_max = rho.max(1.0 - 10.0 / problem.shortest() as f64).min(1.0 - 1e-9);
-    // Without an iteration to take (a model too large for the work cap), only the cost.
-    let mut lin = if iteration_cap > 0 {
-        problem.linearise(&theta, whiten.as_ref(), basis.as_ref())
-    } else {
-        Linearisation { cost: problem.cost(&theta, whiten.as_ref()), gradient: Vec::new(), hessian: Mat::zeros(0, 0) }
+    let mut eval = Evaluator::new(&problem, whiten.as_ref(), &theta0, d, exact_per_linearisation);
+    if !lagged_form {
+        eval.lagged = None;
+    }
+    let mut state = Loop { theta: theta0.clone(), cost: cost_before, iterations: 0, evaluations: 1, converged: false };
+    if iteration_cap > 0 {
+        state.cost = eval.cost(&state.theta)?;
+        run_lm(&mut state, &mut eval, iteration_cap, options.tolerance, rho_max, n, m)?;
+    }
+    let mut r = problem.residual_covariance(&state.theta);
+    let mut cost = weighted_trace(whiten.as_ref(), r.as_ref());
+    if eval.lagged.is_some() && (cost - state.cost).abs() > VERIFY * cost.max(f64::MIN_POSITIVE) {
+        // The truncation's estimate failed (the lagged cost and the exact one disagree):
+        // continue with the exact recursions from the result.
+        eval.lagged = None;
+        state.converged = false;
+        state.cost = cost;
+        if state.iterations < iteration_cap {
+            run_lm(&mut state, &mut eval, iteration_cap, options.tolerance, rho_max, n, m)?;
+        }
+        r = problem.residual_covariance(&state.theta);
+        cost = weighted_trace(whiten.as_ref(), r.as_ref());
+    }
+    let mut theta = state.theta;
+    if cost > cost_before {
+        // Only within the truncation's tolerance, and never returned: V never increases.
+        theta = theta0;
+        r = r0;
+        cost = cost_before;
+    }
+    let (a, c, k) = unpack(&theta, n, m);
+    let log_det_after = log_det(r.as_ref())?;
+    let model = InnovationsModel::new(a, c, k, r)?;
+    let report = PemReport {
+        iterations: state.iterations,
+        iteration_cap,
+        evaluations: state.evaluations,
+        cost_before,
+        cost_after: cost,
+        log_det_before,
+        log_det_after,
+        converged: state.converged,
     };
-    let cost_before = lin.cost;
-    let mut cost = cost_before;
-    let mut evaluations = 1;
-    let mut iterations = 0;
-    let mut converged = false;
+    Ok((model, report))
+}
+
+/// Largest relative difference between the lagged cost and the exact one accepted at the
+/// result (the truncation aims at about `2e-10`, [`lagged`]).
+const VERIFY: f64 = 1e-8;
+
+/// `tr(U R U')`: `V` from a residual covariance `R`.
+fn weighted_trace(whiten: MatRef<'_, f64>, r: MatRef<'_, f64>) -> f64 {
+    let w = whiten * r * whiten.transpose();
+    (0..w.nrows()).map(|i| w[(i, i)]).sum()
+}
+
+/// The state of the Levenberg-Marquardt loop.
+struct Loop {
+    theta: Vec<f64>,
+    cost: f64,
+    iterations: usize,
+    evaluations: usize,
+    converged: bool,
+}
+
+/// Cost and linearisation by the lagged form ([`lagged`]) while it holds enough lags and is
+/// the cheaper, else by the exact recursions ([`recursion`]); once exact, exact to the end.
+struct Evaluator<'a> {
+    problem: &'a Problem,
+    whiten: MatRef<'a, f64>,
+    lagged: Option<Lagged>,
+    /// Most lags worth holding: beyond, the exact recursions are cheaper.
+    lag_cap: usize,
+    x_rms: f64,
+}
+
+impl<'a> Evaluator<'a> {
+    fn new(problem: &'a Problem, whiten: MatRef<'a, f64>, theta: &[f64], d: usize, exact: f64) -> Self {
+        let (n, m) = (problem.n, problem.m);
+        let longest = problem.data.iter().map(|y| y.len() / m).max().unwrap_or(1);
+        // Lagged linearisation: the Markov sensitivities, the cost and the (d + 1) products
+        // with Sigma; it is used while cheaper than the exact pass (whose trial costs are a
+        // pass over the data too, the lagged ones a small part of a linearisation).
+        let lagged_cost = |lags: usize| {
+            let w = ((lags + 1) * m) as f64;
+            (lags * d * 2 * m * n * (n + m)) as f64 + (d + 1) as f64 * m as f64 * w * w
+        };
+        let mut lag_cap = 0;
+        while lag_cap < longest.saturating_sub(1) && lagged_cost(lag_cap + 1) <= exact {
+            lag_cap += 1;
+        }
+        let x_rms = problem.state_rms(theta);
+        let mut eval = Self { problem, whiten, lagged: None, lag_cap, x_rms };
+        if x_rms > 0.0 && x_rms.is_finite() {
+            if let Some(need) = eval.lags_needed(theta) {
+                // Room for the memory to grow along the path without rebuilding Sigma.
+                let lags = (2 * need + 10).min(lag_cap);
+                eval.lagged = Some(Lagged::new(problem, lags, x_rms));
+            }
+        }
+        eval
+    }
+
+    fn lags_needed(&self, theta: &[f64]) -> Option<usize> {
+        let (n, m) = (self.problem.n, self.problem.m);
+        let (tail, _) = Lagged::tails(self.x_rms, m);
+        let longest = self.problem.data.iter().map(|y| y.len() / m).max().unwrap_or(1);
+        lagged::lags_needed(theta, self.whiten, n, m, tail, longest.saturating_sub(1).max(1), self.lag_cap)
+    }
+
+    /// Makes `sigma` hold the lags `theta` needs, rebuilding it larger if needed; `false` if
+    /// `theta` needs more than `lag_cap` (or the lagged form is off).
+    fn prepare(&mut self, theta: &[f64]) -> bool {
+        let Some(held) = self.lagged.as_ref().map(|l| l.lags) else { return false };
+        match self.lags_needed(theta) {
+            Some(need) if need <= held => true,
+            Some(need) => {
+                self.lagged = Some(Lagged::new(self.problem, (2 * need).min(self.lag_cap), self.x_rms));
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// `V(theta)`; a trial point beyond the lagged form's reach (a long memory, usually a step
+    /// that will be rejected) is costed by the exact recursion without leaving the form,
+    /// which the linearisation at an accepted such point does.
+    fn cost(&mut self, theta: &[f64]) -> Result<f64> {
+        if self.prepare(theta) {
+            if let Some(v) = self.lagged.as_ref().and_then(|l| l.cost(theta, self.whiten)) {
+                return Ok(v);
+            }
+        }
+        Ok(self.problem.cost(theta, self.whiten))
+    }
+
+    fn linearise(&mut self, theta: &[f64], basis: MatRef<'_, f64>) -> Result<Linearisation> {
+        if self.prepare(theta) {
+            if let Some(lin) = self.lagged.as_ref().and_then(|l| l.linearise(theta, self.whiten, basis)) {
+                return Ok(lin);
+            }
+        }
+        self.lagged = None;
+        Ok(self.problem.linearise(theta, self.whiten, basis))
+    }
+}
+
+/// Levenberg-Marquardt from `state` until the tolerance, the cap or no descent step.
+fn run_lm(
+    state: &mut Loop,
+    eval: &mut Evaluator<'_>,
+    iteration_cap: usize,
+    tolerance: f64,
+    rho_max: f64,
+    n: usize,
+    m: usize,
+) -> Result<()> {
+    let mut basis = ddlc_basis(&state.theta, n, m)?;
+    let mut lin = eval.linearise(&state.theta, basis.as_ref())?;
+    state.evaluations += 1;
+    let mut lagged = eval.lagged.is_some();
+    if !lagged {
+        state.cost = lin.cost;
+    }
+    // Marquardt's damping mu diag(H), updated by the gain ratio (Nielsen 1999; Madsen,
+    // Nielsen and Tingleff 2004, sec. 3.2): a step that does as the model predicts shrinks mu,
+    // a failed one grows it by a doubling factor.
     let mut lambda = 1e-3;
-    'outer: while iterations < iteration_cap {
+    let mut grow = 2.0;
+    'outer: while state.iterations < iteration_cap {
+        // The undamped Gauss-Newton model's decrease bounds what is left to gain.
+        if let Some(full) = lm_step(&lin, basis.as_ref(), 0.0) {
+            if predicted_decrease(&lin, basis.as_ref(), &full) <= tolerance * state.cost {
+                state.converged = true;
+                break 'outer;
+            }
+        }
         loop {
             if let Some(step) = lm_step(&lin, basis.as_ref(), lambda) {
-                let candidate: Vec<f64> = theta.iter().zip(&step).map(|(t, s)| t + s).collect();
-                if candidate.iter().all(|v| v.is_finite()) && problem.spectral_radius(&candidate)? <= rho_max {
-                    let trial = problem.cost(&candidate, whiten.as_ref());
-                    evaluations += 1;
-                    if trial < cost {
-                        let decrease = cost - trial;
-                        theta = candidate;
-                        cost = trial;
-                        iterations += 1;
-                        lambda = (lambda * 0.2).max(1e-12);
-                        if decrease <= options.tolerance * cost {
-                            converged = true;
+                let candidate: Vec<f64> = state.theta.iter().zip(&step).map(|(t, s)| t + s).collect();
+                if candidate.iter().all(|v| v.is_finite()) && eval.problem.spectral_radius(&candidate)? <= rho_max {
+                    let trial = eval.cost(&candidate)?;
+                    state.evaluations += 1;
+                    if trial < state.cost {
+                        let decrease = state.cost - trial;
+                        let gain = decrease / predicted_decrease(&lin, basis.as_ref(), &step).max(f64::MIN_POSITIVE);
+                        state.theta = candidate;
+                        state.cost = trial;
+                        state.iterations += 1;
+                        lambda = (lambda * (1.0 / 3.0f64).max(1.0 - (2.0 * gain - 1.0).powi(3))).max(1e-12);
+                        grow = 2.0;
+                        if decrease <= tolerance * trial {
+                            state.converged = true;
                             break 'outer;
                         }
                         break;
                     }
                 }
             }
-            lambda *= 10.0;
+            lambda *= grow;
+            grow *= 2.0;
             if lambda > 1e12 {
                 // No step of any length lowers the cost: a (numerically) stationary point.
-                converged = true;
+                state.converged = true;
                 break 'outer;
             }
         }
-        if iterations < iteration_cap {
-            basis = ddlc_basis(&theta, n, m)?;
-            lin = problem.linearise(&theta, whiten.as_ref(), basis.as_ref());
-            evaluations += 1;
+        if state.iterations < iteration_cap {
+            basis = ddlc_basis(&state.theta, n, m)?;
+            lin = eval.linearise(&state.theta, basis.as_ref())?;
+            state.evaluations += 1;
+            if lagged && eval.lagged.is_none() {
+                // Switched to the exact recursions: compare like with like from here on.
+                lagged = false;
+                state.cost = lin.cost;
+            }
         }
     }
-    let (a, c, k) = unpack(&theta, n, m);
-    let r = problem.residual_covariance(&theta);
-    let log_det_after = log_det(r.as_ref())?;
-    let model = InnovationsModel::new(a, c, k, r)?;
-    let report = PemReport {
-        iterations,
-        iteration_cap,
-        evaluations,
-        cost_before,
-        cost_after: cost,
-        log_det_before,
-        log_det_after,
-        converged,
-    };
-    Ok((model, report))
+    Ok(())
 }
 
 /// The Levenberg-Marquardt step in full coordinates, `Q s` with
@@ -238,6 +409,16 @@ fn lm_step(lin: &Linearisation, basis: MatRef<'_, f64>, lambda: f64) -> Option<V
     let s = llt.solve(Mat::from_fn(d, 1, |i, _| -lin.gradient[i]).as_ref());
     let full = basis * &s;
     Some((0..basis.nrows()).map(|p| full[(p, 0)]).collect())
+}
+
+/// The decrease `-(g' s + s' H s / 2)` the Gauss-Newton model predicts for the full-coordinate
+/// step `step = Q s`.
+fn predicted_decrease(lin: &Linearisation, basis: MatRef<'_, f64>, step: &[f64]) -> f64 {
+    let d = basis.ncols();
+    let s: Vec<f64> = (0..d).map(|q| (0..basis.nrows()).map(|p| basis[(p, q)] * step[p]).sum()).collect();
+    let h = &lin.hessian;
+    let quad: f64 = (0..d).map(|i| s[i] * (0..d).map(|j| h[(i, j)] * s[j]).sum::<f64>()).sum();
+    -(lin.gradient.iter().zip(&s).map(|(g, v)| g * v).sum::<f64>() + 0.5 * quad)
 }
 
 /// `U = L^{-1}` for `R_0 = L L'`, so that `||U e||^2 = e' R_0^{-1} e`.

@@ -53,8 +53,8 @@ impl Problem {
         self.data.iter().map(|y| y.len() / self.m).min().unwrap_or(0)
     }
 
-    /// Runs the predictor; `visit(e_k)` for every counted sample (past the burn-in).
-    pub(super) fn run(&self, theta: &[f64], mut visit: impl FnMut(&[f64])) {
+    /// Runs the predictor; `visit(e_k, x^_k)` for every counted sample (past the burn-in).
+    pub(super) fn run(&self, theta: &[f64], mut visit: impl FnMut(&[f64], &[f64])) {
         let (n, m) = (self.n, self.m);
         let f = self.closed_loop(theta);
         let (_, c, k) = unpack(theta, n, m);
@@ -75,7 +75,7 @@ impl Problem {
                     e[r] = acc;
                 }
                 if step >= self.burn_in {
-                    visit(&e);
+                    visit(&e, &x);
                 }
                 for i in 0..n {
                     let mut acc = 0.0;
@@ -97,7 +97,7 @@ impl Problem {
         let m = self.m;
         let u_rows: Vec<f64> = (0..m * m).map(|i| whiten[(i / m, i % m)]).collect();
         let mut acc = 0.0;
-        self.run(theta, |e| {
+        self.run(theta, |e, _| {
             for r in 0..m {
                 let mut w = 0.0;
                 for j in 0..=r {
@@ -109,11 +109,19 @@ impl Problem {
         acc / self.counted as f64
     }
 
+    /// The root mean square `sqrt((1/N) sum ||x^_k||^2)` of the predictor's state over the
+    /// counted samples (the scale of the truncation bound of [`super::lagged`]).
+    pub(super) fn state_rms(&self, theta: &[f64]) -> f64 {
+        let mut acc = 0.0;
+        self.run(theta, |_, x| acc += x.iter().map(|v| v * v).sum::<f64>());
+        (acc / self.counted as f64).sqrt()
+    }
+
     /// `(1/N) sum e_k e_k'`.
     pub(super) fn residual_covariance(&self, theta: &[f64]) -> Mat<f64> {
         let m = self.m;
         let mut acc = Mat::<f64>::zeros(m, m);
-        self.run(theta, |e| {
+        self.run(theta, |e, _| {
             for i in 0..m {
                 for j in 0..m {
                     acc[(i, j)] += e[i] * e[j];

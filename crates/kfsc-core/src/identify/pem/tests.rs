@@ -190,3 +190,113 @@ fn bad_inputs_are_named() {
     let y1 = Mat::<f64>::from_fn(10, 1, |k, _| (k as f64).sin());
     assert!(matches!(refine(&[y1.as_ref()], &unstable, &PemOptions::default()), Err(Error::InvalidOption { .. })));
 }
+
+/// `Sigma` of [`lagged::lagged_products`] against the direct sum of `z_t z_t'`.
+#[test]
+fn the_lagged_products_are_the_sample_sums() {
+    let truth = two_output();
+    let ys: Vec<Mat<f64>> =
+        [(40, 11), (25, 12)].iter().map(|&(t, s)| simulate_innovations(&truth, t, s, false).unwrap().outputs).collect();
+    let refs: Vec<MatRef<'_, f64>> = ys.iter().map(|y| y.as_ref()).collect();
+    let (m, lags, burn) = (2, 7, 3);
+    let problem = Problem::new(&refs, 3, m, burn);
+    let sigma = lagged::lagged_products(&problem, lags);
+    let width = (lags + 1) * m;
+    let mut direct = Mat::<f64>::zeros(width, width);
+    for y in &ys {
+        for t in burn..y.nrows() {
+            let z = Mat::from_fn(width, 1, |i, _| {
+                let (k, a) = (i / m, i % m);
+                if t >= k {
+                    y[(t - k, a)]
+                } else {
+                    0.0
+                }
+            });
+            direct += &z * z.transpose();
+        }
+    }
+    direct *= 1.0 / problem.counted as f64;
+    assert!((&sigma - &direct).norm_max() < 1e-12 * direct.norm_max(), "{:e}", (&sigma - &direct).norm_max());
+}
+
+/// The lagged cost against the exact recursion's, and its gradient against central differences
+/// of itself, in the full and the DDLC coordinates.
+#[test]
+fn the_lagged_cost_and_gradient_match() {
+    for (truth, seed) in [(paper(), 21), (two_output(), 22)] {
+        let (n, m) = (truth.n(), truth.m());
+        let (problem, theta, whiten) = perturbed(&truth, seed);
+        let x_rms = problem.state_rms(&theta);
+        let (tail, _) = lagged::Lagged::tails(x_rms, m);
+        let need = lagged::lags_needed(&theta, whiten.as_ref(), n, m, tail, 399, 399).unwrap();
+        assert!(need < 200, "{need} lags");
+        let form = lagged::Lagged::new(&problem, need + 20, x_rms);
+        let exact = problem.cost(&theta, whiten.as_ref());
+        let approx = form.cost(&theta, whiten.as_ref()).unwrap();
+        assert!((exact - approx).abs() < 1e-9 * exact, "exact {exact} vs lagged {approx}");
+        // Too few lags held: no answer rather than a wrong one.
+        assert!(lagged::Lagged::new(&problem, need / 2, x_rms).cost(&theta, whiten.as_ref()).is_none());
+        let np = theta.len();
+        let full = Mat::<f64>::identity(np, np);
+        let ddlc = ddlc_basis(&theta, n, m).unwrap();
+        let exact_lin = problem.linearise(&theta, whiten.as_ref(), ddlc.as_ref());
+        for basis in [full.as_ref(), ddlc.as_ref()] {
+            let lin = form.linearise(&theta, whiten.as_ref(), basis).unwrap();
+            assert!((lin.cost - approx).abs() < 1e-14 * approx);
+            let scale = lin.gradient.iter().map(|g| g.abs()).fold(0.0, f64::max);
+            for q in 0..basis.ncols() {
+                let h = 1e-6;
+                let up: Vec<f64> = theta.iter().enumerate().map(|(p, t)| t + h * basis[(p, q)]).collect();
+                let down: Vec<f64> = theta.iter().enumerate().map(|(p, t)| t - h * basis[(p, q)]).collect();
+                let fd =
+                    (form.cost(&up, whiten.as_ref()).unwrap() - form.cost(&down, whiten.as_ref()).unwrap()) / (2.0 * h);
+                assert!(
+                    (fd - lin.gradient[q]).abs() < 1e-6 * scale,
+                    "m = {m}, direction {q} of {}: analytic {} vs central difference {fd}",
+                    basis.ncols(),
+                    lin.gradient[q]
+                );
+            }
+        }
+        // And the same gradient and (up to its earlier truncation) Gauss-Newton matrix as the
+        // exact recursions.
+        let lin = form.linearise(&theta, whiten.as_ref(), ddlc.as_ref()).unwrap();
+        let g_size = exact_lin.gradient.iter().map(|g| g.abs()).fold(0.0, f64::max);
+        for (a, b) in lin.gradient.iter().zip(&exact_lin.gradient) {
+            assert!((a - b).abs() < 1e-8 * g_size, "gradient {a} vs exact {b}");
+        }
+        let h_err = (&lin.hessian - &exact_lin.hessian).norm_max() / exact_lin.hessian.norm_max();
+        assert!(h_err < 1e-3, "Gauss-Newton matrix relative error {h_err:e}");
+    }
+}
+
+/// The lagged form and the exact recursions reach the same optimum, and neither increases the
+/// exact in-sample cost (the report's `cost_after` is the exact recursion's `V`).
+#[test]
+fn the_lagged_and_exact_loops_agree() {
+    for (truth, seed, samples) in [(paper(), 31, 2000), (two_output(), 32, 2000), (paper(), 33, 500)] {
+        let y = simulate_innovations(&truth, samples, seed, false).unwrap().outputs;
+        let opts = crate::identify::IdentifyOptions {
+            refine: crate::identify::Refine::None,
+            ..crate::identify::IdentifyOptions::with_order(crate::identify::Order::Fixed(truth.n()))
+        };
+        let start = crate::identify::identify(&[y.as_ref()], &opts).unwrap().model;
+        let pem = PemOptions { burn_in: 5, ..PemOptions::default() };
+        let (fast, fast_report) = refine_with(&[y.as_ref()], &start, &pem, true).unwrap();
+        let (slow, slow_report) = refine_with(&[y.as_ref()], &start, &pem, false).unwrap();
+        assert!(fast_report.cost_after <= fast_report.cost_before, "{fast_report:?}");
+        let problem = Problem::new(&[y.as_ref()], truth.n(), truth.m(), 5);
+        let whiten = whitening(problem.residual_covariance(&pack(start.a(), start.c(), start.k())).as_ref()).unwrap();
+        let exact = problem.cost(&pack(fast.a(), fast.c(), fast.k()), whiten.as_ref());
+        assert!((exact - fast_report.cost_after).abs() < 1e-12 * exact, "{exact} vs {fast_report:?}");
+        let gap = (fast_report.cost_after - slow_report.cost_after).abs() / slow_report.cost_after;
+        assert!(gap < 1e-6, "lagged {fast_report:?} vs exact {slow_report:?}");
+        // The same model: Markov parameters (basis-free) agree to the optimum's flatness.
+        let want = crate::identify::markov_parameters(slow.a(), slow.c(), slow.k(), 10);
+        let got = crate::identify::markov_parameters(fast.a(), fast.c(), fast.k(), 10);
+        let size = want.iter().map(|w| w.norm_max()).fold(0.0, f64::max);
+        let err = want.iter().zip(&got).map(|(w, g)| (w - g).norm_max()).fold(0.0, f64::max);
+        assert!(err < 1e-2 * size, "Markov parameters differ by {err:e} of {size}");
+    }
+}

@@ -1,0 +1,327 @@
+//! The prediction-error cost as a quadratic form in the lagged sample covariances of the data,
+//! so that an iteration costs `O((L m)^2 (d + 1) m + L d n m (n + m))`, independent of `T`.
+//!
+//! With `x^_0 = 0` the predictor's residual is a linear filter of the past outputs,
+//!
+//! ```text
+//! e_t = y_t - sum_{k=1}^{t} h_k y_{t-k},   h_k = C F^{k-1} K,   F = A - K C,
+//! ```
+//!
+//! so with `z_t = [y_t; y_{t-1}; ...; y_{t-L}]` (`y_s = 0` for `s < 0`: the start-up transient
+//! of `x^_0 = 0` is reproduced exactly, not approximated), `H = [I, -h_1, ..., -h_L]` and the
+//! exact lagged products `Sigma = (1/N) sum_t z_t z_t'` over the counted samples
+//! (`t >= burn_in`, no Toeplitz approximation),
+//!
+//! ```text
+//! V_L(theta) = tr(U H Sigma H' U'),   V(theta) - V_L(theta): e_t - e^L_t = -C F^L x^_{t-L},
+//! ```
+//!
+//! `U` the whitening of [`super::whitening`]. The truncation error is zero for `t <= L`, and
+//! `|V - V_L| <= 2 sqrt(V_L rho) + rho` with `rho = (1/N) sum ||U C F^L x^_{t-L}||^2
+//! <= ||U C F^L||^2 x_rms^2`; lags are added until `||U C F^L||_F x_rms <= 1e-10 sqrt(m)`
+//! (`x_rms` the start's predictor-state size, `V` starts at `m`), i.e. a relative error of
+//! `V` of about `2e-10`, far below the loop's tolerance. With `L >= T - 1` the form is exact.
+//! The refinement verifies the result against the exact recursion
+//! ([`super::recursion::Problem::cost`]).
+//!
+//! `Sigma`'s blocks follow from its first block row by the shift
+//! `Sigma_{i,j} = Sigma_{i-1,j-1} + y_{b-i} y_{b-j}' - y_{T-i} y_{T-j}'` (`b` the burn-in):
+//! `O(T L m^2)` once per fit, then `O(L^2 m^2)`.
+//!
+//! Derivatives, along a direction `q = (dA, dC, dK)`, from `P_k = U C F^k`:
+//! `U h_k = P_{k-1} K`, `P_k = P_{k-1} F`, `dF = dA - dK C - K dC`,
+//!
+//! ```text
+//! dP_0 = U dC,  dP_k = dP_{k-1} F + P_{k-1} dF,  U dh_k = dP_{k-1} K + P_{k-1} dK,
+//! grad_q V_L = 2 <D_q, U H Sigma>,   H_qr = 2 <D_q Sigma, D_r>,   D_q = U dH_q.
+//! ```
+//!
+//! The Gauss-Newton matrix only shapes the step (the gradient fixes the stationary point), so
+//! it is truncated earlier, at `||U C F^L||_F x_rms <= 1e-5 sqrt(m)`: a perturbation far
+//! smaller than the second-order terms the Gauss-Newton matrix leaves out anyway.
+
+use faer::linalg::matmul::matmul;
+use faer::{Accum, Mat, MatRef, Par};
+
+use super::coords::unpack;
+use super::recursion::Problem;
+use super::Linearisation;
+use crate::linalg::symmetrize;
+
+/// Truncation of the cost: `||U C F^L||_F x_rms <= COST_TAIL sqrt(m)`.
+pub(super) const COST_TAIL: f64 = 1e-10;
+/// Truncation of the Gauss-Newton matrix.
+const HESSIAN_TAIL: f64 = 1e-5;
+
+/// `Sigma` for up to `lags` lags and the truncation thresholds on `||U C F^L||_F`.
+pub(super) struct Lagged {
+    n: usize,
+    m: usize,
+    /// Lags held in `sigma`.
+    pub(super) lags: usize,
+    /// Lags at which the form is exact (`T_max - 1`).
+    exact_lags: usize,
+    sigma: Mat<f64>,
+    cost_tail: f64,
+    hessian_tail: f64,
+}
+
+/// The lags a model needs: the first `L` with `||U C F^L||_F <= tail`, or `exact` (at which
+/// the form is exact), whichever comes first; `None` beyond `cap`.
+pub(super) fn lags_needed(
+    theta: &[f64],
+    whiten: MatRef<'_, f64>,
+    n: usize,
+    m: usize,
+    tail: f64,
+    exact: usize,
+    cap: usize,
+) -> Option<usize> {
+    let (a, c, k) = unpack(theta, n, m);
+    let f = &a - &k * &c;
+    let uc = whiten * &c;
+    // Plain loops: the matrices are m x n, too small for a library call per lag.
+    let f_rows: Vec<f64> = (0..n * n).map(|i| f[(i / n, i % n)]).collect();
+    let mut p: Vec<f64> = (0..m * n).map(|i| uc[(i / n, i % n)]).collect();
+    let mut next = vec![0.0; m * n];
+    for lag in 1..=cap {
+        for r in 0..m {
+            for i in 0..n {
+                next[r * n + i] = (0..n).map(|j| p[r * n + j] * f_rows[j * n + i]).sum();
+            }
+        }
+        std::mem::swap(&mut p, &mut next);
+        if lag >= exact || p.iter().map(|v| v * v).sum::<f64>().sqrt() <= tail {
+            return Some(lag);
+        }
+    }
+    None
+}
+
+impl Lagged {
+    /// Thresholds from the start's predictor-state size `x_rms` (`V` starts at `m`).
+    pub(super) fn tails(x_rms: f64, m: usize) -> (f64, f64) {
+        let scale = (m as f64).sqrt() / x_rms;
+        (COST_TAIL * scale, HESSIAN_TAIL * scale)
+    }
+
+    pub(super) fn new(problem: &Problem, lags: usize, x_rms: f64) -> Self {
+        let (n, m) = (problem.n, problem.m);
+        let exact_lags = problem.data.iter().map(|y| y.len() / m).max().unwrap_or(1).saturating_sub(1).max(1);
+        let (cost_tail, hessian_tail) = Self::tails(x_rms, m);
+        Self { n, m, lags, exact_lags, sigma: lagged_products(problem, lags), cost_tail, hessian_tail }
+    }
+
+    /// `V_L(theta)`; `None` if `theta` needs more lags than `sigma` holds.
+    pub(super) fn cost(&self, theta: &[f64], whiten: MatRef<'_, f64>) -> Option<f64> {
+        self.evaluate(theta, whiten, None).map(|lin| lin.cost)
+    }
+
+    /// `V_L`, its gradient and Gauss-Newton matrix in the coordinates of `basis`; `None` if
+    /// `theta` needs more lags than `sigma` holds.
+    pub(super) fn linearise(
+        &self,
+        theta: &[f64],
+        whiten: MatRef<'_, f64>,
+        basis: MatRef<'_, f64>,
+    ) -> Option<Linearisation> {
+        self.evaluate(theta, whiten, Some(basis))
+    }
+
+    fn evaluate(
+        &self,
+        theta: &[f64],
+        whiten: MatRef<'_, f64>,
+        basis: Option<MatRef<'_, f64>>,
+    ) -> Option<Linearisation> {
+        let (n, m) = (self.n, self.m);
+        let d = basis.map_or(0, |b| b.ncols());
+        let width = (self.lags + 1) * m;
+        let (a, c, k) = unpack(theta, n, m);
+        let f = &a - &k * &c;
+        let f_rows: Vec<f64> = (0..n * n).map(|i| f[(i / n, i % n)]).collect();
+        let k_rows: Vec<f64> = (0..n * m).map(|i| k[(i / m, i % m)]).collect();
+        let uc = whiten * &c;
+        // p[a n + j] = (U C F^{k-1})_{aj}; uh row-major m x width: U H.
+        let mut p: Vec<f64> = (0..m * n).map(|i| uc[(i / n, i % n)]).collect();
+        let mut p_next = vec![0.0; m * n];
+        let mut uh = vec![0.0; m * width];
+        for r in 0..m {
+            for s in 0..=r {
+                uh[r * width + s] = whiten[(r, s)];
+            }
+        }
+        // Directions, state-major over q: df[(j n + i) d + q], dk[(j m + b) d + q],
+        // dp[(a n + j) d + q]; dh[(a width + col) d + q] = (U dH_q)_{a, col} (column-major
+        // d x width per output row a).
+        let mut df = vec![0.0; n * n * d];
+        let mut dk = vec![0.0; n * m * d];
+        let mut dp = vec![0.0; m * n * d];
+        let mut dp_next = vec![0.0; m * n * d];
+        let mut dh = vec![0.0; m * width * d];
+        if let Some(basis) = basis {
+            for q in 0..d {
+                let dir: Vec<f64> = (0..basis.nrows()).map(|i| basis[(i, q)]).collect();
+                let (da, dc, dkq) = unpack(&dir, n, m);
+                let dfq = &da - &dkq * &c - &k * &dc;
+                let udc = whiten * &dc;
+                for j in 0..n {
+                    for i in 0..n {
+                        df[(j * n + i) * d + q] = dfq[(j, i)];
+                    }
+                    for b in 0..m {
+                        dk[(j * m + b) * d + q] = dkq[(j, b)];
+                    }
+                }
+                for r in 0..m {
+                    for j in 0..n {
+                        dp[(r * n + j) * d + q] = udc[(r, j)];
+                    }
+                }
+            }
+        }
+        let mut lags = None;
+        let mut hessian_lags = None;
+        for lag in 1..=self.lags {
+            // U h_k = P_{k-1} K and U dh_k = dP_{k-1} K + P_{k-1} dK, with the sign of H.
+            for r in 0..m {
+                let pr = &p[r * n..(r + 1) * n];
+                for b in 0..m {
+                    let col = lag * m + b;
+                    uh[r * width + col] = -(0..n).map(|j| pr[j] * k_rows[j * m + b]).sum::<f64>();
+                    if d > 0 {
+                        let out = &mut dh[(r * width + col) * d..(r * width + col + 1) * d];
+                        for j in 0..n {
+                            let (kj, pj) = (k_rows[j * m + b], pr[j]);
+                            let (dpj, dkj) =
+                                (&dp[(r * n + j) * d..(r * n + j + 1) * d], &dk[(j * m + b) * d..(j * m + b + 1) * d]);
+                            for ((v, s), t) in out.iter_mut().zip(dpj).zip(dkj) {
+                                *v -= s * kj + pj * t;
+                            }
+                        }
+                    }
+                }
+            }
+            // P_k = P_{k-1} F and dP_k = dP_{k-1} F + P_{k-1} dF.
+            for r in 0..m {
+                for i in 0..n {
+                    p_next[r * n + i] = (0..n).map(|j| p[r * n + j] * f_rows[j * n + i]).sum();
+                    if d > 0 {
+                        let out = &mut dp_next[(r * n + i) * d..(r * n + i + 1) * d];
+                        out.iter_mut().for_each(|v| *v = 0.0);
+                        for j in 0..n {
+                            let (fji, pj) = (f_rows[j * n + i], p[r * n + j]);
+                            let (dpj, dfj) =
+                                (&dp[(r * n + j) * d..(r * n + j + 1) * d], &df[(j * n + i) * d..(j * n + i + 1) * d]);
+                            for ((v, s), t) in out.iter_mut().zip(dpj).zip(dfj) {
+                                *v += s * fji + pj * t;
+                            }
+                        }
+                    }
+                }
+            }
+            std::mem::swap(&mut p, &mut p_next);
+            std::mem::swap(&mut dp, &mut dp_next);
+            let size = p.iter().map(|v| v * v).sum::<f64>().sqrt();
+            if hessian_lags.is_none() && (size <= self.hessian_tail || lag >= self.exact_lags) {
+                hessian_lags = Some(lag);
+            }
+            if size <= self.cost_tail || lag >= self.exact_lags {
+                lags = Some(lag);
+                break;
+            }
+        }
+        let lags = lags?;
+        let used = (lags + 1) * m;
+        let sigma = self.sigma.as_ref().submatrix(0, 0, used, used);
+        let uh = MatRef::from_row_major_slice(&uh, m, width).subcols(0, used);
+        // Bt = Sigma (U H)' (used x m); V_L = <U H, Bt'>.
+        let mut bt = Mat::<f64>::zeros(used, m);
+        matmul(bt.as_mut(), Accum::Replace, sigma, uh.transpose(), 1.0, Par::Seq);
+        let cost: f64 = (0..m).map(|r| (0..used).map(|col| uh[(r, col)] * bt[(col, r)]).sum::<f64>()).sum();
+        if d == 0 {
+            return Some(Linearisation { cost, gradient: Vec::new(), hessian: Mat::zeros(0, 0) });
+        }
+        let h_used = (hessian_lags.unwrap_or(lags) + 1) * m;
+        let sigma_h = sigma.submatrix(0, 0, h_used, h_used);
+        let mut grad = Mat::<f64>::zeros(d, 1);
+        let mut hessian = Mat::<f64>::zeros(d, d);
+        let mut e = Mat::<f64>::zeros(d, h_used);
+        for r in 0..m {
+            let dr = MatRef::from_column_major_slice(&dh[r * width * d..(r + 1) * width * d], d, width);
+            matmul(grad.as_mut(), Accum::Add, dr.subcols(0, used), bt.as_ref().subcols(r, 1), 2.0, Par::Seq);
+            let dr_h = dr.subcols(0, h_used);
+            matmul(e.as_mut(), Accum::Replace, dr_h, sigma_h, 1.0, Par::Seq);
+            matmul(hessian.as_mut(), Accum::Add, e.as_ref(), dr_h.transpose(), 2.0, Par::Seq);
+        }
+        Some(Linearisation {
+            cost,
+            gradient: (0..d).map(|q| grad[(q, 0)]).collect(),
+            hessian: symmetrize(hessian.as_ref()),
+        })
+    }
+}
+
+/// `Sigma = (1/N) sum_t z_t z_t'` over the counted samples of every trajectory
+/// (`z_t = [y_t; ...; y_{t-lags}]`, zero before the record), `(lags + 1) m` square.
+pub(super) fn lagged_products(problem: &Problem, lags: usize) -> Mat<f64> {
+    let (m, b) = (problem.m, problem.burn_in);
+    let width = (lags + 1) * m;
+    let mut sigma = Mat::<f64>::zeros(width, width);
+    let mut local = Mat::<f64>::zeros(width, width);
+    for y in &problem.data {
+        let len = y.len() / m;
+        if len <= b {
+            continue;
+        }
+        // Output-major copy, so that the lagged products are dot products of slices.
+        let cols: Vec<Vec<f64>> = (0..m).map(|a| (0..len).map(|t| y[t * m + a]).collect()).collect();
+        let at = |t: isize, a: usize| if t >= 0 && (t as usize) < len { cols[a][t as usize] } else { 0.0 };
+        // First block row: Sigma_{0, delta} = sum_{t=b}^{len-1} y_t y_{t-delta}'.
+        for delta in 0..=lags {
+            let lo = b.max(delta);
+            for r in 0..m {
+                for s in 0..m {
+                    local[(r, delta * m + s)] =
+                        if lo < len { dot(&cols[r][lo..len], &cols[s][lo - delta..len - delta]) } else { 0.0 };
+                }
+            }
+        }
+        // Sigma_{i, i+delta} = Sigma_{i-1, i-1+delta} + y_{b-i} y_{b-i-delta}' - y_{len-i} y_{len-i-delta}'.
+        let (bi, li) = (b as isize, len as isize);
+        for i in 1..=lags {
+            let ii = i as isize;
+            for delta in 0..=lags - i {
+                let dd = delta as isize;
+                for r in 0..m {
+                    for s in 0..m {
+                        local[(i * m + r, (i + delta) * m + s)] = local[((i - 1) * m + r, (i - 1 + delta) * m + s)]
+                            + at(bi - ii, r) * at(bi - ii - dd, s)
+                            - at(li - ii, r) * at(li - ii - dd, s);
+                    }
+                }
+            }
+        }
+        for i in 0..width {
+            for j in i..width {
+                sigma[(i, j)] += local[(i, j)];
+            }
+        }
+    }
+    let scale = 1.0 / problem.counted as f64;
+    Mat::from_fn(width, width, |i, j| scale * if i <= j { sigma[(i, j)] } else { sigma[(j, i)] })
+}
+
+/// `a' b` with eight partial sums, so that the compiler can keep them in vector registers (a
+/// single running sum fixes the order of the additions and cannot be vectorised).
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let tail: f64 = ca.remainder().iter().zip(cb.remainder()).map(|(u, v)| u * v).sum();
+    for (u, v) in ca.zip(cb) {
+        for l in 0..8 {
+            acc[l] += u[l] * v[l];
+        }
+    }
+    acc.iter().sum::<f64>() + tail
+}
