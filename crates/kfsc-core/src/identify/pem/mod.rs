@@ -38,24 +38,33 @@
 //! the full parametrisation (the gradient is orthogonal to the orbit anyway).
 //!
 //! Gradient and Gauss-Newton matrix come from the directional sensitivity recursions (exact,
-//! not finite differences): with `F = A - K C`, a direction `q = (dA, dC, dK)` (a column of
-//! `Q`) and `xi = d x^ / d s_q`,
+//! not finite differences, [`recursion`]): with `F = A - K C`, a direction
+//! `q = (dA, dC, dK)` (a column of `Q`) and `xi = d x^ / d s_q`,
 //!
 //! ```text
 //! xi_{k+1} = F xi_k + (dA - K dC) x^_k + dK e_k,   d e_k / d s_q = -C xi_k - dC x^_k,
-//! grad V = (2/N) sum J_k' W e_k,   H = (2/N) sum J_k' W J_k   (J_k = d e_k / d s).
+//! grad V = (2/N) sum J_k' W e_k,   H = (2/N) sum J_k' W J_k   (J_k = d e_k / d s),
 //! ```
 //!
-//! The loop is Levenberg-Marquardt: `(H + lambda D) s = -grad V` with `D` the diagonal of
-//! `H` (floored at `1e-12` of its largest entry), and the step `Q s`. A step is taken only
+//! one pass over the data, about `N (d n (2 n + 3 m) + d^2 m)` flops (the full
+//! parametrisation's `P = n^2 + 2 n m` directions would cost `N (P n (n + m) + P^2 m)`).
+//! Where it is cheaper, the same cost and derivatives come instead from the quadratic form of
+//! [`lagged`]: `e_t` is a linear filter `y_t - sum_k h_k y_{t-k}` of the past outputs, so with
+//! the exact lagged sample products of the data, computed once, an iteration costs
+//! `O(L d m n (n + m) + (d + 1) m (L m)^2)` for `L` lags, independent of `T`. The truncation
+//! at `L` is chosen per model for a relative error of `V` of about `2e-10`, and the result's
+//! `V` is checked against the exact recursion (else the loop continues with it).
+//!
+//! The loop is Levenberg-Marquardt: `(H + mu D) s = -grad V` with `D` the diagonal of
+//! `H` (floored at `1e-12` of its largest entry), and the step `Q s`; `mu` follows the gain
+//! ratio of the actual to the predicted decrease (Nielsen 1999). A step is taken only
 //! when `V` decreases and
 //! `rho(A - K C) <= max(rho_0, 1 - 10 / T_min)` (`rho_0` the start's, `T_min` the shortest
 //! trajectory): stable, with a memory well inside the record, since a nearly cancelled
 //! pole-zero pair near the unit circle lowers `V` by a trace and wrecks the filter. So the
-//! cost never increases. One linearisation costs about `N (d n (2 n + 3 m) + d^2 m)` flops
-//! (the full parametrisation's `P = n^2 + 2 n m` directions would cost
-//! `N (P n (n + m) + P^2 m)`); the iterations are capped by [`PemOptions::max_iterations`]
-//! and by [`PemOptions::max_work`].
+//! cost never increases (the reported costs are the exact recursion's). The iterations are
+//! capped by [`PemOptions::max_iterations`] and by [`PemOptions::max_work`] (charged at the
+//! exact recursion's cost).
 
 use faer::linalg::solvers::Solve;
 use faer::{Mat, MatRef};
@@ -77,7 +86,8 @@ use recursion::Problem;
 pub struct PemOptions {
     /// Cap on accepted Levenberg-Marquardt steps (default 30).
     pub max_iterations: usize,
-    /// Stop when a step lowers `V` by less than `tolerance * V` (default `1e-7`).
+    /// Stop when a step lowers `V` by less than `tolerance * V`, or when the undamped
+    /// Gauss-Newton model predicts less than that (default `1e-7`).
     pub tolerance: f64,
     /// Cap on the estimated work, in flops, of the linearisations (default `2e10`, a few
     /// seconds): the iteration cap is lowered to fit it, to zero for models too large.
@@ -102,7 +112,8 @@ pub struct PemReport {
     pub iterations: usize,
     /// The iteration cap that applied (the smaller of `max_iterations` and the work cap).
     pub iteration_cap: usize,
-    /// Passes over the data (linearisations and trial costs).
+    /// Linearisations and trial costs (each a pass over the data by the exact recursions,
+    /// or an evaluation of the lagged form).
     pub evaluations: usize,
     /// `V` at the starting model (`m` by the choice of `W`).
     pub cost_before: f64,
