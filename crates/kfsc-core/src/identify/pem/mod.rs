@@ -267,12 +267,13 @@ impl<'a> Evaluator<'a> {
     fn new(problem: &'a Problem, whiten: MatRef<'a, f64>, theta: &[f64], d: usize, exact: f64) -> Self {
         let (n, m) = (problem.n, problem.m);
         let longest = problem.data.iter().map(|y| y.len() / m).max().unwrap_or(1);
-        // Lagged linearisation: the Markov sensitivities, the cost and the (d + 1) products
-        // with Sigma; it is used while cheaper than the exact pass (whose trial costs are a
-        // pass over the data too, the lagged ones a small part of a linearisation).
+        // Lagged linearisation: the Markov sensitivities, the cost, the gradient and the d
+        // products with Sigma of the Gauss-Newton matrix, truncated at about L / 2 lags (its
+        // tail 1e-5 against the cost's 1e-10), so a quarter of the cost each; it is used while
+        // cheaper than the exact pass (whose trial costs are a pass over the data too).
         let lagged_cost = |lags: usize| {
             let w = ((lags + 1) * m) as f64;
-            (lags * d * 2 * m * n * (n + m)) as f64 + (d + 1) as f64 * m as f64 * w * w
+            (lags * d * 2 * m * n * (n + m)) as f64 + (1.0 + d as f64 / 4.0) * m as f64 * w * w
         };
         let mut lag_cap = 0;
         while lag_cap < longest.saturating_sub(1) && lagged_cost(lag_cap + 1) <= exact {
@@ -297,25 +298,26 @@ impl<'a> Evaluator<'a> {
         lagged::lags_needed(theta, self.whiten, n, m, tail, longest.saturating_sub(1).max(1), self.lag_cap)
     }
 
-    /// Makes `sigma` hold the lags `theta` needs, rebuilding it larger if needed; `false` if
-    /// `theta` needs more than `lag_cap` (or the lagged form is off).
-    fn prepare(&mut self, theta: &[f64]) -> bool {
+    /// Makes `sigma` hold the lags `theta` needs, rebuilding it larger if `grow`; `false` if
+    /// it does not (or the lagged form is off).
+    fn prepare(&mut self, theta: &[f64], grow: bool) -> bool {
         let Some(held) = self.lagged.as_ref().map(|l| l.lags) else { return false };
         match self.lags_needed(theta) {
             Some(need) if need <= held => true,
-            Some(need) => {
+            Some(need) if grow => {
                 self.lagged = Some(Lagged::new(self.problem, (2 * need).min(self.lag_cap), self.x_rms));
                 true
             }
-            None => false,
+            _ => false,
         }
     }
 
-    /// `V(theta)`; a trial point beyond the lagged form's reach (a long memory, usually a step
-    /// that will be rejected) is costed by the exact recursion without leaving the form,
-    /// which the linearisation at an accepted such point does.
+    /// `V(theta)`. A trial point beyond the lags held (a longer memory, often a step that
+    /// will be rejected) is costed by the exact recursion, one `O(T n (n + m))` pass, rather
+    /// than by rebuilding `Sigma`; the linearisation at an accepted such point rebuilds it
+    /// (or, beyond `lag_cap`, leaves the lagged form).
     fn cost(&mut self, theta: &[f64]) -> Result<f64> {
-        if self.prepare(theta) {
+        if self.prepare(theta, false) {
             if let Some(v) = self.lagged.as_ref().and_then(|l| l.cost(theta, self.whiten)) {
                 return Ok(v);
             }
@@ -324,7 +326,7 @@ impl<'a> Evaluator<'a> {
     }
 
     fn linearise(&mut self, theta: &[f64], basis: MatRef<'_, f64>) -> Result<Linearisation> {
-        if self.prepare(theta) {
+        if self.prepare(theta, true) {
             if let Some(lin) = self.lagged.as_ref().and_then(|l| l.linearise(theta, self.whiten, basis)) {
                 return Ok(lin);
             }
