@@ -160,22 +160,26 @@ impl Lagged {
         let mut dp_next = vec![0.0; m * n * d];
         let mut dh = vec![0.0; m * width * d];
         if let Some(basis) = basis {
+            // dF = dA - dK C - K dC and U dC, entry by entry from the packed direction
+            // (theta = [vec_r A; vec_r C; vec_r K]): no temporaries per direction.
+            let (oc, ok) = (n * n, n * n + m * n);
             for q in 0..d {
-                let dir: Vec<f64> = (0..basis.nrows()).map(|i| basis[(i, q)]).collect();
-                let (da, dc, dkq) = unpack(&dir, n, m);
-                let dfq = &da - &dkq * &c - &k * &dc;
-                let udc = whiten * &dc;
+                let dir = |p: usize| basis[(p, q)];
                 for j in 0..n {
                     for i in 0..n {
-                        df[(j * n + i) * d + q] = dfq[(j, i)];
+                        let mut v = dir(j * n + i);
+                        for b in 0..m {
+                            v -= dir(ok + j * m + b) * c[(b, i)] + k_rows[j * m + b] * dir(oc + b * n + i);
+                        }
+                        df[(j * n + i) * d + q] = v;
                     }
                     for b in 0..m {
-                        dk[(j * m + b) * d + q] = dkq[(j, b)];
+                        dk[(j * m + b) * d + q] = dir(ok + j * m + b);
                     }
                 }
                 for r in 0..m {
                     for j in 0..n {
-                        dp[(r * n + j) * d + q] = udc[(r, j)];
+                        dp[(r * n + j) * d + q] = (0..=r).map(|s| whiten[(r, s)] * dir(oc + s * n + j)).sum();
                     }
                 }
             }
@@ -267,8 +271,9 @@ impl Lagged {
 pub(super) fn lagged_products(problem: &Problem, lags: usize) -> Mat<f64> {
     let (m, b) = (problem.m, problem.burn_in);
     let width = (lags + 1) * m;
-    let mut sigma = Mat::<f64>::zeros(width, width);
-    let mut local = Mat::<f64>::zeros(width, width);
+    // Row-major sums; only the blocks on and above the diagonal are filled, then mirrored.
+    let mut sigma = vec![0.0; width * width];
+    let mut local = vec![0.0; width * width];
     for y in &problem.data {
         let len = y.len() / m;
         if len <= b {
@@ -276,40 +281,54 @@ pub(super) fn lagged_products(problem: &Problem, lags: usize) -> Mat<f64> {
         }
         // Output-major copy, so that the lagged products are dot products of slices.
         let cols: Vec<Vec<f64>> = (0..m).map(|a| (0..len).map(|t| y[t * m + a]).collect()).collect();
-        let at = |t: isize, a: usize| if t >= 0 && (t as usize) < len { cols[a][t as usize] } else { 0.0 };
         // First block row: Sigma_{0, delta} = sum_{t=b}^{len-1} y_t y_{t-delta}'.
         for delta in 0..=lags {
             let lo = b.max(delta);
             for r in 0..m {
                 for s in 0..m {
-                    local[(r, delta * m + s)] =
+                    local[r * width + delta * m + s] =
                         if lo < len { dot(&cols[r][lo..len], &cols[s][lo - delta..len - delta]) } else { 0.0 };
                 }
             }
         }
-        // Sigma_{i, i+delta} = Sigma_{i-1, i-1+delta} + y_{b-i} y_{b-i-delta}' - y_{len-i} y_{len-i-delta}'.
-        let (bi, li) = (b as isize, len as isize);
+        // Sigma_{i, i+delta} = Sigma_{i-1, i-1+delta} + y_{b-i} y_{b-i-delta}' - y_{len-i} y_{len-i-delta}'
+        // (terms before the record are zero).
         for i in 1..=lags {
-            let ii = i as isize;
             for delta in 0..=lags - i {
-                let dd = delta as isize;
+                let head = (b >= i + delta).then(|| (b - i, b - i - delta));
+                let tail = (len >= i + delta).then(|| (len - i, len - i - delta));
                 for r in 0..m {
+                    let (to, from) =
+                        ((i * m + r) * width + (i + delta) * m, ((i - 1) * m + r) * width + (i - 1 + delta) * m);
                     for s in 0..m {
-                        local[(i * m + r, (i + delta) * m + s)] = local[((i - 1) * m + r, (i - 1 + delta) * m + s)]
-                            + at(bi - ii, r) * at(bi - ii - dd, s)
-                            - at(li - ii, r) * at(li - ii - dd, s);
+                        let mut v = local[from + s];
+                        if let Some((u, w)) = head {
+                            v += y[u * m + r] * y[w * m + s];
+                        }
+                        if let Some((u, w)) = tail {
+                            v -= y[u * m + r] * y[w * m + s];
+                        }
+                        local[to + s] = v;
                     }
                 }
             }
         }
-        for i in 0..width {
-            for j in i..width {
-                sigma[(i, j)] += local[(i, j)];
-            }
+        for (acc, v) in sigma.iter_mut().zip(&local) {
+            *acc += v;
         }
     }
     let scale = 1.0 / problem.counted as f64;
-    Mat::from_fn(width, width, |i, j| scale * if i <= j { sigma[(i, j)] } else { sigma[(j, i)] })
+    for bi in 0..=lags {
+        for bj in 0..bi {
+            for r in 0..m {
+                for s in 0..m {
+                    sigma[(bi * m + r) * width + bj * m + s] = sigma[(bj * m + s) * width + bi * m + r];
+                }
+            }
+        }
+    }
+    sigma.iter_mut().for_each(|v| *v *= scale);
+    MatRef::from_row_major_slice(&sigma, width, width).to_owned()
 }
 
 /// `a' b` with eight partial sums, so that the compiler can keep them in vector registers (a

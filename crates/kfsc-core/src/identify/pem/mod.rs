@@ -283,8 +283,9 @@ impl<'a> Evaluator<'a> {
         let mut eval = Self { problem, whiten, lagged: None, lag_cap, x_rms };
         if x_rms > 0.0 && x_rms.is_finite() {
             if let Some(need) = eval.lags_needed(theta) {
-                // Room for the memory to grow along the path without rebuilding Sigma.
-                let lags = (2 * need + 10).min(lag_cap);
+                // Room for the memory to grow along the path without rebuilding Sigma (the
+                // lags needed grow by 1.4x from rho = 0.58 to 0.68, typical of noise2x4).
+                let lags = (need + need / 2 + 10).min(lag_cap);
                 eval.lagged = Some(Lagged::new(problem, lags, x_rms));
             }
         }
@@ -305,7 +306,7 @@ impl<'a> Evaluator<'a> {
         match self.lags_needed(theta) {
             Some(need) if need <= held => true,
             Some(need) if grow => {
-                self.lagged = Some(Lagged::new(self.problem, (2 * need).min(self.lag_cap), self.x_rms));
+                self.lagged = Some(Lagged::new(self.problem, (need + need / 2).min(self.lag_cap), self.x_rms));
                 true
             }
             _ => false,

@@ -198,26 +198,30 @@ fn the_lagged_products_are_the_sample_sums() {
     let ys: Vec<Mat<f64>> =
         [(40, 11), (25, 12)].iter().map(|&(t, s)| simulate_innovations(&truth, t, s, false).unwrap().outputs).collect();
     let refs: Vec<MatRef<'_, f64>> = ys.iter().map(|y| y.as_ref()).collect();
-    let (m, lags, burn) = (2, 7, 3);
-    let problem = Problem::new(&refs, 3, m, burn);
-    let sigma = lagged::lagged_products(&problem, lags);
-    let width = (lags + 1) * m;
-    let mut direct = Mat::<f64>::zeros(width, width);
-    for y in &ys {
-        for t in burn..y.nrows() {
-            let z = Mat::from_fn(width, 1, |i, _| {
-                let (k, a) = (i / m, i % m);
-                if t >= k {
-                    y[(t - k, a)]
-                } else {
-                    0.0
-                }
-            });
-            direct += &z * z.transpose();
+    // Fewer lags than either record, and more than the shorter one.
+    for lags in [7, 30] {
+        let (m, burn) = (2, 3);
+        let problem = Problem::new(&refs, 3, m, burn);
+        let sigma = lagged::lagged_products(&problem, lags);
+        let width = (lags + 1) * m;
+        let mut direct = Mat::<f64>::zeros(width, width);
+        for y in &ys {
+            for t in burn..y.nrows() {
+                let z = Mat::from_fn(width, 1, |i, _| {
+                    let (k, a) = (i / m, i % m);
+                    if t >= k {
+                        y[(t - k, a)]
+                    } else {
+                        0.0
+                    }
+                });
+                direct += &z * z.transpose();
+            }
         }
+        direct *= 1.0 / problem.counted as f64;
+        let err = (&sigma - &direct).norm_max();
+        assert!(err < 1e-12 * direct.norm_max(), "{lags} lags: {err:e}");
     }
-    direct *= 1.0 / problem.counted as f64;
-    assert!((&sigma - &direct).norm_max() < 1e-12 * direct.norm_max(), "{:e}", (&sigma - &direct).norm_max());
 }
 
 /// The lagged cost against the exact recursion's, and its gradient against central differences
