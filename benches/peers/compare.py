@@ -18,6 +18,10 @@ Peers (what a user would otherwise write):
   evaluate   scipy.linalg.solve_discrete_lyapunov on the joint (system, filter) state
   trial      the whole pipeline of one Monte Carlo trial at T = 5000 with the above
 
+The Python binding's overhead is reported per function in a second table: the Python call
+against the same core routine timed in Rust on the same arguments (`kfsc._kfsc._core_time`),
+interleaved in the same process.
+
 kfsc is timed three ways where it can be: from criterion's last run (target/criterion,
 in-process Rust), through its Python extension (`import kfsc`, in-process, includes the
 numpy conversions) and through the CLI binary (a process per call: start-up and file I/O
@@ -52,8 +56,9 @@ import scipy.linalg
 import scipy.sparse as sp
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
-KFSC = ROOT / "target" / "release" / "kfsc"
-CRITERION = ROOT / "target" / "criterion"
+TARGET = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
+KFSC = TARGET / "release" / "kfsc"
+CRITERION = TARGET / "criterion"
 
 try:
     import kfsc  # type: ignore
@@ -91,6 +96,55 @@ def clock(fn, budget: float, min_reps: int = 3, max_reps: int = 100_000) -> floa
         fn()
         times.append(time.perf_counter() - t0)
     return statistics.median(times)
+
+
+def batch_time(fn, budget: float) -> float:
+    """Median over batches of the mean time of `fn()` in a loop, in seconds: the same
+    measure as `kfsc._kfsc._core_time` (a mean over a loop), so the two subtract."""
+    fn()
+    t0 = time.perf_counter()
+    fn()
+    once = max(time.perf_counter() - t0, 1e-7)
+    reps = max(1, int(0.02 / once))
+    means = []
+    start = time.perf_counter()
+    while len(means) < 5 or (time.perf_counter() - start < budget and len(means) < 200):
+        t0 = time.perf_counter()
+        for _ in range(reps):
+            fn()
+        means.append((time.perf_counter() - t0) / reps)
+    return statistics.median(means)
+
+
+class Overhead:
+    """The binding's overhead per function: the Python call against the core routine alone,
+    timed in Rust on the same arguments in the same process (`kfsc._kfsc._core_time`),
+    interleaved so that both see the same machine load."""
+
+    def __init__(self):
+        self.rows = []
+
+    def add(self, function, case, call, routine, args, budget):
+        core = getattr(kfsc._kfsc, "_core_time", None) if kfsc else None
+        if core is None:
+            return
+        once = core(routine, args, 1)
+        reps = max(1, int(0.02 / max(once, 1e-7)))
+        py_times, rust_times = [], []
+        for _ in range(5):
+            py_times.append(batch_time(call, budget / 10))
+            rust_times.append(statistics.median(core(routine, args, reps) for _ in range(5)))
+        self.rows.append((function, case, statistics.median(py_times), statistics.median(rust_times)))
+
+    def render(self, markdown: bool) -> str:
+        heads = ["function", "input", "Python call", "Rust (same routine)", "overhead", "overhead / call"]
+        fmt = lambda t: f"{t * 1e6:.2f} us" if t < 1e-3 else f"{t * 1e3:.3f} ms"
+        body = [[f, c, fmt(p), fmt(r), f"{(p - r) * 1e6:+.2f} us", f"{100 * (p - r) / p:+.1f}%"] for f, c, p, r in self.rows]
+        if markdown:
+            lines = ["| " + " | ".join(heads) + " |", "|" + "|".join("---" for _ in heads) + "|"]
+            return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in body])
+        widths = [max(len(h), *(len(r[i]) for r in body)) for i, h in enumerate(heads)] if body else [len(h) for h in heads]
+        return "\n".join(["  ".join(h.ljust(w) for h, w in zip(heads, widths))] + ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in body])
 
 
 def criterion(bench_id: str) -> float | None:
@@ -169,7 +223,9 @@ class Inputs:
         path = self.tmp / f"{case}.model.json"
         if not path.exists():
             y = self.outputs(system, samples, seed)
-            run_cli("identify", str(y), "--order", str(order), "--past", str(h), "--future", str(h), "-o", str(path))
+            # The paper's Algorithm 1 (its K^, R^, no refinement), as benches/common/mod.rs.
+            run_cli("identify", str(y), "--order", str(order), "--past", str(h), "--future", str(h),
+                    "--noise-route", "algorithm1", "--refine", "none", "-o", str(path))
         return path
 
     def model(self, case: str) -> dict:
@@ -446,6 +502,7 @@ def main():
         raise SystemExit(f"{KFSC} not found: cargo build --release -p kfsc-cli")
 
     table = Table()
+    overhead = Overhead()
     print(f"# {datetime.datetime.now().isoformat(timespec='seconds')}  {machine()}", file=sys.stderr)
     print(f"# kfsc extension: {'yes' if kfsc else 'no (not importable)'}", file=sys.stderr)
     with tempfile.TemporaryDirectory(prefix="kfsc-peers-") as tmp:
@@ -463,6 +520,7 @@ def main():
             check("identify: numpy and kfsc Markov parameters agree", rel < 1e-8 * np.max(np.abs(markov(ref["A"], ref["C"], ref["K"]))), f"({rel:.1e})")
             check("identify: singular values agree", np.allclose(ours.singular_values, ref["singular_values"], rtol=1e-9))
             kt["python"] = clock(lambda: kfsc.identify(y, 3, past=10, future=10, noise="algorithm1", refine="none"), budget)
+            overhead.add("identify", "T=1e6, m=1, p=f=10", lambda: kfsc.identify(y, 3, past=10, future=10, noise="algorithm1", refine="none"), "identify", (y, 3, 10, 10), budget)
         kt["cli"] = clock(lambda: run_cli("identify", str(y_path), "--order", "3", "--past", "10", "--future", "10", "--noise-route", "algorithm1", "--refine", "none"), budget, min_reps=3)
         table.add("identify", "T=1e6, m=1, p=f=10", "numpy Hankel+lstsq+SVD", clock(lambda: identify_numpy(y, 3, 10, 10), budget), kt)
 
@@ -486,6 +544,7 @@ def main():
                 diff = np.linalg.norm(sol.P - p_ref) / max(1.0, np.linalg.norm(p_ref))
                 check(f"dare {bench}: kfsc and scipy agree", diff < 1e-7, f"({diff:.1e})")
                 kt["python"] = clock(lambda: kfsc.dare(a, c, q, r, s), budget)
+                overhead.add("dare", label, lambda: kfsc.dare(a, c, q, r, s), "dare", (a, c, q, r, s), budget)
             table.add("dare", label, "scipy solve_discrete_are", clock(lambda: dare_scipy(a, c, q, r, s), budget), kt)
             if slycot:
                 p_sly = dare_slycot(a, c, q, r, s)
@@ -510,6 +569,7 @@ def main():
                 ours = kfsc.robust_filter(inn)
                 bound = ours.regularization_used
                 kt["python"] = clock(lambda: kfsc.robust_filter(inn), budget)
+                overhead.add("robust_filter", f"{case}, T_h=30", lambda: kfsc.robust_filter(inn), "robust_filter", (inn,), budget)
             model_path = str(inputs.model_path(case))
             kt["cli"] = clock(lambda: run_cli("design", model_path, "--method", "robust"), budget)
             label = f"n={n}, T_h=30, C={bound:.4g}" + (" (relaxed)" if ours is not None and ours.policy_applied != "none" else "")
@@ -546,6 +606,12 @@ def main():
             j = kfsc.evaluate(true_model, ce)
             check("evaluate CE: kfsc and scipy agree", abs(j["j_state"] - j_ref[0]) < 1e-6 * j_ref[0], f"({j['j_state']:.9f} vs {j_ref[0]:.9f})")
             kt["python"] = clock(lambda: kfsc.evaluate(true_model, ce), budget)
+            overhead.add("evaluate", "CE filter, n=3", lambda: kfsc.evaluate(true_model, ce), "evaluate", (true_model, ce), budget)
+            overhead.add("ce_filter", "identified n=3", lambda: kfsc.ce_filter(ident), "ce_filter", (ident,), budget)
+            y5 = load_csv(inputs.outputs("paper", 5000, 1))
+            overhead.add("identify", "T=5000, m=1, p=f=5", lambda: kfsc.identify(y5, 3, past=5, future=5, noise="algorithm1", refine="none"), "identify", (y5, 3, 5, 5), budget)
+            overhead.add("Filter.predict", "CE filter, T=5000", lambda: ce.predict(y5), "predict", (ce, y5), budget)
+            overhead.add("InnovationsModel.simulate", "paper system, T=5000", lambda: true_model.simulate(5000, 1), "simulate", (true_model, 5000, 1), budget)
         table.add("evaluate", "CE filter, n=3", "scipy solve_discrete_lyapunov", clock(lambda: evaluate_ce_scipy(truth, model, gain, s_align), budget), kt)
         kt = {"criterion": criterion("evaluate/fir/n3")}
         if kfsc:
@@ -556,6 +622,8 @@ def main():
             j = kfsc.evaluate(true_model, rob)
             check("evaluate FIR: kfsc and scipy agree", abs(j["j_state"] - j_fir[0]) < 1e-6 * j_fir[0], f"({j['j_state']:.9f} vs {j_fir[0]:.9f})")
             kt["python"] = clock(lambda: kfsc.evaluate(true_model, rob), budget)
+            overhead.add("evaluate", "FIR filter, n=3, T_h=30", lambda: kfsc.evaluate(true_model, rob), "evaluate", (true_model, rob), budget)
+            overhead.add("Filter.predict", "FIR filter, T_h=30, T=5000", lambda: rob.predict(y5), "predict", (rob, y5), budget)
         else:
             _, pv = sls_clarabel(a, c, k)
             phi_v = list(pv)
@@ -579,6 +647,11 @@ def main():
 
     print()
     print(table.render(args.markdown))
+    if overhead.rows:
+        print()
+        print("Python binding overhead (the call from Python minus the core routine timed in Rust on the same arguments, same process):")
+        print()
+        print(overhead.render(args.markdown))
 
 
 if __name__ == "__main__":

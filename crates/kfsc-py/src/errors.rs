@@ -67,7 +67,31 @@ pub(crate) fn to_py(e: Error) -> PyErr {
 /// Runs `f` (a call into the core) without the GIL, and maps its error, or its panic, to
 /// the Python exception.
 pub(crate) fn core_call<T: Send>(py: Python<'_>, f: impl FnOnce() -> kfsc_core::Result<T> + Send) -> PyResult<T> {
-    match py.detach(|| catch_unwind(AssertUnwindSafe(f))) {
+    mapped(py.detach(|| catch_unwind(AssertUnwindSafe(f))))
+}
+
+/// Estimated floating-point operations above which [`core_call_sized`] releases the GIL:
+/// about 50-100 us of work on one core here.
+const RELEASE_GIL_ABOVE: f64 = 2e5;
+
+/// [`core_call`] for work of about `flops` floating-point operations: the GIL is released
+/// only for long work. Releasing it for a few microseconds costs more than it gives when
+/// other Python threads are busy: the call waits for a running thread to hand the GIL back,
+/// up to the interpreter's switch interval (5 ms), after its own work is done.
+pub(crate) fn core_call_sized<T: Send>(
+    py: Python<'_>,
+    flops: f64,
+    f: impl FnOnce() -> kfsc_core::Result<T> + Send,
+) -> PyResult<T> {
+    if flops > RELEASE_GIL_ABOVE {
+        core_call(py, f)
+    } else {
+        mapped(catch_unwind(AssertUnwindSafe(f)))
+    }
+}
+
+fn mapped<T>(outcome: std::thread::Result<kfsc_core::Result<T>>) -> PyResult<T> {
+    match outcome {
         Ok(result) => result.map_err(to_py),
         Err(payload) => {
             let what = payload

@@ -6,7 +6,7 @@ use pyo3::types::PyDict;
 
 use kfsc_core::evaluate::alignment;
 
-use crate::errors::{core_call, to_py};
+use crate::errors::{core_call_sized, to_py};
 use crate::filter::PyFilter;
 use crate::model::innovations_of;
 
@@ -82,7 +82,13 @@ pub(crate) fn evaluate<'py>(
     let (s, basis) = alignment(&truth, model, observability, true_basis, None).map_err(to_py)?;
     let basis = basis.name();
     let predictor = &filter.predictor;
-    let j = core_call(py, || kfsc_core::evaluate(&truth, predictor, s.as_ref()))?;
+    // A Lyapunov equation of the joint state (static filter), or O(T_h^2) products (FIR).
+    let joint = (truth.n() + model.n()) as f64;
+    let work = match predictor {
+        kfsc_core::Predictor::Static(_) => 100.0 * joint.powi(3),
+        kfsc_core::Predictor::Fir(f) => 10.0 * (f.phi_v.len() as f64).powi(2) * joint.powi(2),
+    };
+    let j = core_call_sized(py, work, || kfsc_core::evaluate(&truth, predictor, s.as_ref()))?;
     let out = PyDict::new(py);
     out.set_item("j_state", j.j_state)?;
     out.set_item("j_output", j.j_output)?;

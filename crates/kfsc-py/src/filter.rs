@@ -10,8 +10,8 @@ use kfsc_core::filter::{design_ce, design_robust, CeFilter, RobustFilter};
 use kfsc_core::sls::{InfeasiblePolicy, RobustOptions, SlsSolver, SolveStatus};
 use kfsc_core::{InnovationsModel, Predictor};
 
-use crate::convert::{array2, array3, count, real, trajectory};
-use crate::errors::{core_call, to_py};
+use crate::convert::{array2, array3, count, real, trajectory_view};
+use crate::errors::{core_call, core_call_sized, to_py};
 use crate::identify::PyIdentifiedModel;
 use crate::model::PyInnovationsModel;
 
@@ -70,7 +70,9 @@ enum Design {
 #[pyfunction]
 pub(crate) fn ce_filter(py: Python<'_>, model: &Bound<'_, PyAny>) -> PyResult<PyFilter> {
     let source = design_model(model)?;
-    let ce = core_call(py, || design_ce(&source.model))?;
+    // At most a Riccati equation: about 200 n^3 operations.
+    let work = 200.0 * (source.model.n() as f64).powi(3);
+    let ce = core_call_sized(py, work, || design_ce(&source.model))?;
     Ok(PyFilter { predictor: Predictor::Static(ce.predictor.clone()), design: Design::Ce(Box::new(ce)), source })
 }
 
@@ -232,7 +234,7 @@ impl PyFilter {
     /// numpy.ndarray, shape (T, m)
     ///     The predictions.
     fn predict<'py>(&self, py: Python<'py>, y: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let y = trajectory("y", y)?;
+        let y = trajectory_view("y", y)?;
         let m = self.predictor.outputs();
         if y.ncols() != m {
             return Err(PyValueError::new_err(format!(
@@ -241,7 +243,14 @@ impl PyFilter {
                 y.ncols()
             )));
         }
-        let out = core_call(py, || self.predictor.predict_outputs(y.as_ref()))?;
+        let y = y.view();
+        // Per step: the state update (static) or the T_h-long convolution (FIR).
+        let (n, m) = (self.predictor.order() as f64, m as f64);
+        let per_step = match &self.predictor {
+            Predictor::Static(_) => 2.0 * n * (n + 2.0 * m),
+            Predictor::Fir(f) => 2.0 * f.phi_v.len() as f64 * n * m,
+        };
+        let out = core_call_sized(py, per_step * y.nrows() as f64, || self.predictor.predict_outputs(y))?;
         Ok(array2(py, out.as_ref()))
     }
 

@@ -8,7 +8,7 @@ use pyo3::types::PyTuple;
 use kfsc_core::identify::{OrderSelection, PemReport};
 use kfsc_core::{IdentifiedModel, IdentifyOptions, InnovationsModel, Weighting};
 
-use crate::convert::{array1, array2, count, matrix, trajectories};
+use crate::convert::{array1, array2, count, matrix, trajectory_views};
 use crate::errors::{core_call, to_py};
 use crate::model::PyInnovationsModel;
 
@@ -86,7 +86,7 @@ pub(crate) fn identify(
     noise: &str,
     refine: &str,
 ) -> PyResult<PyIdentifiedModel> {
-    let data = trajectories("y", y)?;
+    let data = trajectory_views("y", y)?;
     let options = IdentifyOptions {
         order: crate::convert::order(order)?,
         past: past.map_or(Ok(5), |p| count("past", p, 1))?,
@@ -97,7 +97,7 @@ pub(crate) fn identify(
     };
     let m = data.first().map_or(1, |y| y.ncols());
     kfsc_core::budget::check_identification(m, options.past, options.future, "past / future").map_err(to_py)?;
-    let views: Vec<MatRef<'_, f64>> = data.iter().map(|m| m.as_ref()).collect();
+    let views: Vec<MatRef<'_, f64>> = data.iter().map(|m| m.view()).collect();
     let inner = core_call(py, || kfsc_core::identify(&views, &options))?;
     Ok(PyIdentifiedModel { inner })
 }

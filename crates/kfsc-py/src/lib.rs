@@ -18,6 +18,7 @@ mod identify;
 mod model;
 mod riccati;
 mod run;
+mod timing;
 
 /// Learn a Kalman filter for an unknown linear system from one output trajectory (the
 /// native part of the ``kfsc`` package; import ``kfsc``).
@@ -45,5 +46,7 @@ fn kfsc_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(run::_run_unit, m)?)?;
     m.add_function(wrap_pyfunction!(run::_report, m)?)?;
     m.add_function(wrap_pyfunction!(run::_run_local, m)?)?;
+    // The core's time alone on a call's arguments, for the overhead in benches/peers.
+    m.add_function(wrap_pyfunction!(timing::_core_time, m)?)?;
     Ok(())
 }

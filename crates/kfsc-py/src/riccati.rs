@@ -5,8 +5,8 @@ use pyo3::prelude::*;
 
 use kfsc_core::riccati::DareSolution;
 
-use crate::convert::{array2, complex_array1, matrix};
-use crate::errors::core_call;
+use crate::convert::{array2, complex_array1, matrix_arg};
+use crate::errors::core_call_sized;
 
 /// Solves the filtering discrete algebraic Riccati equation (4) with cross term ``S``.
 ///
@@ -60,11 +60,14 @@ pub(crate) fn dare(
     R: &Bound<'_, PyAny>,
     S: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PyDareSolution> {
-    let (a, c) = (matrix("A", A, "(n, n)")?, matrix("C", C, "(m, n)")?);
-    let (q, r) = (matrix("Q", Q, "(n, n)")?, matrix("R", R, "(m, m)")?);
-    let s = S.map(|s| matrix("S", s, "(n, m)")).transpose()?;
-    let s = s.as_ref().map(|s| s.as_ref());
-    let inner = core_call(py, || kfsc_core::riccati::dare(a.as_ref(), c.as_ref(), q.as_ref(), r.as_ref(), s))?;
+    let (a, c) = (matrix_arg("A", A, "(n, n)")?, matrix_arg("C", C, "(m, n)")?);
+    let (q, r) = (matrix_arg("Q", Q, "(n, n)")?, matrix_arg("R", R, "(m, m)")?);
+    let s = S.map(|s| matrix_arg("S", s, "(n, m)")).transpose()?;
+    let s = s.as_ref().map(|s| s.view());
+    let (a, c, q, r) = (a.view(), c.view(), q.view(), r.view());
+    // About 200 n^3 operations: the GIL is kept below n = 10 (tens of microseconds).
+    let work = 200.0 * (a.nrows() as f64).powi(3);
+    let inner = core_call_sized(py, work, || kfsc_core::riccati::dare(a, c, q, r, s))?;
     Ok(PyDareSolution { inner })
 }
 

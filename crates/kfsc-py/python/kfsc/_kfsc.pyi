@@ -26,6 +26,7 @@ __all__ = [
     "_report",
     "_run_local",
     "_run_unit",
+    "_core_time",
 ]
 
 __version__: str
@@ -229,3 +230,6 @@ def _restore_identified_model(
     selection: tuple[Sequence[float], Sequence[float], int] | None,
     extras: tuple[str, tuple[int, int, int, float, float, float, float, bool] | None],
 ) -> IdentifiedModel: ...
+
+# The core routine's time alone on a call's arguments (benches/peers/compare.py).
+def _core_time(routine: str, args: tuple[object, ...], reps: int) -> float: ...
