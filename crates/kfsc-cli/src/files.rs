@@ -1,5 +1,13 @@
-//! Reading and writing the CLI's files: TOML specs, CSV data, model and filter JSON.
-//! Every error names the file, and the line, key or value where it can.
+//! Reading and writing the CLI's files: TOML specs, CSV or `.npy` data, model and filter
+//! JSON. Every error names the file, and the line, key or value where it can.
+//!
+//! Data files are CSV ([`csv`]) or numpy's `.npy` ([`npy`]): a file is read as `.npy` when
+//! its name ends in `.npy` or its bytes start with the `.npy` magic, and written as `.npy`
+//! when its name ends in `.npy`. The path `-` is standard input when read and standard
+//! output when written (CSV or JSON text; `.npy` on stdin is recognised by its magic).
+
+mod csv;
+mod npy;
 
 use std::fmt::Write as _;
 use std::io::Write;
@@ -16,8 +24,46 @@ use serde_json::Value;
 
 use crate::error::{CliError, CliResult};
 
+/// Most bytes read from standard input (a file's size bounds what is read from it).
+const STDIN_LIMIT: u64 = 4 << 30;
+
+/// Whether `path` is `-`: standard input or output.
+fn is_std(path: &Path) -> bool {
+    path.as_os_str() == "-"
+}
+
+/// How errors name `path`.
+fn origin(path: &Path) -> String {
+    if is_std(path) {
+        "stdin".into()
+    } else {
+        path.display().to_string()
+    }
+}
+
+/// The bytes of `path`, or of standard input for `-`.
+fn read_bytes(path: &Path) -> CliResult<Vec<u8>> {
+    let fail = |e: std::io::Error| CliError::input(format!("{}: cannot read: {e}", origin(path)));
+    if !is_std(path) {
+        return std::fs::read(path).map_err(fail);
+    }
+    let mut bytes = Vec::new();
+    std::io::Read::read_to_end(&mut std::io::Read::take(std::io::stdin().lock(), STDIN_LIMIT + 1), &mut bytes)
+        .map_err(fail)?;
+    if bytes.len() as u64 > STDIN_LIMIT {
+        return Err(CliError::input(format!("stdin: more than {} GiB; write the data to a file", STDIN_LIMIT >> 30)));
+    }
+    Ok(bytes)
+}
+
 fn read_text(path: &Path) -> CliResult<String> {
-    std::fs::read_to_string(path).map_err(|e| CliError::input(format!("{}: cannot read: {e}", path.display())))
+    String::from_utf8(read_bytes(path)?)
+        .map_err(|_| CliError::input(format!("{}: cannot read: stream did not contain valid UTF-8", origin(path))))
+}
+
+/// Whether a data file is `.npy` by its name.
+fn is_npy_name(path: &Path) -> bool {
+    path.extension().is_some_and(|e| e.eq_ignore_ascii_case("npy"))
 }
 
 /// Reads and parses a TOML spec; unknown keys and type errors name the key and line.
@@ -39,64 +85,26 @@ pub fn read_system(path: &Path) -> CliResult<(Spec, kfsc_core::SystemModel, Inno
     Ok((spec, model, inn))
 }
 
-/// Reads comma-separated data, one row per time step, with one optional header row.
+/// Reads data, one row per time step: comma-separated numbers with one optional header row
+/// ([`csv`]), or an `.npy` array ([`npy`]); `-` reads standard input.
 pub fn read_csv(path: &Path) -> CliResult<Mat<f64>> {
-    let text = read_text(path)?;
-    let mut rows: Vec<Vec<f64>> = Vec::new();
-    let mut width = None;
-    for (i, line) in text.lines().enumerate() {
-        let line = line.trim();
-        if line.is_empty() {
-            continue;
-        }
-        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
-        let parsed: Result<Vec<f64>, usize> =
-            fields.iter().enumerate().map(|(j, f)| f.parse::<f64>().map_err(|_| j)).collect();
-        let values = match parsed {
-            Ok(v) => v,
-            // A header is allowed as the first non-empty line only.
-            Err(_) if rows.is_empty() && width.is_none() => {
-                width = Some(fields.len());
-                continue;
-            }
-            Err(j) => {
-                return Err(CliError::input(format!(
-                    "{}: line {}, column {}: {:?} is not a number (expected comma-separated numbers, one row per time step)",
-                    path.display(),
-                    i + 1,
-                    j + 1,
-                    fields[j]
-                )))
-            }
-        };
-        if let Some((j, v)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-            return Err(CliError::input(format!(
-                "{}: line {}, column {}: {v} is not finite; data must be finite numbers",
-                path.display(),
-                i + 1,
-                j + 1
-            )));
-        }
-        let w = *width.get_or_insert(values.len());
-        if values.len() != w {
-            return Err(CliError::input(format!(
-                "{}: line {} has {} columns, expected {w} like the first row",
-                path.display(),
-                i + 1,
-                values.len()
-            )));
-        }
-        rows.push(values);
+    let bytes = read_bytes(path)?;
+    let origin = origin(path);
+    if is_npy_name(path) || bytes.starts_with(npy::MAGIC) {
+        return npy::read_npy(&bytes, &origin);
     }
-    if rows.is_empty() {
-        return Err(CliError::input(format!("{}: no data rows", path.display())));
-    }
-    mat_from_rows("data", &rows).map_err(|e| CliError::core(path.display(), e))
+    let text = std::str::from_utf8(&bytes)
+        .map_err(|_| CliError::input(format!("{origin}: cannot read: stream did not contain valid UTF-8")))?;
+    csv::parse_csv(text, &origin, csv::Missing::Forbidden)
 }
 
 /// Writes a matrix as CSV, one row per line in shortest round-trip form, to `path` or to
-/// stdout, streamed through a buffer (the text of a long trajectory is never held whole).
+/// stdout (`None` or `-`), streamed through a buffer (the text of a long trajectory is never
+/// held whole); as `.npy` (float64, C order) when the name ends in `.npy`.
 pub fn write_csv(path: Option<&PathBuf>, m: MatRef<'_, f64>) -> CliResult<()> {
+    if path.is_some_and(|p| is_npy_name(p)) {
+        return write_with(path, |w| npy::write_npy(w, m));
+    }
     write_with(path, |w| {
         let mut line = String::with_capacity(24 * m.ncols());
         for i in 0..m.nrows() {
@@ -114,7 +122,7 @@ pub fn write_csv(path: Option<&PathBuf>, m: MatRef<'_, f64>) -> CliResult<()> {
     })
 }
 
-/// Writes `text` to `path`, or to stdout when `path` is `None`.
+/// Writes `text` to `path`, or to stdout when `path` is `None` or `-`.
 pub fn write_output(path: Option<&PathBuf>, text: &str) -> CliResult<()> {
     write_with(path, |w| w.write_all(text.as_bytes()))
 }
@@ -122,7 +130,7 @@ pub fn write_output(path: Option<&PathBuf>, text: &str) -> CliResult<()> {
 /// Runs `body` on a buffered writer to `path` or stdout. A closed stdout (`kfsc ... | head`)
 /// ends the process quietly with status 0, as `rg` does; any other failure names the file.
 fn write_with(path: Option<&PathBuf>, body: impl FnOnce(&mut dyn Write) -> std::io::Result<()>) -> CliResult<()> {
-    match path {
+    match path.filter(|p| !is_std(p)) {
         Some(p) => {
             let fail = |e: std::io::Error| CliError::input(format!("{}: cannot write: {e}", p.display()));
             let mut w = std::io::BufWriter::new(std::fs::File::create(p).map_err(fail)?);
