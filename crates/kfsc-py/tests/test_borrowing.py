@@ -110,3 +110,29 @@ def test_core_time_times_each_routine_on_the_call_arguments(paper: kfsc.Innovati
     # The arguments are checked as the public function checks them.
     with pytest.raises(ValueError, match="`A` must be a 2-D array"):
         kfsc._kfsc._core_time("dare", (0.5, [[1.0]], [[1.0]], [[1.0]]), 1)
+
+
+def test_to_control_gives_the_state_space_of_each_model(paper: kfsc.InnovationsModel, paper_id: kfsc.IdentifiedModel) -> None:
+    control = pytest.importorskip("control")
+    sys = paper.to_control()
+    assert isinstance(sys, control.StateSpace) and sys.isdtime(strict=True)
+    assert np.array_equal(sys.A, paper.A) and np.array_equal(sys.B, paper.K)
+    assert np.array_equal(sys.C, paper.C) and np.array_equal(sys.D, np.eye(1))
+    # The impulse response of e -> y is the Markov parameters C A^i K after D = I.
+    _, h = control.impulse_response(sys, T=np.arange(4))
+    expected = [1.0] + [(paper.C @ np.linalg.matrix_power(paper.A, i) @ paper.K).item() for i in range(3)]
+    assert np.allclose(np.ravel(h), expected, rtol=1e-12)
+    ident = paper_id.to_control()
+    assert np.array_equal(ident.A, paper_id.A) and np.array_equal(ident.B, paper_id.K)
+    noise = kfsc.NoiseModel([[0.5, 0.1], [0.0, 0.3]], [[1.0, 0.0]], np.eye(2), [[2.0]])
+    ns = noise.to_control()
+    assert ns.B.shape == (2, 3) and np.array_equal(ns.B, np.hstack([np.eye(2), np.zeros((2, 1))]))
+    assert np.array_equal(ns.D, [[0.0, 0.0, 1.0]])
+
+
+def test_to_control_without_python_control_names_the_package(paper: kfsc.InnovationsModel, monkeypatch: pytest.MonkeyPatch) -> None:
+    import sys
+
+    monkeypatch.setitem(sys.modules, "control", None)  # makes `import control` fail
+    with pytest.raises(ImportError, match="pip install control"):
+        paper.to_control()

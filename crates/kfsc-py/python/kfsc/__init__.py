@@ -52,6 +52,41 @@ from kfsc._kfsc import (
 
 from kfsc._run import run
 
+
+def _to_control(self):  # type: ignore[no-untyped-def]
+    """The model as a python-control ``StateSpace`` (discrete time, ``dt=True``).
+
+    An :class:`InnovationsModel` (or an :class:`IdentifiedModel`'s model) is the system from
+    the innovations ``e`` to the output ``y``: ``StateSpace(A, K, C, I)``. A
+    :class:`NoiseModel` has the inputs ``[w; v]``: ``StateSpace(A, [I 0], C, [0 I])``.
+
+    Needs python-control (``pip install control``), an optional dependency of kfsc.
+
+    Raises
+    ------
+    ImportError
+        When python-control is not installed.
+    """
+    try:
+        import control  # type: ignore[import-not-found]
+    except ImportError as e:
+        raise ImportError("to_control() needs python-control: pip install control") from e
+    import numpy as np
+
+    if isinstance(self, NoiseModel):
+        n, m = self.n, self.m
+        b = np.hstack([np.eye(n), np.zeros((n, m))])
+        d = np.hstack([np.zeros((m, n)), np.eye(m)])
+        return control.ss(self.A, b, self.C, d, dt=True)
+    model = self.model if isinstance(self, IdentifiedModel) else self
+    return control.ss(model.A, model.K, model.C, np.eye(model.m), dt=True)
+
+
+# Defined here, in Python, since python-control is a Python package (and optional).
+for _cls in (InnovationsModel, NoiseModel, IdentifiedModel):
+    _cls.to_control = _to_control  # type: ignore[attr-defined]
+del _cls
+
 __all__ = [
     "DareSolution",
     "Filter",
