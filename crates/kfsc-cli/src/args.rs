@@ -58,17 +58,17 @@ pub struct RunArgs {
     /// Worker threads (0: all cores); results do not depend on it.
     #[arg(long)]
     pub threads: Option<usize>,
-    /// Output folder (default ./kfsc-out/<spec name>/).
-    #[arg(long)]
+    /// Output folder (default ./kfsc-out/<spec name>/); `--out` is an alias.
+    #[arg(short = 'o', long = "output", visible_alias = "out", value_name = "DIR")]
     pub out: Option<PathBuf>,
-    /// Continue a killed run in --out, skipping the trials already in trials.jsonl.
+    /// Continue a killed run in --output, skipping the trials already in trials.jsonl.
     #[arg(long, conflicts_with = "force")]
     pub resume: bool,
-    /// Start afresh in an --out that holds another run: remove that run's files (those in
+    /// Start afresh in an --output that holds another run: remove that run's files (those in
     /// its manifest.json, and only those) first.
     #[arg(long)]
     pub force: bool,
-    /// A recorded trajectory (CSV) in place of the spec's [system]; needs the model order
+    /// A recorded trajectory (CSV or .npy; `-` for stdin) in place of the spec's [system]; needs the model order
     /// (--order, or [identification] order in SPEC).
     #[arg(long)]
     pub data: Option<PathBuf>,
@@ -76,7 +76,7 @@ pub struct RunArgs {
     #[arg(long)]
     pub order: Option<String>,
     /// Compute only the work units with index i modulo k (i/k, 0 <= i < k), writing their
-    /// rows; combine the shards with `kfsc merge` (default --out: ./kfsc-out/<spec name>-shard-i-of-k/).
+    /// rows; combine the shards with `kfsc merge` (default --output: ./kfsc-out/<spec name>-shard-i-of-k/).
     #[arg(long, value_name = "i/k")]
     pub shard: Option<String>,
 }
@@ -87,10 +87,11 @@ pub struct MergeArgs {
     /// Shard folders written by `kfsc run --shard i/k` (of one spec).
     #[arg(required = true)]
     pub dirs: Vec<PathBuf>,
-    /// Output folder (default ./kfsc-out/<spec name>/); must not be one of the DIRs.
-    #[arg(long)]
+    /// Output folder (default ./kfsc-out/<spec name>/); must not be one of the DIRs; `--out`
+    /// is an alias.
+    #[arg(short = 'o', long = "output", visible_alias = "out", value_name = "DIR")]
     pub out: Option<PathBuf>,
-    /// Replace another run in --out (its manifest's files only).
+    /// Replace another run in --output (its manifest's files only).
     #[arg(long)]
     pub force: bool,
 }
@@ -107,6 +108,9 @@ pub struct CheckArgs {
 pub struct PlotArgs {
     /// A run's output folder (with trials.jsonl and report.json).
     pub run_dir: PathBuf,
+    /// Folder for the figures (default: RUN_DIR itself).
+    #[arg(short, long, value_name = "DIR")]
+    pub output: Option<PathBuf>,
 }
 
 /// `kfsc inspect`.
@@ -134,7 +138,7 @@ pub struct SimulateArgs {
     /// outputs leave the finite numbers.
     #[arg(long)]
     pub allow_unstable: bool,
-    /// Output CSV (stdout when absent).
+    /// Output CSV, or .npy when the name ends in .npy (stdout when absent or `-`).
     #[arg(short, long)]
     pub output: Option<PathBuf>,
 }
@@ -169,8 +173,8 @@ pub enum RefineArg {
 /// `kfsc identify`.
 #[derive(Debug, Args)]
 pub struct IdentifyArgs {
-    /// Output trajectories (CSV, one row per time step); several files are several
-    /// trajectories of one system.
+    /// Output trajectories (CSV or .npy, one row per time step; `-` for stdin); several
+    /// files are several trajectories of one system.
     #[arg(required = true)]
     pub data: Vec<PathBuf>,
     /// Model order n, or `auto` (Bauer's singular value criterion).
@@ -277,12 +281,13 @@ pub struct FilterArgs {
     /// Filter JSON written by `kfsc design` (with `--method both`, the first filter is used
     /// unless --kind says otherwise).
     pub filter: PathBuf,
-    /// Data CSV, one row per time step.
+    /// Data, CSV or .npy, one row per time step (`-` for stdin).
     pub data: PathBuf,
     /// With a file of several filters: which one.
     #[arg(long, value_enum)]
     pub kind: Option<KindArg>,
-    /// Output CSV of the predictions y^_k (stdout when absent).
+    /// Output CSV of the predictions y^_k, or .npy when the name ends in .npy (stdout when
+    /// absent or `-`).
     #[arg(short, long)]
     pub output: Option<PathBuf>,
 }

@@ -246,13 +246,13 @@ fn table(r: &Report) -> String {
     let _ = writeln!(s, "A bound is a guarantee on J_state only where its conditions hold.");
     let _ = writeln!(
         s,
-        "{:>10}  {:>12} {:>5} {:>12}  {:>12} {:>5} {:>5} {:>12}",
-        "eps", "T1 margin", "holds", "T1 bound", "(8) margin", "(8)", "holds", "T3 bound (9)"
+        "{:>10}  {:>12} {:>8} {:>12}  {:>12} {:>9} {:>8} {:>12}",
+        "eps", "T1 margin", "T1 holds", "T1 bound", "(8) margin", "(8) holds", "T3 holds", "T3 bound (9)"
     );
     for (eps, t1, t3) in &r.rows {
         let _ = writeln!(
             s,
-            "{:>10.3e}  {:>12.4} {:>5} {:>12.4e}  {:>12.4} {:>5} {:>5} {:>12.4e}",
+            "{:>10.3e}  {:>12.4} {:>8} {:>12.4e}  {:>12.4} {:>9} {:>8} {:>12.4e}",
             eps,
             t1.margin,
             yes(t1.holds),

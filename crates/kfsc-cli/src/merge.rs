@@ -83,7 +83,7 @@ pub fn run(args: &MergeArgs) -> CliResult<()> {
     let out = args.out.clone().unwrap_or_else(|| PathBuf::from("kfsc-out").join(&name));
     if let Some(d) = args.dirs.iter().find(|d| crate::outdir::same_dir(d, &out)) {
         return Err(CliError::input(format!(
-            "--out {}: is the input {}; merging into one of the shards would overwrite its rows; choose another --out",
+            "--output {}: is the input {}; merging into one of the shards would overwrite its rows; choose another -o/--output",
             out.display(),
             d.display()
         )));

@@ -39,10 +39,12 @@ pub fn redraw(args: &PlotArgs) -> CliResult<()> {
             .unwrap_or(0.97);
         RunReport::Single(report(&rows, condition_rho))
     };
-    figures(&args.run_dir, &rows, &rep)?;
+    let out = args.output.as_ref().unwrap_or(&args.run_dir);
+    std::fs::create_dir_all(out).map_err(|e| CliError::input(format!("{}: cannot create: {e}", out.display())))?;
+    figures(out, &rows, &rep)?;
     match rep {
-        RunReport::Single(_) => println!("wrote {}/fig2.svg, fig3.svg and fig_bounds.svg", args.run_dir.display()),
-        RunReport::Sweep(_) => println!("wrote {}/fig_sweep.svg", args.run_dir.display()),
+        RunReport::Single(_) => println!("wrote {}/fig2.svg, fig3.svg and fig_bounds.svg", out.display()),
+        RunReport::Sweep(_) => println!("wrote {}/fig_sweep.svg", out.display()),
     }
     Ok(())
 }

@@ -1,6 +1,6 @@
 //! `kfsc run [SPEC]`: the end-to-end pipeline and the paper's Monte Carlo experiment.
 //!
-//! Files in `--out` (default `./kfsc-out/<spec name>/`):
+//! Files in `-o/--output` (default `./kfsc-out/<spec name>/`):
 //! - `trials.jsonl`: one row per finished trial, appended and flushed as it finishes, so a
 //!   killed run loses nothing; `--resume` skips the trials already there;
 //! - `report.json`, `summary.csv`: the statistics, deterministic (no timings, paths or
@@ -316,7 +316,7 @@ fn monte_carlo(
             std::fs::read_to_string(&run_path).ok().and_then(|t| serde_json::from_str(&t).ok()).unwrap_or_default();
         if old["settings_hash"].as_str().is_some_and(|h| h != hash) {
             return Err(CliError::input(format!(
-                "{}: --resume: the rows there come from different settings (system, identification, robust, sweep or seed); use another --out",
+                "{}: --resume: the rows there come from different settings (system, identification, robust, sweep or seed); use another -o/--output",
                 out.display()
             )));
         }
@@ -411,7 +411,7 @@ fn monte_carlo(
                 keys.len(),
                 out.display()
             );
-            println!("  combine the shards with: kfsc merge DIR... --out DIR");
+            println!("  combine the shards with: kfsc merge DIR... -o DIR");
             crate::outdir::settle(out)
         }
         _ => finish(out, spec, &rows, &truth, wall, origin),

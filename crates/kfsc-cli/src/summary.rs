@@ -10,9 +10,38 @@ fn num(x: f64) -> String {
         "inf".into()
     } else if x.is_nan() {
         "-".into()
+    } else if x.abs() >= 1e6 {
+        format!("{x:.3e}")
     } else {
         format!("{x:.4}")
     }
+}
+
+/// Lines of a table: every column right-aligned to its widest cell (header included), the
+/// groups of columns (their sizes in `groups`) separated by ` | `, indented by two spaces.
+fn table(groups: &[usize], header: &[&str], rows: &[Vec<String>]) -> Vec<String> {
+    let mut widths: Vec<usize> = header.iter().map(|h| h.len()).collect();
+    for row in rows {
+        for (w, cell) in widths.iter_mut().zip(row) {
+            *w = (*w).max(cell.len());
+        }
+    }
+    let line = |cells: &[String]| {
+        let mut text = String::from(" ");
+        let (mut group, mut left) = (0, groups.first().copied().unwrap_or(usize::MAX));
+        for (cell, w) in cells.iter().zip(&widths) {
+            if left == 0 {
+                text.push_str(" |");
+                group += 1;
+                left = groups.get(group).copied().unwrap_or(usize::MAX);
+            }
+            text.push_str(&format!(" {cell:>w$}"));
+            left -= 1;
+        }
+        text
+    };
+    let header: Vec<String> = header.iter().map(|h| h.to_string()).collect();
+    std::iter::once(line(&header)).chain(rows.iter().map(|r| line(r))).collect()
 }
 
 fn percent(x: f64) -> String {
@@ -54,62 +83,52 @@ pub fn print(rows: &[TrialRow], rep: &Report, truth: &InnovationsModel, out: &Pa
             row.robust_status.as_deref().unwrap_or("-"),
             row.robust_policy.as_deref().unwrap_or("-")
         );
-        println!("  {:<28}{:>12}{:>12}", "", "J_state", "J_output");
+        let mut lines: Vec<(&str, String, String)> = Vec::new();
         if let Some(ce) = &row.ce {
-            println!("  {:<28}{:>12}{:>12}", "CE filter", num(ce.j_state), num(ce.j_output));
+            lines.push(("CE filter", num(ce.j_state), num(ce.j_output)));
         }
         if let Some(rb) = &row.robust {
-            println!("  {:<28}{:>12}{:>12}", "robust filter", num(rb.j_state), num(rb.j_output));
+            lines.push(("robust filter", num(rb.j_state), num(rb.j_output)));
         }
-        println!("  {:<28}{:>12}{:>12}", "optimal Kalman filter", num(0.0), num(0.0));
+        lines.push(("optimal Kalman filter", num(0.0), num(0.0)));
+        let w = lines.iter().map(|(_, a, b)| a.len().max(b.len())).max().unwrap_or(0).max(8) + 4;
+        println!("  {:<28}{:>w$}{:>w$}", "", "J_state", "J_output");
+        for (name, a, b) in &lines {
+            println!("  {name:<28}{a:>w$}{b:>w$}");
+        }
         println!(
             "  (J is the excess over the optimal filter, whose one-step output error is tr(R) = {})",
             num(trace_r)
         );
     } else {
         println!("kfsc run: {} trials in {:.1} s; J_state (excess over the optimal filter)", rows.len(), wall);
-        println!(
-            "  {:>7} {:>6} {:>5} {:>5} | {:>8} {:>8} {:>8} {:>8} | {:>8} {:>8} {:>8} {:>8} | {:>6} {:>8}",
-            "T",
-            "trials",
-            "fail",
-            "r.fail",
-            "CE med",
-            "mean",
-            "p97.5",
-            "max",
-            "rob med",
-            "mean",
-            "p97.5",
-            "max",
-            "event",
-            "worst x"
-        );
         let cols = |s: Option<Summary>| {
             s.map_or(["-".to_string(), "-".into(), "-".into(), "-".into()], |v| {
                 [num(v.median), num(v.mean), num(v.p97_5), num(v.max)]
             })
         };
-        for s in &rep.per_samples {
-            let c = cols(s.all.ce_j_state);
-            let r = cols(s.all.robust_j_state);
-            println!(
-                "  {:>7} {:>6} {:>5} {:>5} | {:>8} {:>8} {:>8} {:>8} | {:>8} {:>8} {:>8} {:>8} | {:>6} {:>8}",
-                s.samples,
-                s.trials,
-                s.failed,
-                s.robust_failed,
-                c[0],
-                c[1],
-                c[2],
-                c[3],
-                r[0],
-                r[1],
-                r[2],
-                r[3],
-                percent(s.conditioned_frequency),
-                num(s.worst_case_reduction)
-            );
+        let body: Vec<Vec<String>> = rep
+            .per_samples
+            .iter()
+            .map(|s| {
+                let mut cells = vec![
+                    s.samples.to_string(),
+                    s.trials.to_string(),
+                    s.failed.to_string(),
+                    s.robust_failed.to_string(),
+                ];
+                cells.extend(cols(s.all.ce_j_state));
+                cells.extend(cols(s.all.robust_j_state));
+                cells.extend([percent(s.conditioned_frequency), num(s.worst_case_reduction)]);
+                cells
+            })
+            .collect();
+        let header = [
+            "T", "trials", "fail", "r.fail", "CE med", "mean", "p97.5", "max", "rob med", "mean", "p97.5", "max",
+            "event", "worst x",
+        ];
+        for line in table(&[4, 4, 4, 2], &header, &body) {
+            println!("{line}");
         }
         println!("  fail: no filter could be designed (left out); r.fail: the robust design failed (CE kept)");
         for s in &rep.per_samples {
@@ -155,42 +174,48 @@ pub fn print_sweep(trials: usize, rep: &SweepReport, out: &Path, wall: f64) {
         rep.sweep.join(", "),
         rep.points.len()
     );
-    let width = rep.sweep.iter().map(|k| k.len()).max().unwrap_or(0).max(8);
-    let header: Vec<String> = rep.sweep.iter().map(|k| format!("{k:>width$}")).collect();
-    println!(
-        "  {} {:>7} {:>6} {:>5} | {:>8} {:>8} | {:>8} {:>8} | {:>8}",
-        header.join(" "),
-        "T",
-        "trials",
-        "fail",
-        "CE med",
-        "p97.5",
-        "rob med",
-        "p97.5",
-        "worst x"
-    );
+    let mut header: Vec<&str> = rep.sweep.iter().map(String::as_str).collect();
+    header.extend(["T", "trials", "fail", "CE med", "p97.5", "rob med", "p97.5", "worst x"]);
+    let mut body = Vec::new();
     for p in &rep.points {
-        let values: Vec<String> = p.values.values().map(|v| format!("{:>width$}", v.to_string())).collect();
         for s in &p.per_samples {
-            let c = s.all.ce_j_state;
-            let r = s.all.robust_j_state;
-            println!(
-                "  {} {:>7} {:>6} {:>5} | {:>8} {:>8} | {:>8} {:>8} | {:>8}",
-                values.join(" "),
-                s.samples,
-                s.trials,
-                s.failed,
-                opt(c.map(|v| v.median)),
-                opt(c.map(|v| v.p97_5)),
-                opt(r.map(|v| v.median)),
-                opt(r.map(|v| v.p97_5)),
-                num(s.worst_case_reduction)
-            );
+            let (c, r) = (s.all.ce_j_state, s.all.robust_j_state);
+            let mut cells: Vec<String> = p.values.values().map(|v| v.to_string()).collect();
+            cells.extend([s.samples.to_string(), s.trials.to_string(), s.failed.to_string()]);
+            cells.extend([opt(c.map(|v| v.median)), opt(c.map(|v| v.p97_5))]);
+            cells.extend([opt(r.map(|v| v.median)), opt(r.map(|v| v.p97_5)), num(s.worst_case_reduction)]);
+            body.push(cells);
         }
+    }
+    for line in table(&[rep.sweep.len() + 3, 2, 2, 1], &header, &body) {
+        println!("{line}");
     }
     println!("  event: rho(A^ - L_CE C^) > {}; worst x: worst CE J / worst robust J on it", rep.condition_rho);
     println!(
         "  wrote {}/{{report.json, summary.csv, trials.jsonl, run.json, spec.json, manifest.json, fig_sweep.svg}}",
         out.display()
     );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn table_columns_stay_aligned_when_values_grow() {
+        let rows = vec![
+            vec!["500".to_string(), num(0.5), num(12.25), percent(0.1)],
+            vec!["20000".to_string(), num(1234.5678), num(98765.4321), percent(1.0)],
+            vec!["1000000".to_string(), num(2.5e9), num(f64::INFINITY), percent(f64::NAN)],
+        ];
+        let lines = table(&[1, 2, 1], &["T", "CE med", "max", "event"], &rows);
+        assert_eq!(lines.len(), 4);
+        let bars = |l: &str| l.char_indices().filter(|(_, c)| *c == '|').map(|(i, _)| i).collect::<Vec<_>>();
+        assert_eq!(bars(&lines[0]).len(), 2);
+        for l in &lines {
+            assert_eq!(bars(l), bars(&lines[0]), "{lines:#?}");
+            assert_eq!(l.len(), lines[0].len(), "{lines:#?}");
+        }
+        assert!(lines[3].contains("2.500e9") && lines[2].contains("1234.5678"));
+    }
 }

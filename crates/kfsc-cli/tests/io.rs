@@ -150,3 +150,43 @@ fn bad_npy_files_are_input_errors_naming_the_file() {
     fails(&kfsc_stdin(&["identify", "-", "--order", "1"], b"1\nabc\n"), 2, &["stdin", "line 2", "abc"]);
     fails(&kfsc_stdin(&["identify", "-", "--order", "1"], b"\xff\xfe"), 2, &["stdin", "UTF-8"]);
 }
+
+#[test]
+fn every_writing_verb_takes_o_output_and_run_keeps_out() {
+    let d = scratch("io-output-flags");
+    let dir = |n: &str| d.join(n).display().to_string();
+    let base = ["run", &paper_toml(), "--samples", "300,400", "--trials", "2", "--threads", "1"];
+    for (flag, name) in [("-o", "short"), ("--output", "long"), ("--out", "alias")] {
+        let mut args = base.to_vec();
+        let out = dir(name);
+        args.extend([flag, out.as_str()]);
+        ok(&kfsc(&args));
+        assert!(d.join(name).join("summary.csv").exists(), "{flag}");
+    }
+    assert_eq!(
+        std::fs::read(d.join("short/summary.csv")).unwrap(),
+        std::fs::read(d.join("alias/summary.csv")).unwrap()
+    );
+    ok(&kfsc(&["plot", &dir("short"), "-o", &dir("figures")]));
+    assert!(d.join("figures/fig2.svg").exists() && d.join("figures/fig3.svg").exists());
+    for flag in ["-o", "--out"] {
+        let mut shards = Vec::new();
+        for i in 0..2 {
+            let shard = dir(&format!("shard{i}{flag}"));
+            let spec = format!("{i}/2");
+            let mut args = base.to_vec();
+            args.extend(["--shard", spec.as_str(), "-o", shard.as_str()]);
+            ok(&kfsc(&args));
+            shards.push(shard);
+        }
+        let merged = dir(&format!("merged{flag}"));
+        ok(&kfsc(&["merge", &shards[0], &shards[1], flag, &merged]));
+        assert_eq!(
+            std::fs::read(d.join(format!("merged{flag}/summary.csv"))).unwrap(),
+            std::fs::read(d.join("short/summary.csv")).unwrap()
+        );
+    }
+    let bounds = dir("bounds.json");
+    ok(&kfsc(&["bounds", &paper_toml(), "-o", &bounds]));
+    assert!(std::fs::read_to_string(&bounds).unwrap().contains("\"constants\""));
+}

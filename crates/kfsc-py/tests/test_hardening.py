@@ -4,6 +4,7 @@ refused, dict specs take numpy values, and reports compare equal (no NaN)."""
 
 from __future__ import annotations
 
+import sys
 import json
 from pathlib import Path
 
@@ -77,7 +78,10 @@ def test_regularization_auto_as_in_the_cli(model: kfsc.IdentifiedModel) -> None:
 
 
 def _paper_dict() -> dict:
-    import tomllib
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:  # Python 3.9 and 3.10
+        import tomli as tomllib
 
     with PAPER.open("rb") as fh:
         return tomllib.load(fh)

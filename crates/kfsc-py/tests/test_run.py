@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 import json
 import math
 import os
@@ -55,7 +56,10 @@ def test_an_output_folder_holding_a_run_is_refused_unless_forced(tmp_path: Path)
 
 
 def test_a_dict_spec_and_thread_counts_give_the_same_report() -> None:
-    import tomllib
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:  # Python 3.9 and 3.10
+        import tomli as tomllib
 
     spec = tomllib.loads(PAPER.read_text())
     one, _ = kfsc.run(spec, samples=800, trials=8, threads=1)

@@ -6,6 +6,7 @@ import copy
 import operator
 import json
 import os
+import sys
 from concurrent.futures import Executor
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Optional, Tuple, Union
@@ -28,7 +29,10 @@ def _load(spec: SpecLike) -> dict:
     if isinstance(spec, Mapping):
         return copy.deepcopy(dict(spec))
     if isinstance(spec, (str, os.PathLike)):
-        import tomllib
+        if sys.version_info >= (3, 11):
+            import tomllib
+        else:  # Python 3.9 and 3.10: tomli is the same parser (a dependency there)
+            import tomli as tomllib
 
         path = Path(spec)
         try:
