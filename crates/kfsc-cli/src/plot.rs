@@ -2,13 +2,24 @@
 //! sample length with mean and percentile bands for both filters (the paper's Figure 2),
 //! and `fig3.svg`, both filters' error distributions on the conditioning event (Figure 3);
 //! with a `[sweep]`, `fig_sweep.svg`: median and 97.5th percentile of `J_state` against the
-//! swept parameter, one line per sample length.
+//! swept parameter, one line per sample length. A run of one sample length has no
+//! J-against-T curve: its `fig2.svg` is the distribution of `J` over the trials, and its
+//! `fig_bounds.svg` compares the achieved `J` with the bounds at that length ([`single`]).
+//! Every log axis has its ticks from [`axes`]: labelled ends, no label twice.
+
+mod axes;
+mod single;
 
 use std::path::Path;
 
 use kfsc_core::experiment::{report, report_for, Report, RunReport, Summary, SweepReport, TrialRow};
+use plotters::coord::combinators::WithKeyPoints;
+use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
+
+use self::axes::{label, log_axis, value_axis};
 
 use crate::args::PlotArgs;
 use crate::error::{CliError, CliResult};
@@ -52,6 +63,11 @@ pub fn redraw(args: &PlotArgs) -> CliResult<()> {
 /// Draws the figures into `out`: the paper's three, or `fig_sweep.svg` for a sweep.
 pub fn figures(out: &Path, rows: &[TrialRow], rep: &RunReport) -> CliResult<()> {
     match rep {
+        RunReport::Single(rep) if rep.per_samples.len() == 1 => {
+            single::fig2(&out.join("fig2.svg"), rows, rep)?;
+            fig3(&out.join("fig3.svg"), rows, rep)?;
+            single::fig_bounds(&out.join("fig_bounds.svg"), rep)
+        }
         RunReport::Single(rep) => {
             fig2(&out.join("fig2.svg"), rep)?;
             fig3(&out.join("fig3.svg"), rows, rep)?;
@@ -61,7 +77,9 @@ pub fn figures(out: &Path, rows: &[TrialRow], rep: &RunReport) -> CliResult<()> 
     }
 }
 
-type SweepChart<'a, X> = ChartContext<'a, SVGBackend<'a>, Cartesian2d<X, LogCoord<f64>>>;
+/// A log axis with the ticks of [`axes`].
+type LogAxis = WithKeyPoints<LogCoord<f64>>;
+type SweepChart<'a, X> = ChartContext<'a, SVGBackend<'a>, Cartesian2d<X, LogAxis>>;
 type DrawResult<'a> = Result<(), DrawingAreaErrorKind<<SVGBackend<'a> as DrawingBackend>::ErrorType>>;
 
 /// One line of `fig_sweep.svg`: one sample length (and values of the other swept keys).
@@ -169,7 +187,7 @@ fn fig_sweep(path: &Path, rep: &SweepReport) -> CliResult<()> {
             [series(*pick, |s| s.median, t, idx), series(*pick, |s| s.p97_5, t, idx)].concat().into_iter().map(|p| p.1)
         })
     }));
-    let y = y.start..y.end * 4.0;
+    let (y, y_ticks) = log_axis(y.start..y.end * 4.0);
     let positive = xs.iter().all(|&x| x > 0.0);
     let (lo, hi) = xs.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &x| (l.min(x), h.max(x)));
     let palette = [ROBUST, CE, RGBColor(40, 140, 60), RGBColor(130, 60, 160), RGBColor(200, 140, 20), BLACK];
@@ -188,14 +206,17 @@ fn fig_sweep(path: &Path, rep: &SweepReport) -> CliResult<()> {
             .collect();
         // A log x axis for a positive parameter spanning a decade or more (such as C).
         if positive && hi >= 10.0 * lo {
-            let mut c =
-                chart.build_cartesian_2d((lo / 1.2..hi * 1.2).log_scale(), y.clone().log_scale()).map_err(&e)?;
+            let (x, x_ticks) = value_axis(&xs, 1.2);
+            let mut c = chart
+                .build_cartesian_2d(
+                    x.log_scale().with_key_points(x_ticks),
+                    y.clone().log_scale().with_key_points(y_ticks.clone()),
+                )
+                .map_err(&e)?;
             c.configure_mesh()
-                .x_labels(12)
-                .y_labels(12)
                 .max_light_lines(3)
-                .x_label_formatter(&|v| if is_round(*v) { tick(*v) } else { String::new() })
-                .y_label_formatter(&|v| tick(*v))
+                .x_label_formatter(&|v| label(*v))
+                .y_label_formatter(&|v| label(*v))
                 .x_desc(key.as_str())
                 .y_desc("J_state")
                 .draw()
@@ -206,12 +227,13 @@ fn fig_sweep(path: &Path, rep: &SweepReport) -> CliResult<()> {
             legend(&mut c).map_err(&e)?;
         } else {
             let pad = if hi > lo { 0.05 * (hi - lo) } else { 0.5 };
-            let mut c = chart.build_cartesian_2d(lo - pad..hi + pad, y.clone().log_scale()).map_err(&e)?;
+            let x: RangedCoordf64 = (lo - pad..hi + pad).into();
+            let mut c =
+                chart.build_cartesian_2d(x, y.clone().log_scale().with_key_points(y_ticks.clone())).map_err(&e)?;
             c.configure_mesh()
                 .x_labels(10)
-                .y_labels(12)
                 .max_light_lines(3)
-                .y_label_formatter(&|v| tick(*v))
+                .y_label_formatter(&|v| label(*v))
                 .x_desc(key.as_str())
                 .y_desc("J_state")
                 .draw()
@@ -246,11 +268,10 @@ fn fig_bounds(path: &Path, rep: &Report) -> CliResult<()> {
         rep.per_samples.iter().filter_map(|s| f(s).and_then(finite_positive).map(|v| (s.samples as f64, v))).collect()
     };
     let ts: Vec<f64> = rep.per_samples.iter().map(|s| s.samples as f64).collect();
-    let (tmin, tmax) = ts.iter().fold((f64::INFINITY, 0.0f64), |(l, h), &t| (l.min(t), h.max(t)));
-    let x = if tmin < tmax { tmin / 1.2..tmax * 1.2 } else { tmin / 2.0..tmin * 2.0 };
+    let (x, x_ticks) = value_axis(&ts, 1.2);
     let y = log_range(series.iter().flat_map(|(_, _, _, f)| pts(*f).into_iter().map(|p| p.1)));
     // Room above the bounds for the legend.
-    let y = y.start..y.end * 20.0;
+    let (y, y_ticks) = log_axis(y.start..y.end * 20.0);
     let held: (usize, usize, usize) = rep
         .per_samples
         .iter()
@@ -265,15 +286,13 @@ fn fig_bounds(path: &Path, rep: &Report) -> CliResult<()> {
         .margin(14)
         .x_label_area_size(40)
         .y_label_area_size(70)
-        .build_cartesian_2d(x.log_scale(), y.log_scale())
+        .build_cartesian_2d(x.log_scale().with_key_points(x_ticks), y.log_scale().with_key_points(y_ticks))
         .map_err(&e)?;
     chart
         .configure_mesh()
-        .x_labels(12)
-        .y_labels(12)
         .max_light_lines(3)
-        .x_label_formatter(&|v| if is_round(*v) { format!("{v:.0}") } else { String::new() })
-        .y_label_formatter(&|v| tick(*v))
+        .x_label_formatter(&|v| label(*v))
+        .y_label_formatter(&|v| label(*v))
         .x_desc("samples T")
         .y_desc("J_state")
         .draw()
@@ -311,23 +330,6 @@ fn fig_bounds(path: &Path, rep: &Report) -> CliResult<()> {
     root.present().map_err(&e)
 }
 
-/// A log-axis tick label with two significant digits.
-fn tick(v: f64) -> String {
-    if v >= 10.0 {
-        format!("{v:.0}")
-    } else if v >= 1.0 {
-        format!("{v:.1}")
-    } else {
-        format!("{v:.2}")
-    }
-}
-
-/// Whether `v` is 1, 2 or 5 times a power of ten: the x ticks kept on a log axis.
-fn is_round(v: f64) -> bool {
-    let p = 10f64.powf(v.log10().floor());
-    [1.0, 2.0, 5.0].iter().any(|m| (v - m * p).abs() < 1e-9 * v)
-}
-
 fn finite_positive(x: f64) -> Option<f64> {
     (x.is_finite() && x > 0.0).then_some(x)
 }
@@ -355,11 +357,11 @@ fn fig2(path: &Path, rep: &Report) -> CliResult<()> {
         )
         .map_err(&e)?;
     let ts: Vec<f64> = rep.per_samples.iter().map(|s| s.samples as f64).collect();
-    let (tmin, tmax) = ts.iter().fold((f64::INFINITY, 0.0f64), |(l, h), &t| (l.min(t), h.max(t)));
-    let x = if tmin < tmax { tmin / 1.2..tmax * 1.2 } else { tmin / 2.0..tmin * 2.0 };
+    let x = value_axis(&ts, 1.2);
     let y = log_range(rep.per_samples.iter().flat_map(|s| {
         [s.all.ce_j_state, s.all.robust_j_state].into_iter().flatten().flat_map(|v| [v.median, v.mean, v.p97_5])
     }));
+    let y = log_axis(y);
     let panels = root.split_evenly((1, 2));
     type Panel = (&'static str, RGBColor, fn(&kfsc_core::experiment::PairSummary) -> Option<Summary>, Option<f64>);
     let pick: [Panel; 2] = [
@@ -380,22 +382,20 @@ fn panel<'a>(
     color: RGBColor,
     stats: &[(f64, Summary)],
     slope: Option<f64>,
-    x: std::ops::Range<f64>,
-    y: std::ops::Range<f64>,
+    (x, x_ticks): (std::ops::Range<f64>, Vec<f64>),
+    (y, y_ticks): (std::ops::Range<f64>, Vec<f64>),
 ) -> Result<(), DrawingAreaErrorKind<<SVGBackend<'a> as DrawingBackend>::ErrorType>> {
     let mut chart = ChartBuilder::on(area)
         .caption(title, ("sans-serif", 18))
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(60)
-        .build_cartesian_2d(x.clone().log_scale(), y.log_scale())?;
+        .build_cartesian_2d(x.log_scale().with_key_points(x_ticks), y.log_scale().with_key_points(y_ticks))?;
     chart
         .configure_mesh()
-        .x_labels(12)
-        .y_labels(12)
         .max_light_lines(3)
-        .x_label_formatter(&|v| if is_round(*v) { format!("{v:.0}") } else { String::new() })
-        .y_label_formatter(&|v| tick(*v))
+        .x_label_formatter(&|v| label(*v))
+        .y_label_formatter(&|v| label(*v))
         .x_desc("samples T")
         .y_desc("J_state")
         .draw()?;
@@ -459,7 +459,9 @@ fn fig3(path: &Path, rows: &[TrialRow], rep: &Report) -> CliResult<()> {
         v
     };
     let all: Vec<f64> = lengths.iter().flat_map(|&t| [on_event(t, true), on_event(t, false)].concat()).collect();
+    // Room above the boxes for their counts.
     let y = log_range(all.iter().copied());
+    let (y, y_ticks) = log_axis(y.start..y.end * 3.0);
     let count: usize = rep.per_samples.iter().map(|s| s.conditioned_count).sum();
     let total: usize = rep.per_samples.iter().map(|s| s.trials - s.failed).sum();
     let title =
@@ -469,7 +471,7 @@ fn fig3(path: &Path, rows: &[TrialRow], rep: &Report) -> CliResult<()> {
         .margin(14)
         .x_label_area_size(45)
         .y_label_area_size(60)
-        .build_cartesian_2d(-0.5f64..(lengths.len() as f64 - 0.5), y.log_scale())
+        .build_cartesian_2d(-0.5f64..(lengths.len() as f64 - 0.5), y.log_scale().with_key_points(y_ticks))
         .map_err(&e)?;
     let labels = lengths.clone();
     chart
@@ -484,10 +486,9 @@ fn fig3(path: &Path, rows: &[TrialRow], rep: &Report) -> CliResult<()> {
                 String::new()
             }
         })
-        .y_labels(12)
         .max_light_lines(3)
-        .y_label_formatter(&|v| tick(*v))
-        .x_desc("sample length (box: quartiles, whiskers: min to 97.5th percentile, cross: worst trial)")
+        .y_label_formatter(&|v| label(*v))
+        .x_desc("sample length (box: quartiles, whiskers: min to 97.5th percentile, cross: worst trial; n: trials in the box)")
         .y_desc("J_state")
         .draw()
         .map_err(&e)?;
@@ -519,6 +520,11 @@ fn fig3(path: &Path, rows: &[TrialRow], rep: &Report) -> CliResult<()> {
                 .map_err(&e)?;
             chart
                 .draw_series(std::iter::once(Cross::new((xc, v[v.len() - 1]), 5, color.stroke_width(2))))
+                .map_err(&e)?;
+            // How many trials the box holds, above its worst trial.
+            let style = ("sans-serif", 13).into_font().color(&color).pos(Pos::new(HPos::Center, VPos::Bottom));
+            chart
+                .draw_series(std::iter::once(Text::new(format!("n = {}", v.len()), (xc, v[v.len() - 1] * 1.25), style)))
                 .map_err(&e)?;
         }
     }
