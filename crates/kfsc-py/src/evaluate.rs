@@ -6,7 +6,7 @@ use pyo3::types::PyDict;
 
 use kfsc_core::evaluate::alignment;
 
-use crate::errors::{core_call, to_py};
+use crate::errors::{core_call_sized, to_py};
 use crate::filter::PyFilter;
 use crate::model::innovations_of;
 
@@ -87,8 +87,14 @@ pub(crate) fn evaluate<'py>(
     let (s, basis) = alignment(&truth, model, observability, true_basis, None).map_err(to_py)?;
     let basis = basis.name();
     let predictor = &filter.predictor;
+    // A Lyapunov equation of the joint state (static filter), or O(T_h^2) products (FIR).
+    let joint = (truth.n() + model.n()) as f64;
+    let work = match predictor {
+        kfsc_core::Predictor::Static(_) => 100.0 * joint.powi(3),
+        kfsc_core::Predictor::Fir(f) => 10.0 * (f.phi_v.len() as f64).powi(2) * joint.powi(2),
+    };
     let j = match (input_covariance, truth.inputs()) {
-        (None, 0) => core_call(py, || kfsc_core::evaluate(&truth, predictor, s.as_ref()))?,
+        (None, 0) => core_call_sized(py, work, || kfsc_core::evaluate(&truth, predictor, s.as_ref()))?,
         (None, mu) => {
             return Err(PyValueError::new_err(format!(
                 "the true system has {mu} measured inputs: pass `input_covariance` ({mu}, {mu}), the covariance of a \
@@ -97,7 +103,9 @@ pub(crate) fn evaluate<'py>(
         }
         (Some(cov), _) => {
             let cov = crate::convert::matrix("input_covariance", cov, "(m_u, m_u)")?;
-            core_call(py, || kfsc_core::evaluate::evaluate_with_inputs(&truth, predictor, s.as_ref(), cov.as_ref()))?
+            core_call_sized(py, work, || {
+                kfsc_core::evaluate::evaluate_with_inputs(&truth, predictor, s.as_ref(), cov.as_ref())
+            })?
         }
     };
     let out = PyDict::new(py);

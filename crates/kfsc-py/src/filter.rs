@@ -10,8 +10,8 @@ use kfsc_core::filter::{design_ce, design_robust, CeFilter, RobustFilter};
 use kfsc_core::sls::{InfeasiblePolicy, RobustOptions, SlsSolver, SolveStatus};
 use kfsc_core::{InnovationsModel, Predictor};
 
-use crate::convert::{array2, array3, count, real, trajectory};
-use crate::errors::{core_call, to_py};
+use crate::convert::{array2, array3, count, real, trajectory, trajectory_view};
+use crate::errors::{core_call, core_call_sized, to_py};
 use crate::identify::PyIdentifiedModel;
 use crate::model::PyInnovationsModel;
 
@@ -76,7 +76,9 @@ enum Design {
 #[pyfunction]
 pub(crate) fn ce_filter(py: Python<'_>, model: &Bound<'_, PyAny>) -> PyResult<PyFilter> {
     let source = design_model(model)?;
-    let ce = core_call(py, || design_ce(&source.model))?;
+    // At most a Riccati equation: about 200 n^3 operations.
+    let work = 200.0 * (source.model.n() as f64).powi(3);
+    let ce = core_call_sized(py, work, || design_ce(&source.model))?;
     Ok(PyFilter { predictor: Predictor::Static(ce.predictor.clone()), design: Design::Ce(Box::new(ce)), source })
 }
 
@@ -251,7 +253,7 @@ impl PyFilter {
         y: &Bound<'py, PyAny>,
         u: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let y = trajectory("y", y)?;
+        let y = trajectory_view("y", y)?;
         let m = self.predictor.outputs();
         if y.ncols() != m {
             return Err(PyValueError::new_err(format!(
@@ -260,9 +262,16 @@ impl PyFilter {
                 y.ncols()
             )));
         }
+        let y = y.view();
+        // Per step: the state update (static) or the T_h-long convolution (FIR).
+        let (n, mf) = (self.predictor.order() as f64, m as f64);
+        let per_step = match &self.predictor {
+            Predictor::Static(_) => 2.0 * n * (n + 2.0 * mf),
+            Predictor::Fir(f) => 2.0 * f.phi_v.len() as f64 * n * mf,
+        };
         let mu = self.predictor.inputs();
         let out = match (u, mu) {
-            (None, 0) => core_call(py, || self.predictor.predict_outputs(y.as_ref()))?,
+            (None, 0) => core_call_sized(py, per_step * y.nrows() as f64, || self.predictor.predict_outputs(y))?,
             (None, _) => {
                 return Err(PyValueError::new_err(format!(
                     "this filter's model has {mu} measured inputs: pass `u` with shape (T, {mu})"

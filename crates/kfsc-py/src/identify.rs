@@ -10,7 +10,7 @@ use kfsc_core::identify::{
 };
 use kfsc_core::{IdentifiedModel, IdentifyOptions, InnovationsModel, Weighting};
 
-use crate::convert::{array1, array2, count, matrix, trajectories};
+use crate::convert::{array1, array2, count, matrix, trajectories, trajectory_views};
 use crate::errors::{core_call, to_py};
 use crate::model::PyInnovationsModel;
 
@@ -108,7 +108,8 @@ pub(crate) fn identify(
     feedthrough: bool,
     detrend: &str,
 ) -> PyResult<PyIdentifiedModel> {
-    let data = trajectories("y", &crate::validate::unmask(y)?)?;
+    let unmasked = crate::validate::unmask(y)?;
+    let data = trajectory_views("y", &unmasked)?;
     let refine = match (refine, u.is_some()) {
         (Some(r), _) => r.parse().map_err(to_py)?,
         (None, false) => Refine::Pem,
@@ -125,7 +126,7 @@ pub(crate) fn identify(
     let detrend: Detrend = detrend.parse().map_err(to_py)?;
     let m = data.first().map_or(1, |y| y.ncols());
     kfsc_core::budget::check_identification(m, options.past, options.future, "past / future").map_err(to_py)?;
-    let views: Vec<MatRef<'_, f64>> = data.iter().map(|m| m.as_ref()).collect();
+    let views: Vec<MatRef<'_, f64>> = data.iter().map(|m| m.view()).collect();
     let inner = match u {
         None => {
             if !feedthrough || detrend != Detrend::None {

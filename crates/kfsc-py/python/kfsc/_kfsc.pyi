@@ -1,6 +1,6 @@
 """Type stubs of the native module kfsc._kfsc (hand-written; checked by mypy's stubtest)."""
 
-from typing import Literal, Sequence, TypedDict, Union, final
+from typing import Any, Literal, Sequence, TypedDict, Union, final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -28,6 +28,7 @@ __all__ = [
     "_report",
     "_run_local",
     "_run_unit",
+    "_core_time",
 ]
 
 __version__: str
@@ -73,6 +74,8 @@ class InnovationsModel:
     def simulate(
         self, samples: int, seed: int = 0, allow_unstable: bool = False, u: ArrayLike | None = None
     ) -> _Float2D: ...
+    # Set by kfsc/__init__.py: a control.StateSpace (python-control, optional).
+    def to_control(self) -> Any: ...
 
 @final
 class NoiseModel:
@@ -112,6 +115,8 @@ class NoiseModel:
     def simulate(
         self, samples: int, seed: int = 0, allow_unstable: bool = False, u: ArrayLike | None = None
     ) -> _Float2D: ...
+    # Set by kfsc/__init__.py: a control.StateSpace (python-control, optional).
+    def to_control(self) -> Any: ...
 
 @final
 class OrderSelection:
@@ -126,6 +131,8 @@ class OrderSelection:
 class IdentifiedModel:
     @property
     def model(self) -> InnovationsModel: ...
+    # Set by kfsc/__init__.py: a control.StateSpace (python-control, optional).
+    def to_control(self) -> Any: ...
     @property
     def A(self) -> _Float2D: ...
     @property
@@ -321,3 +328,6 @@ class _Forecast(TypedDict):
 
 def validate(filter: Filter, y: ArrayLike, lags: int = 20, horizon: int = 5, skip: int = 0) -> _Validation: ...
 def forecast(filter: Filter, y: ArrayLike, steps: int) -> _Forecast: ...
+
+# The core routine's time alone on a call's arguments (benches/peers/compare.py).
+def _core_time(routine: str, args: tuple[object, ...], reps: int) -> float: ...
