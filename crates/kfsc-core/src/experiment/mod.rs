@@ -15,24 +15,32 @@
 //! sees the same simulated trajectories (common random numbers): differences between points
 //! are the settings', not the noise's.
 //!
-//! Files: [`trial`] (one trial and its row), [`plan`](mod@plan) (work units and the
+//! Measured inputs: a system with `B` runs with a white `[input]`, a fresh draw per trial
+//! ([`inputs`](mod@inputs) says which specs run and why).
+//!
+//! Files: [`trial`] (one trial and its row), [`inputs`](mod@inputs) (the measured input), [`plan`](mod@plan) (work units and the
 //! spec's hash), [`runner`] (trials in parallel, work units), [`stats`] (order statistics),
 //! [`report`](mod@report) (the statistics of method.md section 6 from the rows).
 
+pub mod inputs;
 pub mod plan;
 pub mod report;
 pub mod runner;
 pub mod stats;
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod tests_inputs;
 pub mod trial;
 
+pub use inputs::{trial_input, TrialInput};
 pub use plan::{fnv1a, plan, spec_hash, Plan, TrialKey, Unit};
 pub use report::{report, report_for, PointReport, Report, RunReport, SampleStats, Slopes, SweepReport};
 pub use runner::{run_trials, run_unit};
 pub use stats::{loglog_slope, percentile, GuaranteeStats, PairSummary, Summary};
 pub use trial::{
-    policy_name, run_trial, run_trial_with, trial_seed, FilterError, Timings, TrialGuarantees, TrialRow, TrialSettings,
+    policy_name, run_trial, run_trial_with, run_trial_with_inputs, trial_seed, FilterError, Timings, TrialGuarantees,
+    TrialRow, TrialSettings,
 };
 
 /// Serialises `f64` with infinities and NaN as the strings `"inf"`, `"-inf"`, `"nan"`

@@ -145,16 +145,9 @@ fn run_size(spec: &Spec, points: &[SweepPoint], samples: &[usize]) -> Result<Run
         .ok_or_else(|| Error::invalid("system", "missing", "a [system] to simulate"))?
         .to_model()?
         .to_innovations()?;
-    // The trials simulate output-only systems: a system with inputs must not run as if it
-    // had none (issue 14; docs/inputs.md).
-    if truth.inputs() > 0 || spec.input.is_some() {
-        return Err(Error::invalid(
-            "system.B / [input]",
-            "given",
-            "an output-only [system]: the Monte Carlo experiment does not yet support measured inputs (simulate, \
-             identify, design and evaluate them with the single commands; docs/inputs.md)",
-        ));
-    }
+    // A measured input runs only as a fresh white draw per trial, with the identification
+    // options identification with inputs supports (super::inputs; docs/inputs.md).
+    super::inputs::trial_input(spec, &truth, points)?;
     let (n, m) = (truth.n(), truth.m());
     let mut size = RunSize {
         outputs: m,
@@ -177,6 +170,18 @@ fn run_size(spec: &Spec, points: &[SweepPoint], samples: &[usize]) -> Result<Run
         size.past = size.past.max(id.past);
         size.future = size.future.max(id.future);
         size.horizon = size.horizon.max(at.robust.horizon);
+    }
+    if truth.inputs() > 0 {
+        // With inputs identification stacks `z = [u; y]` (m + m_u rows per step) and each
+        // trial keeps `u` beside `y`: checked at that width (check_run checks `m`).
+        let width = m + truth.inputs();
+        crate::budget::check_identification(
+            width,
+            size.past,
+            size.future,
+            "identification.past / identification.future (m + m_u stacked outputs and inputs)",
+        )?;
+        crate::budget::check_trajectory(size.samples, width, "experiment.samples (--samples; outputs and inputs)")?;
     }
     Ok(size)
 }

@@ -12,8 +12,9 @@ use std::sync::{Arc, Mutex, OnceLock};
 
 use rayon::prelude::*;
 
+use super::inputs::{trial_input, TrialInput};
 use super::plan::{fnv1a, plan, Plan, TrialKey};
-use super::trial::{run_trial_with, TrialRow, TrialSettings};
+use super::trial::{run_trial_with_inputs, TrialRow, TrialSettings};
 use crate::bounds::Constants;
 use crate::error::{Error, Result};
 use crate::model::{InnovationsModel, SystemModel};
@@ -39,6 +40,7 @@ struct Prepared {
     truth: SystemModel,
     truth_inn: InnovationsModel,
     settings: Vec<TrialSettings>,
+    input: Option<TrialInput>,
     constants: Option<LazyConstants>,
 }
 
@@ -61,9 +63,10 @@ fn prepare(spec: &Spec, plan: &Plan) -> Result<Prepared> {
             })
         })
         .collect::<Result<Vec<_>>>()?;
+    let input = trial_input(spec, &truth_inn, &plan.points)?;
     let constants =
         spec.experiment.guarantees.then(|| constants_cell(fnv1a(&serde_json::to_string(system).unwrap_or_default())));
-    Ok(Prepared { truth, truth_inn, settings, constants })
+    Ok(Prepared { truth, truth_inn, settings, input, constants })
 }
 
 fn run_key(prepared: &Prepared, key: TrialKey, base_seed: u64) -> TrialRow {
@@ -72,7 +75,16 @@ fn run_key(prepared: &Prepared, key: TrialKey, base_seed: u64) -> TrialRow {
     let constants =
         || p.constants.as_ref().and_then(|cell| *cell.get_or_init(|| crate::bounds::constants(&p.truth_inn).ok()));
     let settings = &p.settings[key.point];
-    let mut row = run_trial_with(&p.truth, &p.truth_inn, settings, &constants, key.samples, key.trial, base_seed);
+    let mut row = run_trial_with_inputs(
+        &p.truth,
+        &p.truth_inn,
+        settings,
+        p.input.as_ref(),
+        &constants,
+        key.samples,
+        key.trial,
+        base_seed,
+    );
     row.point = key.point;
     row
 }

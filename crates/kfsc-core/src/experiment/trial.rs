@@ -1,5 +1,10 @@
 //! One Monte Carlo trial: simulate, identify, design both filters, evaluate; its row.
 //!
+//! With a measured input ([`TrialInput`], [`run_trial_with_inputs`]) the trial draws its
+//! white input from the trial seed's input stream, simulates with it (the same noise draws
+//! as without), identifies with [`identify_with_inputs`] and evaluates `J` exactly with the
+//! input's covariance ([`evaluate_with_inputs`]); the row has the same fields.
+//!
 //! A trial is left out of the statistics only when no filter at all could be designed
 //! (method.md section 6): a failed robust design keeps the CE filter's `J` (and a failed CE
 //! design the robust one's), with the failure recorded in `robust_failure` (`ce_failure`),
@@ -9,14 +14,15 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
+use super::inputs::TrialInput;
 use super::json_f64;
 use crate::bounds::{auto_regularization, theorem1, theorem3_on_aligned_model, Constants};
 use crate::error::Error;
-use crate::evaluate::{alignment_from_observability, evaluate};
+use crate::evaluate::{alignment_from_observability, evaluate, evaluate_with_inputs};
 use crate::filter::{design_ce, design_robust, Predictor, RobustFilter};
-use crate::identify::{identify, IdentifyOptions};
+use crate::identify::{identify, identify_with_inputs, IdentifyOptions, InputOptions};
 use crate::model::{InnovationsModel, SystemModel};
-use crate::simulate::simulate;
+use crate::simulate::{simulate, simulate_with_inputs};
 use crate::sls::{PolicyApplied, RobustOptions, SolveStatus};
 
 /// The seed of trial `trial` at sample length `samples`: a SplitMix64 hash of the three,
@@ -180,6 +186,22 @@ pub fn run_trial_with(
     trial: usize,
     base_seed: u64,
 ) -> TrialRow {
+    run_trial_with_inputs(truth, truth_innovations, settings, None, constants, samples, trial, base_seed)
+}
+
+/// [`run_trial_with`] for a true system driven by a measured input: `input` is what every
+/// trial draws afresh (`None`: an output-only system, exactly [`run_trial_with`]).
+#[allow(clippy::too_many_arguments)]
+pub fn run_trial_with_inputs(
+    truth: &SystemModel,
+    truth_innovations: &InnovationsModel,
+    settings: &TrialSettings,
+    input: Option<&TrialInput>,
+    constants: &dyn Fn() -> Option<Constants>,
+    samples: usize,
+    trial: usize,
+    base_seed: u64,
+) -> TrialRow {
     let seed = trial_seed(base_seed, samples, trial);
     let mut row = TrialRow {
         point: 0,
@@ -202,7 +224,7 @@ pub fn run_trial_with(
         robust_failure: None,
         timings: Timings::default(),
     };
-    if let Err((stage, e)) = trial_stages(truth, truth_innovations, settings, constants, &mut row) {
+    if let Err((stage, e)) = trial_stages(truth, truth_innovations, settings, input, constants, &mut row) {
         row.ce = None;
         row.robust = None;
         row.failure = Some(format!("{stage}: {e}"));
@@ -219,16 +241,31 @@ fn trial_stages(
     truth: &SystemModel,
     truth_inn: &InnovationsModel,
     settings: &TrialSettings,
+    input: Option<&TrialInput>,
     constants: &dyn Fn() -> Option<Constants>,
     row: &mut TrialRow,
 ) -> std::result::Result<(), StageError> {
     let clock = Instant::now();
-    let y = simulate(truth, row.samples, row.seed, false).map_err(|e| ("simulate", e))?.outputs;
+    let u = input.map(|i| i.draw(row.samples, row.seed)).transpose().map_err(|e| ("simulate", e))?;
+    let y = match &u {
+        None => simulate(truth, row.samples, row.seed, false),
+        Some(u) => simulate_with_inputs(truth, u.as_ref(), row.seed, false),
+    }
+    .map_err(|e| ("simulate", e))?
+    .outputs;
     row.timings.simulate = clock.elapsed().as_secs_f64();
 
     let clock = Instant::now();
-    let id = identify(&[y.as_ref()], &settings.identification).map_err(|e| ("identify", e))?;
-    drop(y);
+    let id = match &u {
+        None => identify(&[y.as_ref()], &settings.identification),
+        // Simulated from x_0 = 0 with a zero-mean input: no mean to remove; D is estimated
+        // (InputOptions::default), as kfsc identify --inputs does.
+        Some(u) => {
+            identify_with_inputs(&[y.as_ref()], &[u.as_ref()], &settings.identification, &InputOptions::default())
+        }
+    }
+    .map_err(|e| ("identify", e))?;
+    drop((y, u));
     row.timings.identify = clock.elapsed().as_secs_f64();
     row.rho_a_minus_kc = Some(id.model.rho_closed_loop().map_err(|e| ("identify", e))?);
 
@@ -256,9 +293,12 @@ fn trial_stages(
     let clock = Instant::now();
     let s = alignment_from_observability(truth_inn, id.observability.as_ref()).map_err(|e| ("evaluate", e))?;
     let score = |p: &Predictor| {
-        evaluate(truth_inn, p, s.as_ref())
-            .map(|j| FilterError { j_state: j.j_state, j_output: j.j_output })
-            .map_err(|e| ("evaluate", e))
+        match input {
+            None => evaluate(truth_inn, p, s.as_ref()),
+            Some(i) => evaluate_with_inputs(truth_inn, p, s.as_ref(), i.covariance.as_ref()),
+        }
+        .map(|j| FilterError { j_state: j.j_state, j_output: j.j_output })
+        .map_err(|e| ("evaluate", e))
     };
     row.ce = ce.and_then(|f| keep(score(&Predictor::Static(f.predictor)), &mut row.ce_failure));
     row.robust = robust.and_then(|f| keep(score(&f.predictor), &mut row.robust_failure));
