@@ -19,8 +19,14 @@
 //! the stationary `S` (which understates the error for a few steps after a long gap), and
 //! fit percent leaves out the missing entries. A portmanteau test over complete rows that
 //! were not consecutive treats them as if they were.
+//!
+//! With measured inputs ([`validate_with_inputs`]): the predictions are
+//! `y^_k = C^ x~_k + D^ u_k` (the k-step ones propagate `B^ u`), and the cross-correlation of
+//! the normalised innovations with the inputs at lags `0 .. L` ([`cross`]) has the same 99%
+//! band: outside it, the model's `B^`, `D^` miss part of the input's effect.
 
 pub mod chi2;
+pub mod cross;
 pub mod fit;
 pub mod information;
 pub mod portmanteau;
@@ -31,10 +37,11 @@ use faer::{Mat, MatRef};
 
 use crate::error::{Error, Result};
 use crate::filter::Predictor;
-use crate::filter_missing::predict_states_missing;
+use crate::filter_missing::predict_states_missing_with_inputs;
 use crate::linalg::symmetric_function;
 use crate::model::InnovationsModel;
 
+pub use cross::{cross_correlation, CrossCorrelation};
 pub use fit::{fit_percent, k_step_predictions};
 pub use portmanteau::{autocorrelation, autocovariances, portmanteau, Portmanteau, Z_995};
 pub use predicted::{check_pair, predicted_error, PredictedError};
@@ -109,6 +116,9 @@ pub struct Validation {
     pub one_step: Mat<f64>,
     /// `k`-step predictions `y^_{k|k-h}` (`T x m`; NaN for the first `h - 1` rows).
     pub k_step: Mat<f64>,
+    /// Cross-correlation of the normalised innovations with the inputs (`None` without
+    /// inputs).
+    pub input_cross_correlation: Option<CrossCorrelation>,
 }
 
 /// Validates `predictor`, designed on `model`, on held-out outputs `y` (`T x m`; NaN marks a
@@ -123,7 +133,23 @@ pub fn validate(
     y: MatRef<'_, f64>,
     options: &ValidateOptions,
 ) -> Result<Validation> {
+    let u = Mat::<f64>::zeros(y.nrows(), 0);
+    validate_with_inputs(model, predictor, y, u.as_ref(), options)
+}
+
+/// [`validate`] with the measured inputs `u` (`T x m_u`, complete) that drove `y`; `m_u = 0`
+/// (a `T x 0` `u`) is [`validate`]. Errors as [`validate`], and with [`Error::Shape`] when
+/// `u` does not have a row per row of `y` and the model's `m_u` columns.
+pub fn validate_with_inputs(
+    model: &InnovationsModel,
+    predictor: &Predictor,
+    y: MatRef<'_, f64>,
+    u: MatRef<'_, f64>,
+    options: &ValidateOptions,
+) -> Result<Validation> {
     check_pair(model, predictor)?;
+    let mu = model.inputs();
+    crate::linalg::check_shape("u", u, y.nrows(), mu, &format!("T x {mu} (a row per row of y, one column per input)"))?;
     let m = model.m();
     crate::linalg::check_shape("y", y, y.nrows(), m, &format!("T x {m} (one column per output)"))?;
     if options.horizon == 0 {
@@ -132,9 +158,21 @@ pub fn validate(
     if options.lags == 0 {
         return Err(Error::invalid("lags", 0, "a positive integer"));
     }
-    let states = predict_states_missing(model, predictor, y)?;
-    let one_step = &states * predictor.c().transpose();
-    let k_step = k_step_predictions(model.a(), predictor.c(), states.as_ref(), options.horizon);
+    let states = predict_states_missing_with_inputs(model, predictor, y, u)?;
+    let one_step = &states * predictor.c().transpose() + u * predictor.d().transpose();
+    let k_step = if mu == 0 {
+        k_step_predictions(model.a(), predictor.c(), states.as_ref(), options.horizon)
+    } else {
+        cross::k_step_predictions_with_inputs(
+            model.a(),
+            model.b(),
+            predictor.c(),
+            predictor.d(),
+            states.as_ref(),
+            u,
+            options.horizon,
+        )
+    };
 
     let predicted = predicted_error(model, predictor)?;
     let s = predicted.output;
@@ -179,6 +217,7 @@ pub fn validate(
         k_step: fit_percent(y, k_step.as_ref(), options.skip),
         horizon: options.horizon,
     };
+    let input_cross_correlation = (mu > 0).then(|| cross_correlation(innovations.as_ref(), &steps, u, options.lags));
     Ok(Validation {
         samples: y.nrows(),
         skip: options.skip,
@@ -193,6 +232,7 @@ pub fn validate(
         fit_percent,
         one_step,
         k_step,
+        input_cross_correlation,
     })
 }
 

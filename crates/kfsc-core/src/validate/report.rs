@@ -36,11 +36,15 @@ fn numbers(v: &[f64]) -> Value {
 ///   "ljung_box": {"statistic", "dof", "p_value", "lags"},
 ///   "autocorrelation": {"lags", "band_99", "fraction_outside_band", "values": [per output, lags 0..L]},
 ///   "nis": {"mean", "expected", "fraction_outside_99"},
-///   "fit_percent": {"one_step": [per output], "k_step": [per output], "horizon"} }
+///   "fit_percent": {"one_step": [per output], "k_step": [per output], "horizon"},
+///   "input_cross_correlation": {"lags", "band_99", "fraction_outside_band",
+///                               "values": [per output [per input, lags 0..L]]} }
 /// ```
+///
+/// (`input_cross_correlation` only with inputs.)
 pub fn to_json(v: &Validation) -> Value {
     let s = &v.innovation_covariance;
-    json!({
+    let mut doc = json!({
         "samples": v.samples,
         "rows_used": v.steps.len(),
         "skip": v.skip,
@@ -69,5 +73,14 @@ pub fn to_json(v: &Validation) -> Value {
             "k_step": numbers(&v.fit_percent.k_step),
             "horizon": v.fit_percent.horizon,
         },
-    })
+    });
+    if let Some(x) = &v.input_cross_correlation {
+        doc["input_cross_correlation"] = json!({
+            "lags": x.lags,
+            "band_99": number(x.band_99),
+            "fraction_outside_band": number(x.fraction_outside_band),
+            "values": x.values.iter().map(|per_input| per_input.iter().map(|r| numbers(r)).collect::<Vec<_>>()).collect::<Vec<_>>(),
+        });
+    }
+    doc
 }

@@ -163,3 +163,88 @@ fn gaps_are_left_out_and_the_statistics_stay_finite() {
     assert!(v.fit_percent.one_step.iter().all(|f| f.is_finite()));
     assert!((0..3000).all(|k| v.one_step[(k, 0)].is_finite() && v.one_step[(k, 1)].is_finite()));
 }
+
+/// The paper's system with a scalar measured input.
+fn paper_with_input(b: Mat<f64>) -> InnovationsModel {
+    paper().with_inputs(b, mat![[0.7]]).unwrap()
+}
+
+fn input_run(seed: u64, samples: usize) -> (Mat<f64>, Mat<f64>) {
+    use crate::model::SystemModel;
+    use crate::simulate::{simulate_with_inputs, white_input};
+    let truth = paper_with_input(mat![[1.0], [0.5], [-0.2]]);
+    let u = white_input(mat![[1.0]].as_ref(), samples, 1000 + seed).unwrap();
+    let y = simulate_with_inputs(&SystemModel::Innovations(truth), u.as_ref(), seed, false).unwrap().outputs;
+    (y, u)
+}
+
+#[test]
+fn exact_model_with_a_white_input_has_cross_correlations_in_the_band_at_about_the_nominal_rate() {
+    // 50 trajectories x 21 lags = 1050 correlations, each outside the 99% band with
+    // probability about 0.01: Binomial(1050, 0.01), mean 10.5, sd 3.2; [1, 25] holds it with
+    // probability above 0.999.
+    let truth = paper_with_input(mat![[1.0], [0.5], [-0.2]]);
+    let p = ce(&truth);
+    let opts = ValidateOptions { lags: 20, horizon: 3, skip: 50 };
+    let mut outside = 0usize;
+    for seed in 0..50 {
+        let (y, u) = input_run(seed, 2000);
+        let v = validate_with_inputs(&truth, &p, y.as_ref(), u.as_ref(), &opts).unwrap();
+        let x = v.input_cross_correlation.unwrap();
+        assert_eq!((x.values.len(), x.values[0].len(), x.values[0][0].len()), (1, 1, 21));
+        assert!((x.band_99 - Z_995 / (1950f64).sqrt()).abs() < 1e-15);
+        outside += x.values[0][0].iter().filter(|r| r.abs() > x.band_99).count();
+    }
+    assert!((1..=25).contains(&outside), "{outside} of 1050 outside the 99% band");
+}
+
+#[test]
+fn a_wrong_input_matrix_is_clearly_outside_the_band() {
+    // B_1 off by 2 (the noise has R = 10.6; an error of 0.7 in B_1 gives a largest |r| of about 3 bands).
+    let wrong = paper_with_input(mat![[-1.0], [0.5], [-0.2]]);
+    let p = ce(&wrong);
+    let (y, u) = input_run(3, 2000);
+    let opts = ValidateOptions { lags: 20, horizon: 3, skip: 50 };
+    let v = validate_with_inputs(&wrong, &p, y.as_ref(), u.as_ref(), &opts).unwrap();
+    let x = v.input_cross_correlation.unwrap();
+    let worst = x.values[0][0].iter().fold(0.0f64, |a, r| a.max(r.abs()));
+    eprintln!("wrong B: largest |r| {worst}, band {}, outside {}", x.band_99, x.fraction_outside_band);
+    assert!(worst > 5.0 * x.band_99, "largest |r| {worst}, band {}", x.band_99);
+    assert!(x.fraction_outside_band > 0.1, "{}", x.fraction_outside_band);
+}
+
+#[test]
+fn cross_correlation_matches_its_definition_on_hand_made_data() {
+    // nu = [1, -1, 2, 0], steps 0..4, u = [0, 1, 0, 3]; lag 1 pairs (nu_1,u_0), (nu_2,u_1), (nu_3,u_2).
+    let nu = mat![[1.0], [-1.0], [2.0], [0.0]];
+    let u = mat![[0.0], [1.0], [0.0], [3.0]];
+    let x = cross_correlation(nu.as_ref(), &[0, 1, 2, 3], u.as_ref(), 1);
+    let (nm, um) = (0.5, 1.0);
+    let nsd = ((0.25 + 2.25 + 2.25 + 0.25) / 4.0f64).sqrt();
+    let usd = ((1.0 + 0.0 + 1.0 + 4.0) / 4.0f64).sqrt();
+    let nuv = [1.0, -1.0, 2.0, 0.0];
+    let uv = [0.0, 1.0, 0.0, 3.0];
+    let r0: f64 = (0..4).map(|k| (nuv[k] - nm) * (uv[k] - um)).sum::<f64>() / (4.0 * nsd * usd);
+    let r1: f64 = (1..4).map(|k| (nuv[k] - nm) * (uv[k - 1] - um)).sum::<f64>() / (4.0 * nsd * usd);
+    assert!((x.values[0][0][0] - r0).abs() < 1e-14 && (x.values[0][0][1] - r1).abs() < 1e-14);
+}
+
+#[test]
+fn k_step_with_inputs_at_one_step_is_the_one_step_prediction_and_matches_a_loop() {
+    let truth = paper_with_input(mat![[1.0], [0.5], [-0.2]]);
+    let p = ce(&truth);
+    let (y, u) = input_run(1, 300);
+    let x = p.predict_states_with_inputs(y.as_ref(), u.as_ref()).unwrap();
+    let one = p.predict_outputs_with_inputs(y.as_ref(), u.as_ref()).unwrap();
+    let k1 =
+        cross::k_step_predictions_with_inputs(truth.a(), truth.b(), truth.c(), truth.d(), x.as_ref(), u.as_ref(), 1);
+    assert!((&k1 - &one).norm_l2() <= 1e-12 * one.norm_l2());
+    // k = 3 at t = 10: C (A^2 x~_8 + A B u_8 + B u_9) + D u_10.
+    let k3 =
+        cross::k_step_predictions_with_inputs(truth.a(), truth.b(), truth.c(), truth.d(), x.as_ref(), u.as_ref(), 3);
+    let x8 = Mat::from_fn(3, 1, |i, _| x[(8, i)]);
+    let z = truth.a() * truth.a() * &x8 + truth.a() * truth.b() * u[(8, 0)] + truth.b() * u[(9, 0)];
+    let want = (truth.c() * &z)[(0, 0)] + 0.7 * u[(10, 0)];
+    assert!((k3[(10, 0)] - want).abs() <= 1e-12 * (1.0 + want.abs()));
+    assert!(k3[(1, 0)].is_nan());
+}
