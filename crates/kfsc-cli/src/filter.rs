@@ -5,13 +5,18 @@
 //! model records means (`inputs.y_mean`, `inputs.u_mean`, from `kfsc identify --detrend mean`),
 //! they are applied here: the filter runs on `y - y_mean`, `u - u_mean` and `y_mean` is added
 //! to its predictions, so the predictions are in the units of the data.
+//!
+//! Missing outputs (an empty cell or NaN in DATA) are "not observed": the filter skips the
+//! measurement update for them ([`kfsc_core::filter_missing`]), and every row still gets a
+//! finite prediction. Infinity is an error, and so is any missing or non-finite input.
 
 use faer::{Mat, MatRef};
 use kfsc_core::InnovationsModel;
 
 use crate::args::{FilterArgs, KindArg};
 use crate::error::{CliError, CliResult};
-use crate::files::{read_csv, read_filters, write_csv};
+use crate::files::{read_csv, read_csv_allow_missing, read_filters, write_csv};
+use kfsc_core::filter_missing::{predict_outputs_missing_with_inputs, predict_states_missing};
 
 /// The input taps `Gamma_t = Phi_w,t B + Phi_v,t D` of a FIR filter on a model with inputs
 /// (empty without inputs); `phi_w` must hold one `n x n` matrix per `Phi_v,t`.
@@ -63,7 +68,8 @@ pub fn run(args: &FilterArgs) -> CliResult<()> {
         }
     };
     let predictor = doc.predictor(&origin)?;
-    let y = read_csv(&args.data)?;
+    let model = doc.model().to_model(&origin)?;
+    let y = read_csv_allow_missing(&args.data)?;
     if y.ncols() != predictor.outputs() {
         return Err(CliError::input(format!(
             "{}: {} columns, but the filter in {origin} has {} outputs",
@@ -74,7 +80,9 @@ pub fn run(args: &FilterArgs) -> CliResult<()> {
     }
     let data_err = |e| CliError::core(args.data.display(), e);
     let y_hat = match (&args.inputs, predictor.inputs()) {
-        (None, 0) => predictor.predict_outputs(y.as_ref()).map_err(data_err)?,
+        (None, 0) => {
+            predict_states_missing(&model, &predictor, y.as_ref()).map_err(data_err)? * predictor.c().transpose()
+        }
         (None, mu) => {
             return Err(CliError::input(format!(
                 "{origin}: the filter's model has {mu} measured inputs; pass them with --inputs u.csv"
@@ -104,8 +112,7 @@ pub fn run(args: &FilterArgs) -> CliResult<()> {
             };
             let yc = centred(y.as_ref(), &y_mean);
             let uc = centred(u.as_ref(), &u_mean);
-            let pred = predictor
-                .predict_outputs_with_inputs(yc.as_ref(), uc.as_ref())
+            let pred = predict_outputs_missing_with_inputs(&model, &predictor, yc.as_ref(), uc.as_ref())
                 .map_err(|e| CliError::core(format!("{}, {}", args.data.display(), path.display()), e))?;
             Mat::from_fn(pred.nrows(), pred.ncols(), |k, j| pred[(k, j)] + y_mean[j])
         }

@@ -6,19 +6,23 @@
 //! writes `validation.json`, `innovations_acf.svg` and `prediction.svg` there. Missing
 //! values (empty cells, NaN) are allowed in the data.
 //!
-//! Measured inputs (`--inputs U.csv`, with the innovations' cross-correlation with the
-//! inputs) are not supported yet: kfsc's models have no input so far.
+//! A filter on a model with measured inputs needs `--inputs U.csv` (a row per row of the
+//! data, complete): the predictions then use them, the means recorded by
+//! `kfsc identify --detrend mean` are removed from both files first, and the report adds the
+//! cross-correlation of the normalised innovations with the inputs at lags `0 .. L` with its
+//! 99% band (`input_cross_correlation` in the JSON).
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use clap::Args;
-use kfsc_core::validate::{report::to_json, validate, ValidateOptions, Validation};
+use faer::Mat;
+use kfsc_core::validate::{report::to_json, validate_with_inputs, ValidateOptions, Validation};
 use kfsc_core::{InnovationsModel, Predictor};
 
 use crate::args::KindArg;
 use crate::error::{CliError, CliResult};
-use crate::files::{json_text, read_csv_allow_missing, read_filters, write_output};
+use crate::files::{json_text, read_csv, read_csv_allow_missing, read_filters, write_output};
 use crate::plot_validate::{fig_acf, fig_prediction};
 
 /// `kfsc validate`.
@@ -31,6 +35,9 @@ pub struct ValidateArgs {
     /// With a file of several filters: which one.
     #[arg(long, value_enum)]
     pub kind: Option<KindArg>,
+    /// Measured inputs CSV (a row per row of the data), for a filter on a model with inputs.
+    #[arg(long)]
+    pub inputs: Option<PathBuf>,
     /// Lags L of the autocorrelations and the portmanteau test.
     #[arg(long, default_value_t = 20)]
     pub lags: usize,
@@ -50,6 +57,15 @@ pub struct ValidateArgs {
 
 /// The model and predictor of the filter chosen from a filter file.
 pub fn load_filter(path: &Path, kind: Option<KindArg>) -> CliResult<(InnovationsModel, Predictor)> {
+    let (model, predictor, _) = load_filter_with_means(path, kind)?;
+    Ok((model, predictor))
+}
+
+/// `(y_mean, u_mean)` recorded by identification with inputs (`None` without).
+pub type Means = Option<(Vec<f64>, Vec<f64>)>;
+
+/// [`load_filter`] with the means the model records.
+pub fn load_filter_with_means(path: &Path, kind: Option<KindArg>) -> CliResult<(InnovationsModel, Predictor, Means)> {
     let origin = path.display().to_string();
     let file = read_filters(path)?;
     let filters = file.filters();
@@ -67,7 +83,8 @@ pub fn load_filter(path: &Path, kind: Option<KindArg>) -> CliResult<(Innovations
                 .ok_or_else(|| CliError::input(format!("{origin}: no filter of kind {want:?} in the file")))?
         }
     };
-    Ok((doc.model().to_model(&origin)?, doc.predictor(&origin)?))
+    let means = doc.model().inputs.as_ref().map(|r| (r.y_mean.clone(), r.u_mean.clone()));
+    Ok((doc.model().to_model(&origin)?, doc.predictor(&origin)?, means))
 }
 
 /// Reads data with missing values allowed and checks its width against the filter.
@@ -84,11 +101,52 @@ pub fn load_data(path: &Path, outputs: usize, filter: &Path) -> CliResult<faer::
     Ok(y)
 }
 
+/// The inputs of `--inputs` checked against the model and the data (`T x 0` without).
+fn load_inputs(path: Option<&Path>, model: &InnovationsModel, rows: usize, args: &ValidateArgs) -> CliResult<Mat<f64>> {
+    let mu = model.inputs();
+    match (path, mu) {
+        (None, 0) => Ok(Mat::zeros(rows, 0)),
+        (None, _) => Err(CliError::input(format!(
+            "{}: the filter's model has {mu} measured inputs; pass them with --inputs u.csv",
+            args.filter.display()
+        ))),
+        (Some(p), 0) => Err(CliError::input(format!(
+            "--inputs {}: the filter in {} was designed on a model without inputs",
+            p.display(),
+            args.filter.display()
+        ))),
+        (Some(p), _) => {
+            let u = read_csv(p)?;
+            if u.ncols() != mu || u.nrows() != rows {
+                return Err(CliError::input(format!(
+                    "{}: {} x {}, expected {rows} x {mu} (a row per row of {}, m_u = {mu} columns)",
+                    p.display(),
+                    u.nrows(),
+                    u.ncols(),
+                    args.data.display()
+                )));
+            }
+            Ok(u)
+        }
+    }
+}
+
 pub fn run(args: &ValidateArgs) -> CliResult<()> {
-    let (model, predictor) = load_filter(&args.filter, args.kind)?;
+    let (model, predictor, means) = load_filter_with_means(&args.filter, args.kind)?;
     let y = load_data(&args.data, model.m(), &args.filter)?;
+    let u = load_inputs(args.inputs.as_deref(), &model, y.nrows(), args)?;
     let opts = ValidateOptions { lags: args.lags, horizon: args.horizon, skip: args.skip };
-    let v = validate(&model, &predictor, y.as_ref(), &opts).map_err(|e| CliError::core(args.data.display(), e))?;
+    // Centred as `kfsc filter` does; the innovations and fit percent do not change under a
+    // common shift of y and y^, so the figures below use the centred data too.
+    let (y, u) = match (&means, model.inputs()) {
+        (Some((ym, um)), mu) if mu > 0 => (
+            Mat::from_fn(y.nrows(), y.ncols(), |k, j| y[(k, j)] - ym[j]),
+            Mat::from_fn(u.nrows(), mu, |k, j| u[(k, j)] - um[j]),
+        ),
+        _ => (y, u),
+    };
+    let v = validate_with_inputs(&model, &predictor, y.as_ref(), u.as_ref(), &opts)
+        .map_err(|e| CliError::core(args.data.display(), e))?;
     let doc = json_text(&to_json(&v));
     if let Some(dir) = &args.out {
         std::fs::create_dir_all(dir).map_err(|e| CliError::input(format!("{}: cannot create: {e}", dir.display())))?;
@@ -117,7 +175,7 @@ fn summary(v: &Validation) -> String {
          autocorrelation: {:.1}% of lags 1..{} outside the 99% band +-{:.4} (1% expected)\n\
          NIS: mean {:.4} (expected {}), {:.2}% outside the central 99% interval (1% expected)\n\
          fit percent, one-step: [{}]\n\
-         fit percent, {}-step: [{}]",
+         fit percent, {}-step: [{}]{}",
         v.steps.len(),
         v.samples,
         v.skip,
@@ -135,6 +193,12 @@ fn summary(v: &Validation) -> String {
         list(&v.fit_percent.one_step),
         v.fit_percent.horizon,
         list(&v.fit_percent.k_step),
+        v.input_cross_correlation.as_ref().map_or(String::new(), |x| format!(
+            "\ninput cross-correlation: {:.1}% of lags 0..{} outside the 99% band +-{:.4} (1% expected)",
+            100.0 * x.fraction_outside_band,
+            x.lags,
+            x.band_99
+        )),
     );
     s
 }
