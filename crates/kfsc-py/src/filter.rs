@@ -233,10 +233,16 @@ impl PyFilter {
     /// ``Phi_w,t B^ + Phi_v,t D^`` (FIR); means recorded by ``identify(..., detrend="mean")``
     /// are removed from ``y`` and ``u`` and ``y_mean`` added to the predictions.
     ///
+    /// A NaN in ``y`` (or a masked entry of a ``numpy.ma.MaskedArray``) is "not observed": the
+    /// filter skips the measurement update for it (a per-element Kalman update with the
+    /// observed rows of ``C``; the FIR filter uses the model's prediction in its place), and
+    /// every row still gets a finite prediction. Infinity is an error, as is a missing input.
+    ///
     /// Parameters
     /// ----------
     /// y : array_like, shape (T, m)
-    ///     Outputs, one row per time step (a 1-D array is read as ``(T, 1)``).
+    ///     Outputs, one row per time step (a 1-D array is read as ``(T, 1)``); NaN or masked
+    ///     entries are missing.
     /// u : array_like, shape (T, m_u), optional
     ///     The measured inputs, for a filter on a model with inputs.
     ///
@@ -251,18 +257,17 @@ impl PyFilter {
         y: &Bound<'py, PyAny>,
         u: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let y = trajectory("y", y)?;
         let m = self.predictor.outputs();
-        if y.ncols() != m {
-            return Err(PyValueError::new_err(format!(
-                "`y` must have shape (T, {m}) for this filter's m = {m} outputs, got ({}, {})",
-                y.nrows(),
-                y.ncols()
-            )));
-        }
+        let y = crate::validate::trajectory_with_gaps("y", y, m)?;
         let mu = self.predictor.inputs();
+        let model = &self.source.model;
         let out = match (u, mu) {
-            (None, 0) => core_call(py, || self.predictor.predict_outputs(y.as_ref()))?,
+            (None, 0) => {
+                let x = core_call(py, || {
+                    kfsc_core::filter_missing::predict_states_missing(model, &self.predictor, y.as_ref())
+                })?;
+                x * self.predictor.c().transpose()
+            }
             (None, _) => {
                 return Err(PyValueError::new_err(format!(
                     "this filter's model has {mu} measured inputs: pass `u` with shape (T, {mu})"
@@ -284,7 +289,14 @@ impl PyFilter {
                 }
                 let yc = Mat::from_fn(y.nrows(), m, |k, j| y[(k, j)] - y_mean[j]);
                 let uc = Mat::from_fn(u.nrows(), mu, |k, j| u[(k, j)] - u_mean[j]);
-                let pred = core_call(py, || self.predictor.predict_outputs_with_inputs(yc.as_ref(), uc.as_ref()))?;
+                let pred = core_call(py, || {
+                    kfsc_core::filter_missing::predict_outputs_missing_with_inputs(
+                        model,
+                        &self.predictor,
+                        yc.as_ref(),
+                        uc.as_ref(),
+                    )
+                })?;
                 Mat::from_fn(pred.nrows(), m, |k, j| pred[(k, j)] + y_mean[j])
             }
         };

@@ -8,7 +8,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 use serde_json::Value;
 
-use kfsc_core::validate::{report::to_json, validate as core_validate, ValidateOptions};
+use kfsc_core::validate::{report::to_json, validate_with_inputs, ValidateOptions};
 
 use crate::convert::{count, trajectory};
 use crate::errors::core_call;
@@ -90,8 +90,15 @@ pub(crate) fn to_python<'py>(py: Python<'py>, v: &Value) -> PyResult<Bound<'py, 
 /// * ``fit_percent``: ``100 (1 - ||y - y^|| / ||y - mean(y)||)`` per output (MATLAB's
 ///   ``compare``) for the one-step and the ``horizon``-step prediction.
 ///
+/// * ``input_cross_correlation`` (with inputs ``u`` only): the cross-correlation of each
+///   normalised innovation with each input at lags ``0 .. lags`` (the input leading),
+///   ``values[i][j][l]``, with the same 99% band ``band_99`` and the fraction outside it; a
+///   wrong ``B^`` or ``D^`` shows as large values.
+///
 /// Missing values (NaN, or masked entries of a ``numpy.ma.MaskedArray``) are skipped by a
-/// per-element update; the innovation statistics use the complete rows. Releases the GIL.
+/// per-element update; the innovation statistics use the complete rows. With inputs, the
+/// means recorded by ``identify(..., detrend="mean")`` are removed from ``y`` and ``u`` first
+/// (as :meth:`Filter.predict` does). Releases the GIL.
 ///
 /// Parameters
 /// ----------
@@ -99,6 +106,8 @@ pub(crate) fn to_python<'py>(py: Python<'py>, v: &Value) -> PyResult<Bound<'py, 
 ///     From :func:`ce_filter` or :func:`robust_filter`.
 /// y : array_like, shape (T, m)
 ///     Held-out outputs, one row per time step.
+/// u : array_like, shape (T, m_u), optional
+///     The measured inputs that drove ``y`` (complete), for a filter on a model with inputs.
 /// lags : int, default 20
 ///     Lags of the autocorrelations and the portmanteau test.
 /// horizon : int, default 5
@@ -111,25 +120,56 @@ pub(crate) fn to_python<'py>(py: Python<'py>, v: &Value) -> PyResult<Bound<'py, 
 /// dict
 ///     With the keys of ``kfsc validate --json``: ``samples``, ``rows_used``, ``skip``,
 ///     ``innovation_covariance``, ``ljung_box``, ``autocorrelation``, ``nis``,
-///     ``fit_percent``.
+///     ``fit_percent`` (and ``input_cross_correlation`` with inputs).
 #[pyfunction]
-#[pyo3(signature = (filter, y, lags = None, horizon = None, skip = None), text_signature = "(filter, y, lags=20, horizon=5, skip=0)")]
+#[pyo3(signature = (filter, y, u = None, lags = None, horizon = None, skip = None), text_signature = "(filter, y, u=None, lags=20, horizon=5, skip=0)")]
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn validate<'py>(
     py: Python<'py>,
     filter: &Bound<'py, PyFilter>,
     y: &Bound<'py, PyAny>,
+    u: Option<&Bound<'py, PyAny>>,
     lags: Option<&Bound<'py, PyAny>>,
     horizon: Option<&Bound<'py, PyAny>>,
     skip: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let f = filter.get();
     let y = trajectory_with_gaps("y", y, f.predictor.outputs())?;
+    let (m, mu) = (f.predictor.outputs(), f.predictor.inputs());
+    let (y, u) = match (u, mu) {
+        (None, 0) => {
+            let rows = y.nrows();
+            (y, Mat::zeros(rows, 0))
+        }
+        (None, _) => {
+            return Err(PyValueError::new_err(format!(
+                "this filter's model has {mu} measured inputs: pass `u` with shape (T, {mu})"
+            )))
+        }
+        (Some(_), 0) => return Err(PyValueError::new_err("`u` was given but this filter's model has no input")),
+        (Some(u), _) => {
+            let u = trajectory("u", u)?;
+            if u.ncols() != mu || u.nrows() != y.nrows() {
+                return Err(PyValueError::new_err(format!(
+                    "`u` must have shape ({}, {mu}), got ({}, {})",
+                    y.nrows(),
+                    u.nrows(),
+                    u.ncols()
+                )));
+            }
+            let (y_mean, u_mean) = f.source.means.clone().unwrap_or_else(|| (vec![0.0; m], vec![0.0; mu]));
+            (
+                Mat::from_fn(y.nrows(), m, |k, j| y[(k, j)] - y_mean[j]),
+                Mat::from_fn(u.nrows(), mu, |k, j| u[(k, j)] - u_mean[j]),
+            )
+        }
+    };
     let defaults = ValidateOptions::default();
     let opts = ValidateOptions {
         lags: lags.map_or(Ok(defaults.lags), |v| count("lags", v, 1))?,
         horizon: horizon.map_or(Ok(defaults.horizon), |v| count("horizon", v, 1))?,
         skip: skip.map_or(Ok(defaults.skip), |v| count("skip", v, 0))?,
     };
-    let v = core_call(py, || core_validate(&f.source.model, &f.predictor, y.as_ref(), &opts))?;
+    let v = core_call(py, || validate_with_inputs(&f.source.model, &f.predictor, y.as_ref(), u.as_ref(), &opts))?;
     to_python(py, &to_json(&v))
 }

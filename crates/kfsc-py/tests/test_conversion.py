@@ -97,7 +97,7 @@ def test_non_finite_values_are_named(paper_id: kfsc.IdentifiedModel) -> None:
     y[10, 0] = np.inf
     with pytest.raises(ValueError, match="`y` contains a non-finite value"):
         kfsc.identify(y, order=1)
-    y[10, 0] = np.nan
+    # NaN is a missing value in predict (issue 15); infinity stays an error naming `y`.
     with pytest.raises(ValueError, match="`y` contains a non-finite value"):
         kfsc.ce_filter(paper_id).predict(y)
     with pytest.raises(ValueError, match="`A` contains a non-finite value"):

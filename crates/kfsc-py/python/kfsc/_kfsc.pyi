@@ -1,6 +1,6 @@
 """Type stubs of the native module kfsc._kfsc (hand-written; checked by mypy's stubtest)."""
 
-from typing import Literal, Sequence, TypedDict, Union, final
+from typing import Literal, NotRequired, Sequence, TypedDict, Union, final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -303,6 +303,12 @@ class _FitPercent(TypedDict):
     k_step: list[float]
     horizon: int
 
+class _InputCrossCorrelation(TypedDict):
+    lags: int
+    band_99: float
+    fraction_outside_band: float
+    values: list[list[list[float]]]
+
 class _Validation(TypedDict):
     samples: int
     rows_used: int
@@ -312,6 +318,7 @@ class _Validation(TypedDict):
     autocorrelation: _Autocorrelation
     nis: _Nis
     fit_percent: _FitPercent
+    input_cross_correlation: NotRequired[_InputCrossCorrelation]
 
 class _Forecast(TypedDict):
     mean: _Float2D
@@ -319,5 +326,12 @@ class _Forecast(TypedDict):
     covariance: NDArray[np.float64]
     state: NDArray[np.float64]
 
-def validate(filter: Filter, y: ArrayLike, lags: int = 20, horizon: int = 5, skip: int = 0) -> _Validation: ...
+def validate(
+    filter: Filter,
+    y: ArrayLike,
+    u: ArrayLike | None = None,
+    lags: int = 20,
+    horizon: int = 5,
+    skip: int = 0,
+) -> _Validation: ...
 def forecast(filter: Filter, y: ArrayLike, steps: int) -> _Forecast: ...
