@@ -195,6 +195,7 @@ fn exact_model_with_a_white_input_has_cross_correlations_in_the_band_at_about_th
         assert!((x.band_99 - Z_995 / (1950f64).sqrt()).abs() < 1e-15);
         outside += x.values[0][0].iter().filter(|r| r.abs() > x.band_99).count();
     }
+    eprintln!("exact model with input: {outside} of 1050 cross-correlations outside the 99% band");
     assert!((1..=25).contains(&outside), "{outside} of 1050 outside the 99% band");
 }
 
