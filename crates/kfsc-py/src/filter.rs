@@ -235,10 +235,16 @@ impl PyFilter {
     /// ``Phi_w,t B^ + Phi_v,t D^`` (FIR); means recorded by ``identify(..., detrend="mean")``
     /// are removed from ``y`` and ``u`` and ``y_mean`` added to the predictions.
     ///
+    /// A NaN in ``y`` (or a masked entry of a ``numpy.ma.MaskedArray``) is "not observed": the
+    /// filter skips the measurement update for it (a per-element Kalman update with the
+    /// observed rows of ``C``; the FIR filter uses the model's prediction in its place), and
+    /// every row still gets a finite prediction. Infinity is an error, as is a missing input.
+    ///
     /// Parameters
     /// ----------
     /// y : array_like, shape (T, m)
-    ///     Outputs, one row per time step (a 1-D array is read as ``(T, 1)``).
+    ///     Outputs, one row per time step (a 1-D array is read as ``(T, 1)``); NaN or masked
+    ///     entries are missing.
     /// u : array_like, shape (T, m_u), optional
     ///     The measured inputs, for a filter on a model with inputs.
     ///
@@ -253,8 +259,10 @@ impl PyFilter {
         y: &Bound<'py, PyAny>,
         u: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let y = trajectory_view("y", y)?;
         let m = self.predictor.outputs();
+        // NaN or a masked entry is a missing value (issue 15); a float64 array is borrowed.
+        let unmasked = crate::validate::unmask(y)?;
+        let y = trajectory_view("y", &unmasked)?;
         if y.ncols() != m {
             return Err(PyValueError::new_err(format!(
                 "`y` must have shape (T, {m}) for this filter's m = {m} outputs, got ({}, {})",
@@ -270,8 +278,15 @@ impl PyFilter {
             Predictor::Fir(f) => 2.0 * f.phi_v.len() as f64 * n * mf,
         };
         let mu = self.predictor.inputs();
+        let model = &self.source.model;
         let out = match (u, mu) {
-            (None, 0) => core_call_sized(py, per_step * y.nrows() as f64, || self.predictor.predict_outputs(y))?,
+            (None, 0) if !kfsc_core::filter_missing::has_missing(y) => {
+                core_call_sized(py, per_step * y.nrows() as f64, || self.predictor.predict_outputs(y))?
+            }
+            (None, 0) => {
+                let x = core_call(py, || kfsc_core::filter_missing::predict_states_missing(model, &self.predictor, y))?;
+                x * self.predictor.c().transpose()
+            }
             (None, _) => {
                 return Err(PyValueError::new_err(format!(
                     "this filter's model has {mu} measured inputs: pass `u` with shape (T, {mu})"
@@ -293,7 +308,14 @@ impl PyFilter {
                 }
                 let yc = Mat::from_fn(y.nrows(), m, |k, j| y[(k, j)] - y_mean[j]);
                 let uc = Mat::from_fn(u.nrows(), mu, |k, j| u[(k, j)] - u_mean[j]);
-                let pred = core_call(py, || self.predictor.predict_outputs_with_inputs(yc.as_ref(), uc.as_ref()))?;
+                let pred = core_call(py, || {
+                    kfsc_core::filter_missing::predict_outputs_missing_with_inputs(
+                        model,
+                        &self.predictor,
+                        yc.as_ref(),
+                        uc.as_ref(),
+                    )
+                })?;
                 Mat::from_fn(pred.nrows(), m, |k, j| pred[(k, j)] + y_mean[j])
             }
         };
