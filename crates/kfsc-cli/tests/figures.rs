@@ -2,19 +2,10 @@
 //! label is drawn twice, fig3 gives each box's trial count, and a run of one sample length
 //! draws the distribution of J over its trials.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::path::Path;
 
-fn kfsc(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_kfsc")).args(args).output().expect("run kfsc")
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+mod common;
+use common::{kfsc, scratch};
 
 fn run(dir: &Path, samples: &str, trials: &str) {
     let spec = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/paper.toml");

@@ -1,38 +1,10 @@
 //! Missing outputs in `kfsc filter` (with and without measured inputs) and `kfsc validate
 //! --inputs` with the innovations' cross-correlation with the inputs.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
+use common::{bad, kfsc, ok, path, scratch};
 
 use serde_json::Value;
-
-fn kfsc(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_kfsc")).args(args).output().expect("run kfsc")
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn path(dir: &Path, name: &str) -> String {
-    dir.join(name).display().to_string()
-}
-
-#[track_caller]
-fn ok(out: &Output) -> String {
-    assert!(out.status.success(), "kfsc failed: {}", String::from_utf8_lossy(&out.stderr));
-    String::from_utf8(out.stdout.clone()).unwrap()
-}
-
-#[track_caller]
-fn bad(out: &Output, code: i32, needle: &str) {
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(code), "stderr: {err}");
-    assert!(err.contains(needle), "expected {needle:?} in: {err}");
-}
 
 const SYSTEM: &str = r#"
 [system]

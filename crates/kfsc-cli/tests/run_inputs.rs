@@ -2,19 +2,10 @@
 //! experiment"): a white input runs through the core with no CLI change, the same report for
 //! 1 and 2 threads; PRBS and file inputs are refused by both verbs with exit 2.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::path::Path;
 
-fn kfsc(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_kfsc")).args(args).output().expect("run kfsc")
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+mod common;
+use common::{kfsc, scratch};
 
 fn example() -> String {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/inputs-run.toml").display().to_string()
