@@ -266,6 +266,9 @@ impl Lagged {
     }
 }
 
+/// Samples per chunk of the lagged sums (32 KiB of one output).
+const CHUNK: usize = 4096;
+
 /// `Sigma = (1/N) sum_t z_t z_t'` over the counted samples of every trajectory
 /// (`z_t = [y_t; ...; y_{t-lags}]`, zero before the record), `(lags + 1) m` square.
 pub(super) fn lagged_products(problem: &Problem, lags: usize) -> Mat<f64> {
@@ -281,13 +284,27 @@ pub(super) fn lagged_products(problem: &Problem, lags: usize) -> Mat<f64> {
         }
         // Output-major copy, so that the lagged products are dot products of slices.
         let cols: Vec<Vec<f64>> = (0..m).map(|a| (0..len).map(|t| y[t * m + a]).collect()).collect();
-        // First block row: Sigma_{0, delta} = sum_{t=b}^{len-1} y_t y_{t-delta}'.
+        // First block row: Sigma_{0, delta} = sum_{t=b}^{len-1} y_t y_{t-delta}', summed over
+        // chunks of CHUNK samples with every lag per chunk, so that a chunk's outputs (and
+        // the lagged ones) stay in cache: one pass over the data rather than one per lag.
         for delta in 0..=lags {
-            let lo = b.max(delta);
             for r in 0..m {
                 for s in 0..m {
-                    local[r * width + delta * m + s] =
-                        if lo < len { dot(&cols[r][lo..len], &cols[s][lo - delta..len - delta]) } else { 0.0 };
+                    local[r * width + delta * m + s] = 0.0;
+                }
+            }
+        }
+        for c0 in (b..len).step_by(CHUNK) {
+            let c1 = (c0 + CHUNK).min(len);
+            for delta in 0..=lags {
+                let lo = c0.max(delta);
+                if lo >= c1 {
+                    continue;
+                }
+                for r in 0..m {
+                    for s in 0..m {
+                        local[r * width + delta * m + s] += dot(&cols[r][lo..c1], &cols[s][lo - delta..c1 - delta]);
+                    }
                 }
             }
         }

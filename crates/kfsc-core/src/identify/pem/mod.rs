@@ -174,7 +174,7 @@ fn refine_with(
         ));
     }
     let theta0 = pack(start.a(), start.c(), start.k());
-    let r0 = problem.residual_covariance(&theta0);
+    let (r0, x_rms) = problem.residual_covariance_and_state_rms(&theta0);
     let whiten = whitening(r0.as_ref())?;
     let log_det_before = log_det(r0.as_ref())?;
     // V at the start, exactly: tr(U R_0 U') = m up to rounding.
@@ -187,7 +187,7 @@ fn refine_with(
     // cannot tell it from a slow drift) but makes a poor filter. Steps beyond
     // rho_max = max(rho_0, 1 - 10 / T_min) are rejected like unstable ones.
     let rho_max = rho.max(1.0 - 10.0 / problem.shortest() as f64).min(1.0 - 1e-9);
-    let mut eval = Evaluator::new(&problem, whiten.as_ref(), &theta0, d, exact_per_linearisation);
+    let mut eval = Evaluator::new(&problem, whiten.as_ref(), &theta0, x_rms, d, exact_per_linearisation);
     if !lagged_form {
         eval.lagged = None;
     }
@@ -264,7 +264,7 @@ struct Evaluator<'a> {
 }
 
 impl<'a> Evaluator<'a> {
-    fn new(problem: &'a Problem, whiten: MatRef<'a, f64>, theta: &[f64], d: usize, exact: f64) -> Self {
+    fn new(problem: &'a Problem, whiten: MatRef<'a, f64>, theta: &[f64], x_rms: f64, d: usize, exact: f64) -> Self {
         let (n, m) = (problem.n, problem.m);
         let longest = problem.data.iter().map(|y| y.len() / m).max().unwrap_or(1);
         // Lagged linearisation: the Markov sensitivities, the cost, the gradient and the d
@@ -279,7 +279,7 @@ impl<'a> Evaluator<'a> {
         while lag_cap < longest.saturating_sub(1) && lagged_cost(lag_cap + 1) <= exact {
             lag_cap += 1;
         }
-        let x_rms = problem.state_rms(theta);
+        // x_rms: the predictor-state size at `theta` (from the start's pass over the data).
         let mut eval = Self { problem, whiten, lagged: None, lag_cap, x_rms };
         if x_rms > 0.0 && x_rms.is_finite() {
             if let Some(need) = eval.lags_needed(theta) {

@@ -67,25 +67,17 @@ impl Problem {
         for y in &self.data {
             x.iter_mut().for_each(|v| *v = 0.0);
             for (step, yk) in y.chunks_exact(m).enumerate() {
-                for r in 0..m {
-                    let mut acc = yk[r];
-                    for j in 0..n {
-                        acc -= c_rows[r * n + j] * x[j];
-                    }
-                    e[r] = acc;
+                // Zipped slices rather than indices: no bounds checks in the loop that
+                // every exact pass over the data runs.
+                for ((er, &yr), cr) in e.iter_mut().zip(yk).zip(c_rows.chunks_exact(n)) {
+                    *er = yr - cr.iter().zip(&x).map(|(u, v)| u * v).sum::<f64>();
                 }
                 if step >= self.burn_in {
                     visit(&e, &x);
                 }
-                for i in 0..n {
-                    let mut acc = 0.0;
-                    for j in 0..n {
-                        acc += f_rows[i * n + j] * x[j];
-                    }
-                    for j in 0..m {
-                        acc += k_rows[i * m + j] * yk[j];
-                    }
-                    next[i] = acc;
+                for ((ni, fi), ki) in next.iter_mut().zip(f_rows.chunks_exact(n)).zip(k_rows.chunks_exact(m)) {
+                    *ni = fi.iter().zip(&x).map(|(u, v)| u * v).sum::<f64>()
+                        + ki.iter().zip(yk).map(|(u, v)| u * v).sum::<f64>();
                 }
                 std::mem::swap(&mut x, &mut next);
             }
@@ -111,10 +103,28 @@ impl Problem {
 
     /// The root mean square `sqrt((1/N) sum ||x^_k||^2)` of the predictor's state over the
     /// counted samples (the scale of the truncation bound of [`super::lagged`]).
+    #[cfg(test)]
     pub(super) fn state_rms(&self, theta: &[f64]) -> f64 {
         let mut acc = 0.0;
         self.run(theta, |_, x| acc += x.iter().map(|v| v * v).sum::<f64>());
         (acc / self.counted as f64).sqrt()
+    }
+
+    /// [`Self::residual_covariance`] and [`Self::state_rms`] in one pass over the data.
+    pub(super) fn residual_covariance_and_state_rms(&self, theta: &[f64]) -> (Mat<f64>, f64) {
+        let m = self.m;
+        let mut acc = Mat::<f64>::zeros(m, m);
+        let mut xx = 0.0;
+        self.run(theta, |e, x| {
+            for i in 0..m {
+                for j in 0..m {
+                    acc[(i, j)] += e[i] * e[j];
+                }
+            }
+            xx += x.iter().map(|v| v * v).sum::<f64>();
+        });
+        let scale = 1.0 / self.counted as f64;
+        (symmetrize((acc * scale).as_ref()), (xx * scale).sqrt())
     }
 
     /// `(1/N) sum e_k e_k'`.

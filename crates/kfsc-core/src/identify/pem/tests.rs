@@ -304,3 +304,17 @@ fn the_lagged_and_exact_loops_agree() {
         assert!(err < 1e-2 * size, "Markov parameters differ by {err:e} of {size}");
     }
 }
+
+/// The start's one-pass statistics equal the two separate passes.
+#[test]
+fn one_pass_start_statistics_equal_the_separate_passes() {
+    for (truth, seed) in [(paper(), 31), (two_output(), 32)] {
+        let (problem, theta, _) = perturbed(&truth, seed);
+        let (r, x_rms) = problem.residual_covariance_and_state_rms(&theta);
+        let r_alone = problem.residual_covariance(&theta);
+        assert!((&r - &r_alone).norm_max() <= 1e-14 * r_alone.norm_max());
+        let x_alone = problem.state_rms(&theta);
+        assert!((x_rms - x_alone).abs() <= 1e-14 * x_alone, "{x_rms} {x_alone}");
+        assert!(x_rms > 0.0);
+    }
+}
