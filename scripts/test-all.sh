@@ -39,6 +39,8 @@ if [ -f crates/kfsc-py/pyproject.toml ]; then
   "$venv/bin/python" -m pip install --quiet -r crates/kfsc-py/requirements-test.txt
   # maturin builds the native module kfsc._kfsc in the shared target dir (release profile)
   # and installs the package into the venv, editable.
+  # A per-version module left by an older (non-abi3) build would shadow the abi3 one.
+  rm -f crates/kfsc-py/python/kfsc/_kfsc.cpython-*.so
   (cd crates/kfsc-py && VIRTUAL_ENV="$venv" "$venv/bin/maturin" develop --release --quiet)
   step "pytest"
   # Includes mypy's stubtest of the hand-written stubs against the built module.
