@@ -54,7 +54,65 @@ impl Problem {
     }
 
     /// Runs the predictor; `visit(e_k, x^_k)` for every counted sample (past the burn-in).
-    pub(super) fn run(&self, theta: &[f64], mut visit: impl FnMut(&[f64], &[f64])) {
+    /// Small orders with one or two outputs run a loop of fixed size (unrolled, its state in
+    /// registers; the arithmetic in the same order, so the same numbers as the general loop).
+    pub(super) fn run(&self, theta: &[f64], visit: impl FnMut(&[f64], &[f64])) {
+        match (self.n, self.m) {
+            (1, 1) => self.run_fixed::<1, 1>(theta, visit),
+            (2, 1) => self.run_fixed::<2, 1>(theta, visit),
+            (3, 1) => self.run_fixed::<3, 1>(theta, visit),
+            (4, 1) => self.run_fixed::<4, 1>(theta, visit),
+            (2, 2) => self.run_fixed::<2, 2>(theta, visit),
+            (3, 2) => self.run_fixed::<3, 2>(theta, visit),
+            (4, 2) => self.run_fixed::<4, 2>(theta, visit),
+            _ => self.run_any(theta, visit),
+        }
+    }
+
+    /// [`Self::run`] for `n = N`, `m = M`.
+    pub(super) fn run_fixed<const N: usize, const M: usize>(
+        &self,
+        theta: &[f64],
+        mut visit: impl FnMut(&[f64], &[f64]),
+    ) {
+        debug_assert!(self.n == N && self.m == M);
+        let f = self.closed_loop(theta);
+        let (_, c, k) = unpack(theta, N, M);
+        let f_rows: [[f64; N]; N] = std::array::from_fn(|i| std::array::from_fn(|j| f[(i, j)]));
+        let c_rows: [[f64; N]; M] = std::array::from_fn(|r| std::array::from_fn(|j| c[(r, j)]));
+        let k_rows: [[f64; M]; N] = std::array::from_fn(|i| std::array::from_fn(|j| k[(i, j)]));
+        for y in &self.data {
+            let mut x = [0.0; N];
+            for (step, yk) in y.chunks_exact(M).enumerate() {
+                let mut e = [0.0; M];
+                for r in 0..M {
+                    let mut acc = 0.0;
+                    for j in 0..N {
+                        acc += c_rows[r][j] * x[j];
+                    }
+                    e[r] = yk[r] - acc;
+                }
+                if step >= self.burn_in {
+                    visit(&e, &x);
+                }
+                let mut next = [0.0; N];
+                for i in 0..N {
+                    let (mut fx, mut ky) = (0.0, 0.0);
+                    for j in 0..N {
+                        fx += f_rows[i][j] * x[j];
+                    }
+                    for j in 0..M {
+                        ky += k_rows[i][j] * yk[j];
+                    }
+                    next[i] = fx + ky;
+                }
+                x = next;
+            }
+        }
+    }
+
+    /// [`Self::run`] for any `n`, `m`.
+    pub(super) fn run_any(&self, theta: &[f64], mut visit: impl FnMut(&[f64], &[f64])) {
         let (n, m) = (self.n, self.m);
         let f = self.closed_loop(theta);
         let (_, c, k) = unpack(theta, n, m);

@@ -318,3 +318,27 @@ fn one_pass_start_statistics_equal_the_separate_passes() {
         assert!(x_rms > 0.0);
     }
 }
+
+/// The fixed-size predictor loop gives bit for bit the general loop's residuals and states.
+#[test]
+fn the_fixed_size_pass_equals_the_general_one() {
+    fn visits(problem: &Problem, theta: &[f64], fixed: bool) -> Vec<f64> {
+        let mut out = Vec::new();
+        let push = |e: &[f64], x: &[f64]| out.extend(e.iter().chain(x));
+        match (fixed, problem.n, problem.m) {
+            (false, _, _) => problem.run_any(theta, push),
+            (true, 3, 1) => problem.run_fixed::<3, 1>(theta, push),
+            (true, 3, 2) => problem.run_fixed::<3, 2>(theta, push),
+            _ => unreachable!("the test's systems are 3 x 1 and 3 x 2"),
+        }
+        out
+    }
+    for (truth, seed) in [(paper(), 41), (two_output(), 42)] {
+        let (problem, theta, _) = perturbed(&truth, seed);
+        let general = visits(&problem, &theta, false);
+        assert_eq!(general.len(), problem.counted * (truth.n() + truth.m()));
+        assert!(general.iter().any(|v| *v != 0.0));
+        let fixed = visits(&problem, &theta, true);
+        assert!(general.iter().zip(&fixed).all(|(a, b)| a.to_bits() == b.to_bits()));
+    }
+}
