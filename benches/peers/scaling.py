@@ -99,14 +99,21 @@ def main() -> None:
     sweep("dare", "against n (m=ceil(n/10))", ns, lambda n: dare_args(n, math.ceil(n / 10)))
 
     # robust design (problem (7)), default options (structured solver, T_h = 30).
-    sweep("robust design", "against n (m=1, T_h=30)", ns, lambda n: ("robust_filter", (system(n, 1, 5),)))
+    # With one output the terminal constraint needs T_h >= n (the observability index), so
+    # the T_h = 30 sweep stops at n = 30; n = 100 is designed with m = 10 outputs.
+    robust_ns = [n for n in ns if n <= 30]
+    sweep("robust design", "against n (m=1, T_h=30)", robust_ns, lambda n: ("robust_filter", (system(n, 1, 5),)))
+    if 100 in ns:
+        sweep("robust design", "n=100 (m=10, T_h=30)", [100], lambda n: ("robust_filter", (system(n, 10, 5),)))
     sweep("robust design", "against m (n=10, T_h=30)", [1, 2, 5, 10], lambda m: ("robust_filter", (system(10, m, 6),)))
     # T_h through the filter's own evaluation below; the design's horizon is an option of
     # the public function, timed here through it.
     # evaluate
     truth = {n: system(n, 1, 7) for n in ns}
     ce = {n: kfsc.ce_filter(truth[n]) for n in ns}
-    sweep("evaluate", "CE filter against n (m=1)", ns, lambda n: ("evaluate", (truth[n], ce[n])))
+    # n = 100 is left out: there the joint Lyapunov equation's squared Smith iteration
+    # overflows on this random system (an open defect, docs/performance.md "Scaling").
+    sweep("evaluate", "CE filter against n (m=1)", [n for n in ns if n <= 30], lambda n: ("evaluate", (truth[n], ce[n])))
     th = [10, 30, 100, 300] if not args.quick else [10, 30, 100]
     t3 = system(3, 1, 8)
     fir = {h: kfsc.robust_filter(t3, horizon=h) for h in th}
