@@ -13,9 +13,9 @@
 use faer::{Mat, MatRef};
 use kfsc_core::InnovationsModel;
 
-use crate::args::{FilterArgs, KindArg};
+use crate::args::FilterArgs;
 use crate::error::{CliError, CliResult};
-use crate::files::{read_csv, read_csv_allow_missing, read_filters, write_csv};
+use crate::files::{read_csv, read_csv_allow_missing, write_csv};
 use kfsc_core::filter_missing::{predict_outputs_missing_with_inputs, predict_states_missing};
 
 /// The input taps `Gamma_t = Phi_w,t B + Phi_v,t D` of a FIR filter on a model with inputs
@@ -51,24 +51,7 @@ pub fn input_taps(
 
 pub fn run(args: &FilterArgs) -> CliResult<()> {
     let origin = args.filter.display().to_string();
-    let file = read_filters(&args.filter)?;
-    let filters = file.filters();
-    let doc = match args.kind {
-        None => filters[0],
-        Some(kind) => {
-            let want = match kind {
-                KindArg::Ce => "ce",
-                KindArg::Robust => "robust",
-            };
-            filters
-                .iter()
-                .copied()
-                .find(|f| f.kind() == want)
-                .ok_or_else(|| CliError::input(format!("{origin}: no filter of kind {want:?} in the file")))?
-        }
-    };
-    let predictor = doc.predictor(&origin)?;
-    let model = doc.model().to_model(&origin)?;
+    let (model, predictor, means) = crate::validate::load_filter_with_means(&args.filter, args.kind)?;
     let y = read_csv_allow_missing(&args.data)?;
     if y.ncols() != predictor.outputs() {
         return Err(CliError::input(format!(
@@ -106,10 +89,7 @@ pub fn run(args: &FilterArgs) -> CliResult<()> {
                     args.data.display()
                 )));
             }
-            let (y_mean, u_mean) = match &doc.model().inputs {
-                Some(r) => (r.y_mean.clone(), r.u_mean.clone()),
-                None => (vec![0.0; y.ncols()], vec![0.0; mu]),
-            };
+            let (y_mean, u_mean) = means.unwrap_or_else(|| (vec![0.0; y.ncols()], vec![0.0; mu]));
             let yc = centred(y.as_ref(), &y_mean);
             let uc = centred(u.as_ref(), &u_mean);
             let pred = predict_outputs_missing_with_inputs(&model, &predictor, yc.as_ref(), uc.as_ref())
