@@ -124,7 +124,11 @@ pub struct Validation {
 /// Validates `predictor`, designed on `model`, on held-out outputs `y` (`T x m`; NaN marks a
 /// missing entry): module docs.
 ///
-/// Errors with [`Error::InvalidOption`] for `lags` or `horizon` 0, or when fewer than
+/// Most multiply-adds the k-step predictions with inputs may take (a few seconds).
+const MAX_K_STEP_WORK: f64 = 2e9;
+
+/// Errors with [`Error::InvalidOption`] for `lags` or `horizon` 0, `horizon` of at least the
+/// number of rows, or when fewer than
 /// `lags + 2` complete rows remain after `skip`; [`Error::Shape`] when `y`, the predictor and
 /// the model disagree; [`Error::NonFinite`] for an infinite entry.
 pub fn validate(
@@ -152,11 +156,32 @@ pub fn validate_with_inputs(
     crate::linalg::check_shape("u", u, y.nrows(), mu, &format!("T x {mu} (a row per row of y, one column per input)"))?;
     let m = model.m();
     crate::linalg::check_shape("y", y, y.nrows(), m, &format!("T x {m} (one column per output)"))?;
-    if options.horizon == 0 {
-        return Err(Error::invalid("horizon", 0, "a positive integer (steps ahead)"));
+    if options.horizon == 0 || options.horizon >= y.nrows() {
+        // A k-step prediction needs k rows before it: k >= T leaves none to score (and its
+        // cost grows with k).
+        return Err(Error::invalid(
+            "horizon",
+            options.horizon,
+            format!("a positive integer (steps ahead) below the {} rows of the data", y.nrows()),
+        ));
     }
     if options.lags == 0 {
         return Err(Error::invalid("lags", 0, "a positive integer"));
+    }
+    if mu > 0 {
+        // With inputs each k-step prediction runs k steps of the model from its origin.
+        let (t, k, n) = (y.nrows() as f64, options.horizon as f64, model.n() as f64);
+        let work = (t - k + 1.0) * k * n * (n + mu as f64);
+        if work > MAX_K_STEP_WORK {
+            return Err(Error::invalid(
+                "horizon",
+                options.horizon,
+                format!(
+                    "a horizon whose k-step predictions with inputs cost at most {MAX_K_STEP_WORK:e} multiply-adds \
+                     (this one: {work:.2e}; use a shorter horizon or less data)"
+                ),
+            ));
+        }
     }
     let states = predict_states_missing_with_inputs(model, predictor, y, u)?;
     let one_step = &states * predictor.c().transpose() + u * predictor.d().transpose();

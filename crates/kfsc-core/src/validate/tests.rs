@@ -142,6 +142,8 @@ fn bad_options_are_errors() {
         ValidateOptions { horizon: 0, ..Default::default() },
         ValidateOptions { lags: 40, ..Default::default() },
         ValidateOptions { skip: 25, ..Default::default() },
+        ValidateOptions { horizon: 30, ..Default::default() },
+        ValidateOptions { horizon: usize::MAX, ..Default::default() },
     ] {
         assert!(matches!(validate(&truth, &f, y.as_ref(), &opts), Err(Error::InvalidOption { .. })), "{opts:?}");
     }
