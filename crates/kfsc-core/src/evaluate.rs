@@ -24,7 +24,10 @@
 //!
 //! An unstable joint system gives `J = +inf` and `stable = false`, never a huge number.
 //! Every result says how it was computed ([`Method`]), in particular when a static filter's
-//! `J` had to use the direct coordinates `[x; x~]` (orders differ, or `S` ill-conditioned).
+//! `J` had to use the direct coordinates `[x; x~]` (orders differ, `S` ill-conditioned, or the
+//! error-coordinate solve failed its residual check: `S F^ S^-1` can be too far from normal
+//! for the doubling even when `S` is invertible). Each Lyapunov solution is checked by its
+//! relative residual before it is used.
 
 pub mod inputs;
 
@@ -36,7 +39,7 @@ use faer::{Accum, Mat, MatRef, Par};
 use crate::error::{Error, Result};
 use crate::filter::{FirPredictor, Predictor, StaticPredictor};
 use crate::linalg::{observability_matrix, pseudo_inverse, solve_left, spectral_radius};
-use crate::lyapunov::discrete_lyapunov;
+use crate::lyapunov::{discrete_lyapunov, lyapunov_residual};
 use crate::model::InnovationsModel;
 use crate::simulate::simulate_innovations;
 
@@ -63,7 +66,8 @@ pub enum Method {
     ErrorCoordinates,
     /// Static filter: the Lyapunov solve in the direct coordinates `[x; x~]`, because `S`
     /// cannot be inverted: the orders differ (`rcond = None`) or its reciprocal condition
-    /// number `rcond` is at most `1e-10`. `J^2 = tr(E Sigma E')` is then a difference of
+    /// number `rcond` is at most `1e-10`, or because the error-coordinate solve failed its
+    /// check (`S F^ S^-1` too far from normal for the doubling; `rcond` then above `1e-10`). `J^2 = tr(E Sigma E')` is then a difference of
     /// state covariances and loses digits when `J` is small next to them.
     DirectCoordinates {
         /// `sigma_min(S) / sigma_max(S)` for a square `S`.
@@ -195,6 +199,10 @@ pub fn evaluate(truth: &InnovationsModel, predictor: &Predictor, s: MatRef<'_, f
     }
 }
 
+/// Largest relative residual `||Sigma - F Sigma F' - W|| / max(1, ||Sigma||)` accepted from
+/// the joint Lyapunov solve (rounding leaves about `1e-15 ||F||^2`).
+const LYAPUNOV_TOLERANCE: f64 = 1e-8;
+
 fn evaluate_static(truth: &InnovationsModel, p: &StaticPredictor, s: MatRef<'_, f64>) -> Result<Evaluation> {
     let (n, nh) = (truth.n(), p.a.nrows());
     let f_hat = &p.a - &p.gain * &p.c;
@@ -209,7 +217,17 @@ fn evaluate_static(truth: &InnovationsModel, p: &StaticPredictor, s: MatRef<'_, 
     } else {
         (None, Method::DirectCoordinates { rcond: None })
     };
-    static_joint_error(truth, p, s, &f_hat, s_inv, method)
+    match static_joint_error(truth, p, s, &f_hat, s_inv, method) {
+        // The error coordinates need `S F^ S^-1`, which for an `S` of moderate rcond can be
+        // so non-normal that the doubling's rounding grows instead of decaying (n = 100, one
+        // output: `S` from a 101-block observability matrix). The direct coordinates do not
+        // involve `S^-1` at all: solve there, and say so.
+        Err(Error::Verification { .. }) if method == Method::ErrorCoordinates => {
+            let rcond = invert_if_well_conditioned(s).1;
+            static_joint_error(truth, p, s, &f_hat, None, Method::DirectCoordinates { rcond: Some(rcond) })
+        }
+        other => other,
+    }
 }
 
 /// The Lyapunov solve of [`evaluate_static`], in error coordinates when `s_inv` is given
@@ -250,8 +268,26 @@ fn static_joint_error(
     };
     let w = &g * r * g.transpose();
     let Some(sigma) = discrete_lyapunov(f.as_ref(), w.as_ref())? else {
+        if method == Method::ErrorCoordinates {
+            // F is block-triangular with the spectra of A and F^, both checked stable: an
+            // eigenvalue past 1 here is the similarity's rounding, not instability.
+            return Err(Error::Verification {
+                what: "joint Lyapunov equation of the static filter (error_coordinates)".into(),
+                detail: "S F^ S^-1 has a computed eigenvalue >= 1 though A and A^ - L C^ are stable".into(),
+            });
+        }
         return Ok(Evaluation::UNSTABLE);
     };
+    let residual = lyapunov_residual(f.as_ref(), w.as_ref(), sigma.as_ref());
+    if !(residual <= LYAPUNOV_TOLERANCE) {
+        return Err(Error::Verification {
+            what: format!("joint Lyapunov equation of the static filter ({})", method.name()),
+            detail: format!(
+                "relative residual {residual:.3e} > {LYAPUNOV_TOLERANCE:e} (||Sigma||_F = {:.3e})",
+                sigma.norm_l2()
+            ),
+        });
+    }
     let j = |e: &Mat<f64>| trace_quadratic(e.as_ref(), sigma.as_ref()).max(0.0).sqrt();
     Ok(Evaluation { j_state: j(&e_state), j_output: j(&e_output), stable: true, method })
 }
@@ -474,6 +510,57 @@ mod tests {
         let e = evaluate(&truth, &p, Mat::<f64>::identity(3, 3).as_ref()).unwrap();
         assert_eq!(e.method, Method::ErrorCoordinates);
         assert_eq!(Method::DirectCoordinates { rcond: None }.name(), "direct_coordinates");
+    }
+
+    /// A seeded random `n`-state, one-output model with `rho(A) = 0.9` and `rho(A - K C)`
+    /// below 0.95 (the system of benches/peers/scaling.py, drawn here by `rand`).
+    fn random_siso(n: usize, seed: u64) -> InnovationsModel {
+        use rand::rngs::StdRng;
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, StandardNormal};
+        let mut rng = StdRng::seed_from_u64(seed);
+        let mut draw = |r: usize, c: usize| {
+            Mat::from_fn(r, c, |_, _| {
+                let v: f64 = StandardNormal.sample(&mut rng);
+                v
+            })
+        };
+        let mut a = draw(n, n);
+        a *= 0.9 / spectral_radius(a.as_ref()).unwrap();
+        let (c, mut k) = (draw(1, n), draw(n, 1));
+        while spectral_radius((&a - &k * &c).as_ref()).unwrap() > 0.95 {
+            k *= 0.7;
+        }
+        InnovationsModel::new(a, c, k, Mat::identity(1, 1)).unwrap()
+    }
+
+    #[test]
+    fn large_models_aligned_through_their_observability_matrix_fall_back_to_direct_coordinates() {
+        // One output, n = 50 and 100: S = O_f^+ O_f(A, C) over n + 1 block rows is the
+        // identity in exact arithmetic but has rcond 1e-10 .. 1e-7 in rounding (the
+        // observability matrix is numerically singular), and S F^ S^-1 is then so far from
+        // normal that in the error coordinates the doubling overflowed (n = 50, seed 0), left
+        // a residual of 6e-4 (n = 50, seed 6), or saw an eigenvalue past 1 and called the
+        // stable joint system unstable, J = inf (n = 100, seed 5). Before the fallback these
+        // were a verification error (docs/performance.md, "Scaling") or a wrong J.
+        for (n, seed) in [(50, 0), (50, 6), (100, 5)] {
+            let truth = random_siso(n, seed);
+            let s = alignment_from_model(&truth, truth.a(), truth.c(), n + 1).unwrap();
+            let ce = Predictor::Static(design_ce(&truth).unwrap().predictor);
+            let e = evaluate(&truth, &ce, s.as_ref()).unwrap();
+            match e.method {
+                Method::DirectCoordinates { rcond: Some(rcond) } => assert!(rcond > 1e-10, "n {n}: {rcond}"),
+                other => panic!("n {n} seed {seed}: expected the fallback, got {other:?}"),
+            }
+            // J_output does not involve S: zero for the exact model, to rounding. In the
+            // direct coordinates J^2 is a difference of covariances of order 1 .. 100, so its
+            // rounding is about 1e-14 and J's 1e-7 (measured 1.1e-8 at n = 100).
+            assert!(e.stable && e.j_output < 1e-6, "n {n} seed {seed}: {e:?}");
+            // In the true basis the error coordinates serve, with J = 0.
+            let e = evaluate(&truth, &ce, Mat::<f64>::identity(n, n).as_ref()).unwrap();
+            assert_eq!(e.method, Method::ErrorCoordinates);
+            assert!(e.j_state < 1e-8 && e.j_output < 1e-8, "n {n} seed {seed}: {e:?}");
+        }
     }
 
     #[test]
