@@ -3,6 +3,11 @@
 //! A thin `main`: parse the arguments, run the verb, and render any error in one place
 //! (exit 2 for bad input, 1 for an algorithmic failure).
 
+// The doc comments of the argument structs are clap's `--help` text, where `[system]`
+// names a spec table, not an intra-doc link (escaping it would print the backslashes),
+// and `<spec name>` is a placeholder, not an HTML tag.
+#![allow(rustdoc::broken_intra_doc_links, rustdoc::invalid_html_tags)]
+
 mod args;
 mod bounds;
 mod data_run;

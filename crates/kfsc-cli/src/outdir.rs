@@ -1,4 +1,4 @@
-//! Output folders: each run claims its `--out` and lists its files in `manifest.json`.
+//! Output folders: each run claims its `-o/--output` folder and lists its files in `manifest.json`.
 //!
 //! A folder holding another run (a `manifest.json`, or, from before manifests, any of the
 //! files a run writes) is refused with exit 2 unless `--resume` continues it or `--force`
@@ -72,7 +72,7 @@ pub fn claim(out: &Path, resume: bool, force: bool) -> CliResult<()> {
     if !force {
         return Err(CliError::input(format!(
             "{}: holds another kfsc run ({} files: {}); pass --force to replace it (removes those files only), \
-             --resume to continue it, or choose another --out",
+             --resume to continue it, or choose another -o/--output",
             out.display(),
             files.len(),
             files.join(", ")
