@@ -5,7 +5,8 @@
 use faer::Mat;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyList};
+use pyo3::sync::PyOnceLock;
+use pyo3::types::{PyDict, PyList, PyType};
 use serde_json::Value;
 
 use kfsc_core::validate::{report::to_json, validate_with_inputs, ValidateOptions};
@@ -31,10 +32,11 @@ pub(crate) fn trajectory_with_gaps(name: &str, obj: &Bound<'_, PyAny>, m: usize)
 /// `obj` with the masked entries of a `numpy.ma.MaskedArray` as NaN (as float64); any
 /// other object unchanged.
 pub(crate) fn unmask<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
-    let ma = obj.py().import("numpy")?.getattr("ma")?;
-    if obj.is_instance(&ma.getattr("MaskedArray")?)? {
+    // The class is looked up once per process, not on every call.
+    static MASKED_ARRAY: PyOnceLock<Py<PyType>> = PyOnceLock::new();
+    if obj.is_instance(MASKED_ARRAY.import(obj.py(), "numpy.ma", "MaskedArray")?)? {
         let float = obj.call_method1("astype", ("float64",))?;
-        ma.call_method1("filled", (float, f64::NAN))
+        float.call_method1("filled", (f64::NAN,))
     } else {
         Ok(obj.clone())
     }
