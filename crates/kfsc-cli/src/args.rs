@@ -80,6 +80,10 @@ pub struct RunArgs {
     /// (--order, or [identification] order in SPEC).
     #[arg(long)]
     pub data: Option<PathBuf>,
+    /// The measured inputs of the --data recording (CSV or .npy, one row per row of it), in
+    /// place of the spec's [data] inputs / input_columns.
+    #[arg(long, requires = "data", value_name = "U")]
+    pub inputs: Option<PathBuf>,
     /// Model order n or `auto` (overrides [identification] order).
     #[arg(long)]
     pub order: Option<String>,

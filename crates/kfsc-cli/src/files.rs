@@ -98,6 +98,19 @@ pub fn read_csv(path: &Path) -> CliResult<Mat<f64>> {
     csv::parse_csv(text, &origin, csv::Missing::Forbidden)
 }
 
+/// [`read_csv`], with the names of the CSV's header line (`None` without one, and for
+/// `.npy`).
+pub fn read_csv_with_header(path: &Path) -> CliResult<(Mat<f64>, Option<Vec<String>>)> {
+    let bytes = read_bytes(path)?;
+    let origin = origin(path);
+    if is_npy_name(path) || bytes.starts_with(npy::MAGIC) {
+        return Ok((npy::read_npy(&bytes, &origin)?, None));
+    }
+    let text = std::str::from_utf8(&bytes)
+        .map_err(|_| CliError::input(format!("{origin}: cannot read: stream did not contain valid UTF-8")))?;
+    Ok((csv::parse_csv(text, &origin, csv::Missing::Forbidden)?, csv::header_names(text)))
+}
+
 /// Writes a matrix as CSV, one row per line in shortest round-trip form, to `path` or to
 /// stdout (`None` or `-`), streamed through a buffer (the text of a long trajectory is never
 /// held whole); as `.npy` (float64, C order) when the name ends in `.npy`.

@@ -90,8 +90,9 @@ pub fn check(args: &CheckArgs) -> CliResult<()> {
     loaded.spec.validate().map_err(|e| CliError::core(args.spec.display(), e))?;
     if loaded.spec.data.is_some() {
         let data = crate::data_run::prepare(&loaded)?;
+        let inputs = data.input.as_ref().map_or(String::new(), |i| format!(" and {} inputs", i.u.ncols()));
         println!(
-            "{}: ok, recorded data ([data]): {} samples x {} outputs, {} for training",
+            "{}: ok, recorded data ([data]): {} samples x {} outputs{inputs}, {} for training",
             args.spec.display(),
             data.y.nrows(),
             data.y.ncols(),
@@ -159,10 +160,17 @@ fn apply_flags(spec: &mut Spec, args: &RunArgs) -> CliResult<()> {
     if let Some(d) = &args.data {
         // Relative to where the command runs, not to the spec's folder.
         let path = std::env::current_dir().map(|c| c.join(d)).unwrap_or_else(|_| d.clone());
+        let inputs =
+            args.inputs.as_ref().map(|u| std::env::current_dir().map(|c| c.join(u)).unwrap_or_else(|_| u.clone()));
+        // The recording replaces the simulated system and the input that drives it; the
+        // spec's [data] input keys belong to its own recording.
         spec.system = None;
+        spec.input = None;
         spec.data = Some(DataSpec {
             path: path.display().to_string(),
             train_fraction: spec.data.as_ref().map_or(0.7, |d| d.train_fraction),
+            inputs: inputs.map(|u| u.display().to_string()),
+            input_columns: None,
         });
     }
     Ok(())

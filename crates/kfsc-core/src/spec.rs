@@ -46,7 +46,7 @@ use faer::Mat;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::identify::{IdentifyOptions, NoiseRoute, Order, Refine, Weighting};
+use crate::identify::{Detrend, IdentifyOptions, InputOptions, NoiseRoute, Order, Refine, Weighting};
 use crate::linalg::mat_from_rows;
 use crate::model::{InnovationsModel, NoiseModel, SystemModel};
 use crate::sls::{InfeasiblePolicy, RobustOptions, SlsSolver};
@@ -221,6 +221,33 @@ pub struct DataSpec {
     /// Share of the record used for identification (default 0.7); the rest is held out.
     #[serde(default = "default_train_fraction")]
     pub train_fraction: f64,
+    /// A CSV of the measured inputs `u` (one row per row of `path`, `m_u` columns), relative
+    /// to the spec file's folder like `path`; absent: no input (or `input_columns`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inputs: Option<String>,
+    /// Which columns of `path`'s CSV are inputs (0-based indices, or names of its header
+    /// line); the other columns are the outputs. Absent: no input (or `inputs`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub input_columns: Option<Vec<ColumnSpec>>,
+}
+
+/// One entry of `data.input_columns`: a 0-based column index or a header name.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum ColumnSpec {
+    /// A 0-based column index.
+    Index(usize),
+    /// A name in the CSV's header line.
+    Name(String),
+}
+
+impl fmt::Display for ColumnSpec {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ColumnSpec::Index(i) => write!(f, "{i}"),
+            ColumnSpec::Name(s) => write!(f, "{s:?}"),
+        }
+    }
 }
 
 fn default_train_fraction() -> f64 {
@@ -228,7 +255,9 @@ fn default_train_fraction() -> f64 {
 }
 
 impl DataSpec {
-    /// Checks `train_fraction` is in `(0, 1)`.
+    /// Checks `train_fraction` is in `(0, 1)`, and the input keys: at most one of `inputs`
+    /// and `input_columns`, the latter non-empty without repeats. (Whether the columns exist
+    /// is for the front end that reads the file.)
     pub fn validate(&self) -> Result<()> {
         if !(self.train_fraction > 0.0 && self.train_fraction < 1.0) {
             return Err(Error::invalid(
@@ -237,7 +266,33 @@ impl DataSpec {
                 "a number strictly between 0 and 1",
             ));
         }
+        if let (Some(file), Some(_)) = (&self.inputs, &self.input_columns) {
+            return Err(Error::invalid(
+                "data.input_columns",
+                format!("given with data.inputs = {file:?}"),
+                "either data.inputs (a CSV of the inputs) or data.input_columns (columns of data.path), not both",
+            ));
+        }
+        if let Some(columns) = &self.input_columns {
+            if columns.is_empty() {
+                return Err(Error::invalid(
+                    "data.input_columns",
+                    "[]",
+                    "a non-empty list of column indices (0-based) or header names; leave the key out for no input",
+                ));
+            }
+            for (i, c) in columns.iter().enumerate() {
+                if columns[..i].contains(c) {
+                    return Err(Error::invalid("data.input_columns", format!("{c} twice"), "each column at most once"));
+                }
+            }
+        }
         Ok(())
+    }
+
+    /// Whether the recording has a measured input (`inputs` or `input_columns`).
+    pub fn has_inputs(&self) -> bool {
+        self.inputs.is_some() || self.input_columns.is_some()
     }
 }
 
@@ -320,10 +375,31 @@ impl Spec {
                 let truth = model.to_innovations().map_err(|e| in_table("system", e))?;
                 assumption_1(&truth, sys.allow_unstable)?;
                 self.identification.to_options(Some(truth.n()))?;
+                if let Some(detrend) = &self.identification.detrend {
+                    return Err(Error::invalid(
+                        "identification.detrend",
+                        format!("{detrend:?} with [system]"),
+                        "no detrend key: it applies to recorded data ([data]) with inputs; a simulated trial \
+                         starts from x_0 = 0 with a zero-mean input and has no mean to remove",
+                    ));
+                }
+                self.identification.input_options(Detrend::None, truth.inputs() > 0, "[system] without B")?;
             }
             (None, Some(d)) => {
                 d.validate()?;
                 self.identification.to_options(None)?;
+                if self.input.is_some() {
+                    return Err(Error::invalid(
+                        "input",
+                        "given with [data]",
+                        "no [input] table: a recording's input is data.inputs (a CSV) or data.input_columns",
+                    ));
+                }
+                self.identification.input_options(
+                    Detrend::Mean,
+                    d.has_inputs(),
+                    "[data] without data.inputs or data.input_columns",
+                )?;
             }
         }
         self.robust.to_options()?;
@@ -502,6 +578,16 @@ pub struct IdentificationSpec {
     pub noise: String,
     /// `"pem"` (default: prediction-error refinement) or `"none"` (the paper's).
     pub refine: String,
+    /// With a measured input: estimate the feedthrough `D` (`None`: the default, true);
+    /// false fixes `D = 0`. Given without an input it is an error. Not serialized when
+    /// absent, so the canonical spec (and its hash) of output-only runs is unchanged.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub feedthrough: Option<bool>,
+    /// With recorded data and a measured input: `"mean"` (`None`: the default) removes the
+    /// training part's means of `y` and `u`, `"none"` leaves the data alone. An error with
+    /// `[system]` or without an input. Not serialized when absent.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub detrend: Option<String>,
 }
 
 impl Default for IdentificationSpec {
@@ -514,6 +600,8 @@ impl Default for IdentificationSpec {
             weighting: d.weighting.to_string(),
             noise: d.noise.to_string(),
             refine: d.refine.to_string(),
+            feedthrough: None,
+            detrend: None,
         }
     }
 }
@@ -704,6 +792,30 @@ impl IdentificationSpec {
     }
 }
 
+impl IdentificationSpec {
+    /// The options of identification with measured inputs: `feedthrough` (default true) and
+    /// `detrend` (default `default_detrend`), the initial state estimated. `has_inputs` says
+    /// whether there is an input; without one, either key given is an error naming it and
+    /// `without` (what the spec lacks), rather than ignored.
+    pub fn input_options(&self, default_detrend: Detrend, has_inputs: bool, without: &str) -> Result<InputOptions> {
+        if !has_inputs {
+            let given = [("feedthrough", self.feedthrough.is_some()), ("detrend", self.detrend.is_some())];
+            if let Some((key, _)) = given.iter().find(|(_, g)| *g) {
+                return Err(Error::invalid(
+                    format!("identification.{key}"),
+                    format!("given for {without}"),
+                    "the key left out: it applies only to identification with a measured input",
+                ));
+            }
+        }
+        let detrend = match &self.detrend {
+            Some(d) => d.parse::<Detrend>().map_err(|e| in_table("identification", e))?,
+            None => default_detrend,
+        };
+        Ok(InputOptions { feedthrough: self.feedthrough.unwrap_or(true), detrend, initial_state: true })
+    }
+}
+
 impl RobustSpec {
     /// The robust design options, validated, and whether `regularization` is `"auto"`
     /// (then the options carry the default `C`, to be replaced per model).
@@ -873,6 +985,62 @@ mod tests {
             toml_like(r#"{"system": {"A": [[0.5]], "C": [[1.0]], "K": [[0.3]], "R": [[1.0]], "D": [[2.0]]}}"#);
         let e = d_only.system.as_ref().unwrap().to_model().unwrap_err();
         assert!(e.to_string().contains("system.D"), "{e}");
+    }
+
+    #[test]
+    fn data_input_keys_and_the_feedthrough_and_detrend_keys() {
+        let e = |json: &str| toml_like(json).validate().unwrap_err().to_string();
+        let id = r#""identification": {"order": 2, "refine": "none""#;
+        let ok = |json: &str| toml_like(json).validate().unwrap();
+        ok(&format!(r#"{{"data": {{"path": "y.csv", "inputs": "u.csv"}}, {id}, "feedthrough": false}}}}"#));
+        ok(&format!(r#"{{"data": {{"path": "y.csv", "input_columns": [1, "u"]}}, {id}, "detrend": "none"}}}}"#));
+        for (json, needle) in [
+            (
+                r#"{"data": {"path": "y.csv", "inputs": "u.csv", "input_columns": [1]}}"#.to_string(),
+                "data.input_columns",
+            ),
+            (r#"{"data": {"path": "y.csv", "input_columns": []}}"#.to_string(), "data.input_columns"),
+            (r#"{"data": {"path": "y.csv", "input_columns": [1, 1]}}"#.to_string(), "1 twice"),
+            (r#"{"data": {"path": "y.csv", "input_columns": ["u", "u"]}}"#.to_string(), "\"u\" twice"),
+            (format!(r#"{{"data": {{"path": "y.csv"}}, {id}, "feedthrough": true}}}}"#), "identification.feedthrough"),
+            (format!(r#"{{"data": {{"path": "y.csv"}}, {id}, "detrend": "mean"}}}}"#), "identification.detrend"),
+            (
+                format!(r#"{{"data": {{"path": "y.csv", "inputs": "u.csv"}}, {id}, "detrend": "linear"}}}}"#),
+                "identification.detrend",
+            ),
+            (
+                r#"{"data": {"path": "y.csv", "inputs": "u.csv"}, "input": {"kind": "file", "path": "u.csv"},
+                    "identification": {"order": 2}}"#
+                    .into(),
+                "`input`",
+            ),
+            (
+                r#"{"system": {"A": [[0.5]], "C": [[1.0]], "K": [[0.3]], "R": [[1.0]]},
+                    "identification": {"feedthrough": false}}"#
+                    .into(),
+                "identification.feedthrough",
+            ),
+            (
+                r#"{"system": {"A": [[0.5]], "C": [[1.0]], "K": [[0.3]], "R": [[1.0]], "B": [[1.0]]},
+                    "identification": {"detrend": "mean"}}"#
+                    .into(),
+                "identification.detrend",
+            ),
+        ] {
+            let msg = e(&json);
+            assert!(msg.contains(needle), "{json}: {msg}");
+        }
+        // Absent keys are not serialized: output-only specs (and their hashes) are unchanged.
+        let text = serde_json::to_string(&Spec::default()).unwrap();
+        assert!(!text.contains("feedthrough") && !text.contains("detrend") && !text.contains("input"), "{text}");
+        let data: Spec = toml_like(r#"{"data": {"path": "y.csv"}}"#);
+        assert_eq!(serde_json::to_string(&data.data).unwrap(), r#"{"path":"y.csv","train_fraction":0.7}"#);
+        // The defaults: D estimated, the given default detrend.
+        let o = IdentificationSpec::default().input_options(Detrend::Mean, true, "").unwrap();
+        assert_eq!((o.feedthrough, o.detrend, o.initial_state), (true, Detrend::Mean, true));
+        let off = IdentificationSpec { feedthrough: Some(false), detrend: Some("none".into()), ..Default::default() };
+        let o = off.input_options(Detrend::Mean, true, "").unwrap();
+        assert_eq!((o.feedthrough, o.detrend), (false, Detrend::None));
     }
 
     fn toml_like(json: &str) -> Spec {

@@ -169,6 +169,15 @@ pub fn parse_csv(text: &str, origin: &str, missing: Missing) -> CliResult<Mat<f6
     Ok(Mat::from_fn(rows, w, |i, j| values[i * w + j]))
 }
 
+/// The names of the header line of CSV `text`, if it has one: the first non-blank line,
+/// when one of its fields is not a number (the rule of [`parse_csv`]), its fields trimmed.
+pub fn header_names(text: &str) -> Option<Vec<String>> {
+    let line = text.lines().map(trim).find(|l| !l.is_empty())?;
+    let fields: Vec<&str> = line.split(',').map(trim).collect();
+    let is_header = fields.iter().any(|f| matches!(cell(f, Missing::Forbidden), Cell::NotANumber));
+    is_header.then(|| fields.iter().map(|f| f.to_string()).collect())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -188,6 +197,14 @@ mod tests {
         assert_eq!([m[(0, 0)], m[(0, 1)], m[(1, 0)], m[(1, 1)]], [1.0, 2.0, 3.5, -0.4]);
         let one = parse("7\n8\n9").unwrap();
         assert_eq!((one.nrows(), one.ncols(), one[(2, 0)]), (3, 1, 9.0));
+    }
+
+    #[test]
+    fn the_header_names_are_those_of_a_first_line_with_text() {
+        assert_eq!(header_names("\n y , u\r\n1,2\n"), Some(vec!["y".to_string(), "u".to_string()]));
+        assert_eq!(header_names("1,2\n3,4\n"), None);
+        assert_eq!(header_names("inf,2\n"), None);
+        assert_eq!(header_names(""), None);
     }
 
     #[test]

@@ -25,7 +25,7 @@
 use faer::Mat;
 
 use crate::error::{Error, Result};
-use crate::identify::{NoiseRoute, Refine};
+use crate::identify::{Detrend, IdentifyOptions, NoiseRoute, Refine};
 use crate::model::InnovationsModel;
 use crate::simulate::{input_seed, white_input};
 use crate::spec::{InputSpec, Spec, SweepPoint};
@@ -35,6 +35,8 @@ use crate::spec::{InputSpec, Spec, SweepPoint};
 pub struct TrialInput {
     /// `Sigma_u` (`m_u x m_u`, symmetric positive semidefinite).
     pub covariance: Mat<f64>,
+    /// Estimate `D` (`identification.feedthrough`, default true); false fixes `D = 0`.
+    pub feedthrough: bool,
 }
 
 impl TrialInput {
@@ -100,21 +102,29 @@ pub fn trial_input(spec: &Spec, truth: &InnovationsModel, points: &[SweepPoint])
         ));
     }
     for point in points {
-        let id = spec.at_point(point)?.identification.to_options(Some(truth.n()))?;
-        if id.refine == Refine::Pem {
-            return Err(Error::invalid(
-                "identification.refine",
-                "\"pem\" (the default)",
-                "\"none\" with a measured input: prediction-error refinement is not yet supported with inputs",
-            ));
-        }
-        if id.noise == NoiseRoute::Algorithm1 {
-            return Err(Error::invalid(
-                "identification.noise",
-                "\"algorithm1\"",
-                "\"covariance\" with a measured input: Algorithm 1's K^, R^ are defined for output-only data",
-            ));
-        }
+        check_identification(&spec.at_point(point)?.identification.to_options(Some(truth.n()))?)?;
     }
-    Ok(Some(TrialInput { covariance }))
+    let feedthrough = spec.identification.input_options(Detrend::None, true, "")?.feedthrough;
+    Ok(Some(TrialInput { covariance, feedthrough }))
+}
+
+/// The identification options identification with a measured input supports, checked in
+/// this one place for the Monte Carlo run and for recorded data (`kfsc run` with `[data]`):
+/// an error naming the key for any other, never a silent substitution.
+pub fn check_identification(id: &IdentifyOptions) -> Result<()> {
+    if id.refine == Refine::Pem {
+        return Err(Error::invalid(
+            "identification.refine",
+            "\"pem\" (the default)",
+            "\"none\" with a measured input: prediction-error refinement is not yet supported with inputs",
+        ));
+    }
+    if id.noise == NoiseRoute::Algorithm1 {
+        return Err(Error::invalid(
+            "identification.noise",
+            "\"algorithm1\"",
+            "\"covariance\" with a measured input: Algorithm 1's K^, R^ are defined for output-only data",
+        ));
+    }
+    Ok(())
 }

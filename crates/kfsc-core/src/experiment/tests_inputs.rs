@@ -125,3 +125,25 @@ fn inputs_the_run_cannot_redraw_or_evaluate_exactly_are_refused_by_the_plan() {
         assert!(run_unit(&spec, 0).is_err());
     }
 }
+
+#[test]
+fn feedthrough_false_fixes_d_at_zero_in_every_trial() {
+    // The truth has D = 0.4 and the input variance is 2: a model with D^ = 0 pays at least
+    // tr(D Sigma_u D') = 0.32 in J_output^2 (the feedthrough term of evaluate_with_inputs is
+    // one of its nonnegative summands), while estimating D leaves a small error.
+    let mut spec = input_spec(&[4000], 4, WHITE);
+    let estimated = run_all(&spec, 2);
+    spec.identification.feedthrough = Some(false);
+    assert!(
+        !trial_input(&spec, &spec.system.as_ref().unwrap().to_model().unwrap().to_innovations().unwrap(), &[])
+            .unwrap()
+            .unwrap()
+            .feedthrough
+    );
+    let fixed = run_all(&spec, 2);
+    for (e, f) in estimated.iter().zip(&fixed) {
+        let (je, jf) = (e.ce.unwrap().j_output, f.ce.unwrap().j_output);
+        assert!(jf * jf >= 0.32 * (1.0 - 1e-9), "feedthrough = false: J_output {jf}");
+        assert!(je < 0.3, "feedthrough estimated: J_output {je}");
+    }
+}

@@ -259,9 +259,10 @@ fn trial_stages(
     let id = match &u {
         None => identify(&[y.as_ref()], &settings.identification),
         // Simulated from x_0 = 0 with a zero-mean input: no mean to remove; D is estimated
-        // (InputOptions::default), as kfsc identify --inputs does.
+        // unless identification.feedthrough = false, as kfsc identify --inputs does.
         Some(u) => {
-            identify_with_inputs(&[y.as_ref()], &[u.as_ref()], &settings.identification, &InputOptions::default())
+            let opts = InputOptions { feedthrough: input.is_none_or(|i| i.feedthrough), ..InputOptions::default() };
+            identify_with_inputs(&[y.as_ref()], &[u.as_ref()], &settings.identification, &opts)
         }
     }
     .map_err(|e| ("identify", e))?;
