@@ -121,6 +121,10 @@ fn a_recorded_input_gives_the_optimal_held_out_error_by_file_column_or_flag() {
         assert_eq!(rep["inputs"]["source"]["columns"], serde_json::json!([1]));
         assert_eq!(predictions(name), predictions("file.toml"));
     }
+    // examples/data-inputs.toml on the data its comment makes (the command of record()).
+    let example_spec = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/data-inputs.toml");
+    let rep = run_spec(&dir, "example.toml", &std::fs::read_to_string(example_spec).unwrap());
+    assert_eq!(rep["ce"]["mse"], by_file["ce"]["mse"]);
     std::fs::write(dir.join("id.toml"), ID).unwrap();
     let flag = path(&dir, "out-flag");
     let text = ok(&kfsc(&[

@@ -23,6 +23,8 @@
 //! weighting = "moesp"      # or "identity"
 //! noise = "covariance"     # or "algorithm1" (the paper's K^, R^)
 //! refine = "pem"           # or "none" (the subspace estimate as it is)
+//! # feedthrough = false     # with a measured input: fix D = 0 (default true: D estimated)
+//! # detrend = "none"        # [data] with inputs: keep the means (default "mean": removed)
 //!
 //! [robust]
 //! regularization = 10.0    # or "auto": Theorem 3's admissible C on each identified model
@@ -30,6 +32,10 @@
 //! on_infeasible = "relax"  # "error" | "relax" | "ce"
 //! relax_factor = 2.0
 //! solver = "structured"    # or "clarabel": the explicit SOCP (small models only)
+//!
+//! # [data]                 # instead of [system] and [input]: a recording
+//! # path = "y.csv"         # relative to the spec's folder; train_fraction = 0.7
+//! # inputs = "u.csv"       # its measured inputs, or input_columns = [1] / ["u"] (0-based or header names)
 //!
 //! [sweep]                  # optional: dotted keys to value lists, run as their Cartesian product
 //! "robust.regularization" = [2, 5, 10, 20, 50]
