@@ -121,6 +121,8 @@ pub fn prepare(loaded: &Loaded) -> CliResult<DataRun> {
     }
     let n = match options.order {
         Order::Fixed(n) => n,
+        // The largest order auto may choose (with inputs the past holds m + m_u rows per step).
+        Order::Auto if mu > 0 => ((m + mu) * p).min(m * f.saturating_sub(1)).max(1),
         Order::Auto => m * p.min(f.saturating_sub(1)).max(1),
     };
     budget::check_sls(n, m, spec.robust.horizon, "robust.horizon").map_err(core)?;
