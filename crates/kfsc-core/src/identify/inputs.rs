@@ -34,8 +34,15 @@
 //! Assumptions on `u`: open loop (independent of the noise), and persistently exciting of
 //! order `p + f` (the covariance of its windows of `p + f` samples nonsingular); the latter
 //! is checked and a failure is [`Error::InsufficientExcitation`] naming the input and the
-//! rank found. Prediction-error refinement is not implemented with inputs: `refine = pem`
-//! is an error, and the result records no refinement.
+//! rank found.
+//!
+//! 4. **Refinement** (`refine = pem`, the default as without inputs): the prediction-error
+//!    refinement of [`super::pem`] over `(A, C, K, B, D)` (`D` held at 0 without feedthrough),
+//!    on the same (detrended) data, from `x^_0 = 0` with the first `p` samples of each
+//!    trajectory left out of the cost, as without inputs. The recorded initial states are then
+//!    re-estimated for the refined model: the `x^_0` that minimises the sum of squared
+//!    one-step prediction errors of the whole trajectory, `e_k(x_0) = e_k(0) - C F^k x_0`,
+//!    `F = A - K C` (the subspace estimates of step 2 are in the unrefined state basis).
 
 use std::fmt;
 use std::str::FromStr;
@@ -159,22 +166,15 @@ const RANK_TOL: f64 = 1e-10;
 /// output matrix, the same number of rows).
 ///
 /// `opts` as for [`super::identify`], except that only the covariance route gives `K, R`
-/// with inputs (Algorithm 1's `K^` has no counterpart here) and `refine` must be
-/// [`Refine::None`]: prediction-error refinement with inputs is not yet supported, and is
-/// an error rather than silently skipped. The result's `refinement` is `None`.
+/// with inputs (Algorithm 1's `K^` has no counterpart here). With [`Refine::Pem`] the
+/// covariance route's model is refined (step 4 of the module) and the result's `refinement`
+/// is the report.
 pub fn identify_with_inputs(
     trajectories: &[MatRef<'_, f64>],
     inputs: &[MatRef<'_, f64>],
     opts: &IdentifyOptions,
     input_opts: &InputOptions,
 ) -> Result<IdentifiedModel> {
-    if opts.refine == Refine::Pem {
-        return Err(Error::invalid(
-            "refine",
-            "\"pem\"",
-            "\"none\": prediction-error refinement is not yet supported with measured inputs",
-        ));
-    }
     if opts.noise == NoiseRoute::Algorithm1 {
         return Err(Error::invalid(
             "noise",
@@ -188,7 +188,7 @@ pub fn identify_with_inputs(
     let sol = dare(real.a.as_ref(), real.c.as_ref(), noise.q.as_ref(), noise.r.as_ref(), Some(noise.s.as_ref()))?;
     let model = InnovationsModel::new(real.a.clone(), real.c.clone(), sol.gain, sol.innovation_covariance)?
         .with_inputs(real.b.clone(), real.d.clone())?;
-    Ok(IdentifiedModel {
+    let id = IdentifiedModel {
         model,
         singular_values: real.singular_values,
         observability: real.observability,
@@ -202,7 +202,143 @@ pub fn identify_with_inputs(
         noise_covariances: Some(noise),
         refinement: None,
         inputs: Some(real.report),
+    };
+    match opts.refine {
+        Refine::None => Ok(id),
+        Refine::Pem => refine_identified_with_inputs(trajectories, inputs, id, input_opts.feedthrough, opts.past),
+    }
+}
+
+/// Step 4 of the module: the prediction-error refinement of `id` on the data with the
+/// recorded means removed, and the initial states re-estimated for the refined model.
+fn refine_identified_with_inputs(
+    trajectories: &[MatRef<'_, f64>],
+    inputs: &[MatRef<'_, f64>],
+    id: IdentifiedModel,
+    feedthrough: bool,
+    burn_in: usize,
+) -> Result<IdentifiedModel> {
+    let Some(report) = id.inputs.clone() else {
+        return Err(Error::Verification { what: "refinement with inputs".into(), detail: "no input record".into() });
+    };
+    let detrended = |data: &[MatRef<'_, f64>], mean: &[f64]| -> Vec<Mat<f64>> {
+        data.iter().map(|x| Mat::from_fn(x.nrows(), x.ncols(), |k, j| x[(k, j)] - mean[j])).collect()
+    };
+    let (ys, us) = match report.detrend {
+        Detrend::None => (Vec::new(), Vec::new()),
+        Detrend::Mean => (detrended(trajectories, &report.y_mean), detrended(inputs, &report.u_mean)),
+    };
+    let (y_refs, u_refs): (Vec<MatRef<'_, f64>>, Vec<MatRef<'_, f64>>) = match report.detrend {
+        Detrend::None => (trajectories.to_vec(), inputs.to_vec()),
+        Detrend::Mean => (ys.iter().map(|y| y.as_ref()).collect(), us.iter().map(|u| u.as_ref()).collect()),
+    };
+    let options = super::PemOptions { burn_in, ..super::PemOptions::default() };
+    let (model, pem) = super::pem::refine_with_inputs(&y_refs, &u_refs, &id.model, feedthrough, &options)?;
+    let initial_states = match report.initial_states {
+        Some(_) => Some(predictor_initial_states(&model, &y_refs, &u_refs)?),
+        None => None,
+    };
+    let observability = crate::linalg::observability_matrix(model.a(), model.c(), id.future);
+    Ok(IdentifiedModel {
+        model,
+        observability,
+        refinement: Some(pem),
+        inputs: Some(InputReport { initial_states, ..report }),
+        ..id
     })
+}
+
+/// For each trajectory, the `x^_0` minimising `sum_k ||e_k(x_0)||^2` over the whole record,
+/// `e_k(x_0) = e_k(0) - C F^k x_0` (`F = A - K C`, stable): one pass of the predictor from
+/// `x^_0 = 0` accumulating the normal equations with the regressors `C F^k`, cut off once
+/// they fall below `1e-100` of `C` (as in [`input_matrices`]). The solve is verified.
+fn predictor_initial_states(
+    model: &InnovationsModel,
+    trajectories: &[MatRef<'_, f64>],
+    inputs: &[MatRef<'_, f64>],
+) -> Result<Vec<Vec<f64>>> {
+    let (n, m, mu) = (model.n(), model.m(), model.inputs());
+    let (a, b, c, d, k) = (model.a(), model.b(), model.c(), model.d(), model.k());
+    let f = model.closed_loop();
+    let floor = 1e-100 * c.norm_max();
+    let mut states = Vec::with_capacity(trajectories.len());
+    let mut x = vec![0.0; n];
+    let mut x_next = vec![0.0; n];
+    let mut e = vec![0.0; m];
+    let mut obs = vec![0.0; m * n];
+    let mut obs_next = vec![0.0; m * n];
+    for (y, u) in trajectories.iter().zip(inputs) {
+        let mut h = Mat::<f64>::zeros(n, n);
+        let mut g = Mat::<f64>::zeros(n, 1);
+        x.iter_mut().for_each(|v| *v = 0.0);
+        for i in 0..m {
+            for j in 0..n {
+                obs[i * n + j] = c[(i, j)];
+            }
+        }
+        let mut live = true;
+        for t in 0..y.nrows() {
+            for i in 0..m {
+                let mut acc = y[(t, i)];
+                for j in 0..n {
+                    acc -= c[(i, j)] * x[j];
+                }
+                for l in 0..mu {
+                    acc -= d[(i, l)] * u[(t, l)];
+                }
+                e[i] = acc;
+            }
+            if live {
+                // e_k(x_0) = e_k(0) - O_k x_0: H += O_k' O_k, g += O_k' e_k(0).
+                for r in 0..n {
+                    for i in 0..m {
+                        let o = obs[i * n + r];
+                        g[(r, 0)] += o * e[i];
+                        for s in 0..n {
+                            h[(r, s)] += o * obs[i * n + s];
+                        }
+                    }
+                }
+                for i in 0..m {
+                    for j in 0..n {
+                        obs_next[i * n + j] = (0..n).map(|l| obs[i * n + l] * f[(l, j)]).sum();
+                    }
+                }
+                std::mem::swap(&mut obs, &mut obs_next);
+                live = obs.iter().any(|v| v.abs() >= floor);
+            }
+            for i in 0..n {
+                let mut acc = 0.0;
+                for j in 0..n {
+                    acc += a[(i, j)] * x[j];
+                }
+                for l in 0..mu {
+                    acc += b[(i, l)] * u[(t, l)];
+                }
+                for j in 0..m {
+                    acc += k[(i, j)] * e[j];
+                }
+                x_next[i] = acc;
+            }
+            std::mem::swap(&mut x, &mut x_next);
+        }
+        let h = symmetrize(h.as_ref());
+        let llt = h.llt(faer::Side::Lower).map_err(|_| Error::SingularCovariance {
+            what: "Gram matrix of the initial-state regressors C F^k of the refined predictor".into(),
+            rcond: 0.0,
+        })?;
+        let x0 = llt.solve(&g);
+        let res = (&h * &x0 - &g).norm_l2();
+        let scale = h.norm_l2() * x0.norm_l2() + g.norm_l2();
+        if res.is_nan() || res > 1e-9 * scale.max(f64::MIN_POSITIVE) {
+            return Err(Error::Verification {
+                what: "least squares for the initial state of the refined predictor".into(),
+                detail: format!("normal-equation residual {res:e} relative to {scale:e}"),
+            });
+        }
+        states.push((0..n).map(|i| x0[(i, 0)]).collect());
+    }
+    Ok(states)
 }
 
 /// Steps 1 and 2 of the module: `A, C` by PO-MOESP, `B, D` (and `x_0`) by least squares.

@@ -254,10 +254,7 @@ fn bad_inputs_are_clear_errors() {
     // More input files than output files.
     let e = identify_deterministic(&[y.as_ref()], &[u.as_ref(), u.as_ref()], &opts, &io).unwrap_err();
     assert!(matches!(&e, Error::InvalidOption { name, .. } if name == "inputs"), "{e}");
-    // Refinement and Algorithm 1's noise route are errors, not silently skipped.
-    let pem = IdentifyOptions { refine: Refine::Pem, ..opts };
-    let e = identify_with_inputs(&[y.as_ref()], &[u.as_ref()], &pem, &io).unwrap_err();
-    assert!(e.to_string().contains("not yet supported with measured inputs"), "{e}");
+    // Algorithm 1's noise route is an error, not silently replaced.
     let alg1 = IdentifyOptions { noise: NoiseRoute::Algorithm1, ..opts };
     let e = identify_with_inputs(&[y.as_ref()], &[u.as_ref()], &alg1, &io).unwrap_err();
     assert!(matches!(&e, Error::InvalidOption { name, .. } if name == "noise"), "{e}");

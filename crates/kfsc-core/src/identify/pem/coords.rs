@@ -1,6 +1,7 @@
-//! Coordinates of the refinement: `theta = (A, C, K)` packed, the similarity orbit's tangent
-//! space and the data-driven local coordinates (DDLC) orthogonal to it (module docs of
-//! [`super`]).
+//! Coordinates of the refinement: `theta = (A, C, K)` packed (with measured inputs
+//! `theta = (A, C, K, B, D)`, `D` left out when it is fixed at 0), the similarity orbit's
+//! tangent space and the data-driven local coordinates (DDLC) orthogonal to it (module docs
+//! of [`super`]).
 
 use faer::{Mat, MatRef};
 
@@ -52,12 +53,97 @@ pub(super) fn similarity_tangent(theta: &[f64], n: usize, m: usize) -> Mat<f64> 
 /// model's input-output behaviour only (`d = 2 n m` for a minimal model, the dimension of the
 /// set of `n`-state innovations models).
 pub(super) fn ddlc_basis(theta: &[f64], n: usize, m: usize) -> Result<Mat<f64>> {
-    let tangent = similarity_tangent(theta, n, m);
-    let np = theta.len();
+    complement(similarity_tangent(theta, n, m), theta.len())
+}
+
+/// An orthonormal basis of the orthogonal complement of the column space of `tangent`
+/// (`np x n^2`), from its SVD.
+fn complement(tangent: Mat<f64>, np: usize) -> Result<Mat<f64>> {
     let svd =
         tangent.svd().map_err(|_| Error::Decomposition { what: "SVD of the similarity tangent space (PEM)".into() })?;
     let sv = svd.S().column_vector();
     let top = if sv.nrows() > 0 { sv[0] } else { 0.0 };
     let rank = (0..sv.nrows()).filter(|&p| sv[p] > 1e-10 * top).count();
     Ok(svd.U().subcols(rank, np - rank).to_owned())
+}
+
+/// The layout of `theta` with measured inputs: `[vec_r A; vec_r C; vec_r K; vec_r B; vec_r D]`,
+/// the last block only with `feedthrough` (else `D = 0` is not a parameter). The output-only
+/// `theta` is its first `n^2 + 2 n m` entries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) struct Layout {
+    pub(super) n: usize,
+    pub(super) m: usize,
+    pub(super) mu: usize,
+    pub(super) feedthrough: bool,
+}
+
+impl Layout {
+    /// Entries of `theta`.
+    pub(super) fn len(&self) -> usize {
+        let (n, m, mu) = (self.n, self.m, self.mu);
+        n * n + 2 * n * m + n * mu + if self.feedthrough { m * mu } else { 0 }
+    }
+
+    /// Dimension of the DDLC coordinates of a minimal model: `len - n^2`.
+    pub(super) fn ddlc_dimension(&self) -> usize {
+        self.len() - self.n * self.n
+    }
+
+    /// `theta` of `(A, C, K, B, D)` (`D` left out without feedthrough).
+    pub(super) fn pack(
+        &self,
+        a: MatRef<'_, f64>,
+        c: MatRef<'_, f64>,
+        k: MatRef<'_, f64>,
+        b: MatRef<'_, f64>,
+        d: MatRef<'_, f64>,
+    ) -> Vec<f64> {
+        let mut theta = pack(a, c, k);
+        let blocks: &[MatRef<'_, f64>] = if self.feedthrough { &[b, d] } else { &[b] };
+        for x in blocks {
+            for i in 0..x.nrows() {
+                for j in 0..x.ncols() {
+                    theta.push(x[(i, j)]);
+                }
+            }
+        }
+        theta
+    }
+
+    /// `(B, D)` of `theta` (`D = 0` without feedthrough); [`unpack`] gives `A, C, K`.
+    pub(super) fn unpack_inputs(&self, theta: &[f64]) -> (Mat<f64>, Mat<f64>) {
+        let (n, m, mu) = (self.n, self.m, self.mu);
+        let ob = n * n + 2 * n * m;
+        let od = ob + n * mu;
+        let b = Mat::from_fn(n, mu, |i, j| theta[ob + i * mu + j]);
+        let d = Mat::from_fn(m, mu, |i, j| if self.feedthrough { theta[od + i * mu + j] } else { 0.0 });
+        (b, d)
+    }
+
+    /// The similarity orbit's tangent space with inputs: column `(i, j)` is
+    /// `(A E_ij - E_ij A, C E_ij, -E_ij K, -E_ij B, 0)` packed (`D` does not change with the
+    /// state basis).
+    pub(super) fn similarity_tangent(&self, theta: &[f64]) -> Mat<f64> {
+        let (n, m, mu) = (self.n, self.m, self.mu);
+        let head = n * n + 2 * n * m;
+        let base = similarity_tangent(&theta[..head], n, m);
+        let (b, _) = self.unpack_inputs(theta);
+        let mut tangent = Mat::<f64>::zeros(theta.len(), n * n);
+        tangent.as_mut().subrows_mut(0, head).copy_from(base.as_ref());
+        for i in 0..n {
+            for j in 0..n {
+                // -E_ij B puts -B[j, :] in row i.
+                for l in 0..mu {
+                    tangent[(head + i * mu + l, i * n + j)] = -b[(j, l)];
+                }
+            }
+        }
+        tangent
+    }
+
+    /// [`ddlc_basis`] with inputs: `d = 2 n m + n m_u (+ m m_u)` columns for a minimal model.
+    pub(super) fn ddlc_basis(&self, theta: &[f64]) -> Result<Mat<f64>> {
+        complement(self.similarity_tangent(theta), theta.len())
+    }
 }

@@ -74,10 +74,13 @@ use crate::linalg::{check_finite, symmetrize};
 use crate::model::InnovationsModel;
 
 mod coords;
+mod inputs;
 mod lagged;
 mod recursion;
 
-use coords::{ddlc_basis, pack, unpack};
+use coords::{pack, unpack};
+#[cfg(test)]
+use coords::ddlc_basis;
 use lagged::Lagged;
 use recursion::Problem;
 
@@ -135,13 +138,69 @@ pub fn refine(
     start: &InnovationsModel,
     options: &PemOptions,
 ) -> Result<(InnovationsModel, PemReport)> {
+    if start.inputs() > 0 {
+        return Err(Error::invalid(
+            "start",
+            format!("a model with {} inputs", start.inputs()),
+            "an output-only model (with inputs use refine_with_inputs)",
+        ));
+    }
     refine_with(trajectories, start, options, true)
+}
+
+/// [`refine`] for a model with measured inputs (`start` with `B`, `D`; `u_i` the `T_i x m_u`
+/// inputs that drove the outputs `y_i`): the predictor of [`inputs`] over
+/// `theta = (A, C, K, B, D)`, with `D` held at 0 unless `feedthrough`. Exact recursions
+/// throughout (the lagged form is output-only).
+pub fn refine_with_inputs(
+    trajectories: &[MatRef<'_, f64>],
+    inputs: &[MatRef<'_, f64>],
+    start: &InnovationsModel,
+    feedthrough: bool,
+    options: &PemOptions,
+) -> Result<(InnovationsModel, PemReport)> {
+    let mu = start.inputs();
+    if mu == 0 {
+        return Err(Error::invalid("start", "a model without inputs", "a model with B, D (without inputs use refine)"));
+    }
+    if !feedthrough && start.d().norm_max() != 0.0 {
+        return Err(Error::invalid(
+            "start",
+            format!("a model with D != 0 (max |D| = {:e})", start.d().norm_max()),
+            "D = 0 when feedthrough = false",
+        ));
+    }
+    if inputs.len() != trajectories.len() {
+        return Err(Error::invalid(
+            "inputs",
+            format!("{} input matrices for {} output trajectories", inputs.len(), trajectories.len()),
+            "one input matrix per output trajectory",
+        ));
+    }
+    for (i, (u, y)) in inputs.iter().zip(trajectories).enumerate() {
+        let name = if inputs.len() == 1 { "u".to_string() } else { format!("u[{i}]") };
+        crate::linalg::check_shape(&name, *u, y.nrows(), mu, "T x m_u (a row per output row, the model's input count)")?;
+        check_finite(&name, *u)?;
+    }
+    refine_general(trajectories, Some((inputs, feedthrough)), start, options, false)
 }
 
 /// [`refine`], with the lagged form ([`lagged`]) where it is the cheaper or, for
 /// `lagged_form = false`, the exact recursions throughout (a reference for the tests).
 fn refine_with(
     trajectories: &[MatRef<'_, f64>],
+    start: &InnovationsModel,
+    options: &PemOptions,
+    lagged_form: bool,
+) -> Result<(InnovationsModel, PemReport)> {
+    refine_general(trajectories, None, start, options, lagged_form)
+}
+
+/// The refinement, output-only (`inputs = None`: exactly the path of [`refine_with`]) or with
+/// the inputs and whether `D` is a parameter.
+fn refine_general(
+    trajectories: &[MatRef<'_, f64>],
+    inputs: Option<(&[MatRef<'_, f64>], bool)>,
     start: &InnovationsModel,
     options: &PemOptions,
     lagged_form: bool,
@@ -165,7 +224,11 @@ fn refine_with(
     if rho >= 1.0 {
         return Err(Error::invalid("start", format!("a model with rho(A - K C) = {rho}"), "rho(A - K C) < 1"));
     }
-    let problem = Problem::new(trajectories, n, m, options.burn_in);
+    let problem = match inputs {
+        None => Problem::new(trajectories, n, m, options.burn_in),
+        Some((u, feedthrough)) => Problem::with_inputs(trajectories, u, n, m, feedthrough, options.burn_in),
+    };
+    let layout = problem.layout;
     if problem.counted == 0 {
         return Err(Error::invalid(
             "trajectories",
@@ -173,28 +236,38 @@ fn refine_with(
             format!("more than burn_in = {} samples", options.burn_in),
         ));
     }
-    let theta0 = pack(start.a(), start.c(), start.k());
+    let theta0 = if layout.mu > 0 {
+        layout.pack(start.a(), start.c(), start.k(), start.b(), start.d())
+    } else {
+        pack(start.a(), start.c(), start.k())
+    };
     let (r0, x_rms) = problem.residual_covariance_and_state_rms(&theta0);
     let whiten = whitening(r0.as_ref())?;
     let log_det_before = log_det(r0.as_ref())?;
     // V at the start, exactly: tr(U R_0 U') = m up to rounding.
     let cost_before = weighted_trace(whiten.as_ref(), r0.as_ref());
-    let d = 2 * n * m;
-    let exact_per_linearisation = problem.counted as f64 * (d * n * (2 * n + 3 * m) + d * d * m + 1) as f64;
+    let d = layout.ddlc_dimension();
+    let mu = layout.mu;
+    // With inputs, the sensitivities' forcing also acts on u_k and the Jacobian rows take
+    // U dD u_k: d (2 n mu + m mu) more per sample (zero without inputs).
+    let exact_per_linearisation =
+        problem.counted as f64 * (d * n * (2 * n + 3 * m) + d * mu * (2 * n + m) + d * d * m + 1) as f64;
     let iteration_cap = options.max_iterations.min((options.max_work / exact_per_linearisation).floor() as usize);
     // The predictor's memory 1 / (1 - rho) must stay well inside the record: a pole of
     // A - K C near the unit circle, nearly cancelled by one of A, barely changes V (the data
     // cannot tell it from a slow drift) but makes a poor filter. Steps beyond
     // rho_max = max(rho_0, 1 - 10 / T_min) are rejected like unstable ones.
     let rho_max = rho.max(1.0 - 10.0 / problem.shortest() as f64).min(1.0 - 1e-9);
-    let mut eval = Evaluator::new(&problem, whiten.as_ref(), &theta0, x_rms, d, exact_per_linearisation);
-    if !lagged_form {
+    // With inputs the lagged form is off (x_rms = 0 builds none): exact recursions only.
+    let lagged_scale = if layout.mu > 0 { 0.0 } else { x_rms };
+    let mut eval = Evaluator::new(&problem, whiten.as_ref(), &theta0, lagged_scale, d, exact_per_linearisation);
+    if !lagged_form || layout.mu > 0 {
         eval.lagged = None;
     }
     let mut state = Loop { theta: theta0.clone(), cost: cost_before, iterations: 0, evaluations: 1, converged: false };
     if iteration_cap > 0 {
         state.cost = eval.cost(&state.theta)?;
-        run_lm(&mut state, &mut eval, iteration_cap, options.tolerance, rho_max, n, m)?;
+        run_lm(&mut state, &mut eval, iteration_cap, options.tolerance, rho_max)?;
     }
     let mut r = problem.residual_covariance(&state.theta);
     let mut cost = weighted_trace(whiten.as_ref(), r.as_ref());
@@ -205,7 +278,7 @@ fn refine_with(
         state.converged = false;
         state.cost = cost;
         if state.iterations < iteration_cap {
-            run_lm(&mut state, &mut eval, iteration_cap, options.tolerance, rho_max, n, m)?;
+            run_lm(&mut state, &mut eval, iteration_cap, options.tolerance, rho_max)?;
         }
         r = problem.residual_covariance(&state.theta);
         cost = weighted_trace(whiten.as_ref(), r.as_ref());
@@ -219,7 +292,11 @@ fn refine_with(
     }
     let (a, c, k) = unpack(&theta, n, m);
     let log_det_after = log_det(r.as_ref())?;
-    let model = InnovationsModel::new(a, c, k, r)?;
+    let mut model = InnovationsModel::new(a, c, k, r)?;
+    if layout.mu > 0 {
+        let (b, dd) = layout.unpack_inputs(&theta);
+        model = model.with_inputs(b, dd)?;
+    }
     let report = PemReport {
         iterations: state.iterations,
         iteration_cap,
@@ -344,10 +421,8 @@ fn run_lm(
     iteration_cap: usize,
     tolerance: f64,
     rho_max: f64,
-    n: usize,
-    m: usize,
 ) -> Result<()> {
-    let mut basis = ddlc_basis(&state.theta, n, m)?;
+    let mut basis = eval.problem.basis(&state.theta)?;
     let mut lin = eval.linearise(&state.theta, basis.as_ref())?;
     state.evaluations += 1;
     let mut lagged = eval.lagged.is_some();
@@ -398,7 +473,7 @@ fn run_lm(
             }
         }
         if state.iterations < iteration_cap {
-            basis = ddlc_basis(&state.theta, n, m)?;
+            basis = eval.problem.basis(&state.theta)?;
             lin = eval.linearise(&state.theta, basis.as_ref())?;
             state.evaluations += 1;
             if lagged && eval.lagged.is_none() {

@@ -5,7 +5,7 @@
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatRef, Par};
 
-use super::coords::unpack;
+use super::coords::{ddlc_basis, unpack, Layout};
 use super::Linearisation;
 use crate::error::Result;
 use crate::linalg::{spectral_radius, symmetrize};
@@ -19,6 +19,10 @@ pub(super) struct Problem {
     pub(super) burn_in: usize,
     /// Residuals counted, over all trajectories.
     pub(super) counted: usize,
+    /// The measured inputs, row-major per trajectory (empty without inputs, [`super::inputs`]).
+    pub(super) inputs: Vec<Vec<f64>>,
+    /// The layout of `theta` (`mu = 0` without inputs).
+    pub(super) layout: Layout,
 }
 
 impl Problem {
@@ -36,7 +40,8 @@ impl Problem {
             })
             .collect();
         let counted = trajectories.iter().map(|y| y.nrows().saturating_sub(burn_in)).sum();
-        Self { data, n, m, burn_in, counted }
+        let layout = Layout { n, m, mu: 0, feedthrough: false };
+        Self { data, n, m, burn_in, counted, inputs: Vec::new(), layout }
     }
 
     pub(super) fn closed_loop(&self, theta: &[f64]) -> Mat<f64> {
@@ -48,6 +53,15 @@ impl Problem {
         spectral_radius(self.closed_loop(theta).as_ref())
     }
 
+    /// The DDLC basis at `theta` for this problem's layout ([`super::coords`]).
+    pub(super) fn basis(&self, theta: &[f64]) -> Result<Mat<f64>> {
+        if self.layout.mu > 0 {
+            self.layout.ddlc_basis(theta)
+        } else {
+            ddlc_basis(theta, self.n, self.m)
+        }
+    }
+
     /// The shortest trajectory's length.
     pub(super) fn shortest(&self) -> usize {
         self.data.iter().map(|y| y.len() / self.m).min().unwrap_or(0)
@@ -57,6 +71,9 @@ impl Problem {
     /// Small orders with one or two outputs run a loop of fixed size (unrolled, its state in
     /// registers; the arithmetic in the same order, so the same numbers as the general loop).
     pub(super) fn run(&self, theta: &[f64], visit: impl FnMut(&[f64], &[f64])) {
+        if self.layout.mu > 0 {
+            return self.run_inputs(theta, visit);
+        }
         match (self.n, self.m) {
             (1, 1) => self.run_fixed::<1, 1>(theta, visit),
             (2, 1) => self.run_fixed::<2, 1>(theta, visit),
@@ -207,6 +224,9 @@ impl Problem {
     /// [`CHUNK`] steps are collected in a row-major block, and `H += J' J`, `g += J' (U e)`
     /// are one matrix product per block. All buffers are allocated before the pass.
     pub(super) fn linearise(&self, theta: &[f64], whiten: MatRef<'_, f64>, basis: MatRef<'_, f64>) -> Linearisation {
+        if self.layout.mu > 0 {
+            return self.linearise_inputs(theta, whiten, basis);
+        }
         let (n, m) = (self.n, self.m);
         let d = basis.ncols();
         let nz = n + m;
