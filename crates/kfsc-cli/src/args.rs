@@ -214,7 +214,7 @@ pub struct IdentifyArgs {
     #[arg(long, value_enum, default_value_t = NoiseRouteArg::Covariance)]
     pub noise_route: NoiseRouteArg,
     /// Refinement of the subspace estimate: prediction-error minimisation, or none (the paper's).
-    /// Default pem; with --inputs the default is none (pem is not yet supported with inputs).
+    /// Default pem (with --inputs too: over A, C, K, B, D).
     #[arg(long, value_enum)]
     pub refine: Option<RefineArg>,
     /// Write the model JSON here instead of stdout.

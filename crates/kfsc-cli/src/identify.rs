@@ -8,7 +8,9 @@
 //! [`kfsc_core::identify::inputs`]: PO-MOESP, `B, D` by least squares, `K, R` by the covariance
 //! route. Its defaults differ from the output-only ones and are recorded in the model's
 //! `inputs` entry: `--detrend mean` (the means of y and u are removed and stored as `y_mean`,
-//! `u_mean`, which `kfsc filter` applies) and no refinement (`--refine pem` is an error).
+//! `u_mean`, which `kfsc filter` applies). The refinement's default is `pem`, as without
+//! inputs (over `A, C, K, B, D`; recorded as `inputs.refine` with its report in
+//! `inputs.refinement`).
 
 use faer::MatRef;
 use kfsc_core::identify::{identify_with_inputs, Detrend, InputOptions, InputReport, NoiseRoute, Refine};
@@ -32,8 +34,11 @@ pub struct InputsDoc {
     pub u_mean: Vec<f64>,
     /// Whether `D` was estimated (false: fixed at 0).
     pub feedthrough: bool,
-    /// The refinement applied: always `none` with inputs.
+    /// The refinement applied: `pem` (the default) or `none`.
     pub refine: String,
+    /// What the prediction-error refinement did (with `refine = pem`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub refinement: Option<RefinementDoc>,
     /// The estimated initial state of each trajectory.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub initial_states: Option<Vec<Vec<f64>>>,
@@ -50,10 +55,36 @@ impl InputsDoc {
             u_mean: r.u_mean.clone(),
             feedthrough: r.feedthrough,
             refine: if id.refinement.is_some() { "pem" } else { "none" }.into(),
+            refinement: id.refinement.as_ref().map(|r| RefinementDoc {
+                iterations: r.iterations,
+                cost_before: r.cost_before,
+                cost_after: r.cost_after,
+                log_det_before: r.log_det_before,
+                log_det_after: r.log_det_after,
+                converged: r.converged,
+            }),
             initial_states: r.initial_states.clone(),
             excitation_rank: r.excitation_rank,
         }
     }
+}
+
+/// The prediction-error refinement's report, as stored under `inputs.refinement`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RefinementDoc {
+    /// Accepted Levenberg-Marquardt steps.
+    pub iterations: usize,
+    /// The weighted mean square prediction error `V` at the start (`m` by its weight).
+    pub cost_before: f64,
+    /// `V` at the result, at most `cost_before`.
+    pub cost_after: f64,
+    /// `log det` of the residual covariance at the start.
+    pub log_det_before: f64,
+    /// `log det` of the residual covariance at the result.
+    pub log_det_after: f64,
+    /// Whether the loop stopped by its tolerance (rather than at the iteration cap).
+    pub converged: bool,
 }
 
 /// The model of a document with its `B`, `D` (both or neither), and the recorded means
@@ -101,13 +132,9 @@ pub fn run(args: &IdentifyArgs) -> CliResult<()> {
     let views: Vec<MatRef<'_, f64>> = data.iter().map(|m| m.as_ref()).collect();
     kfsc_core::budget::check_identification(views[0].ncols(), args.past, args.future, "--past / --future")
         .map_err(|e| CliError::core("--past / --future", e))?;
-    let refine = match (args.refine, with_inputs) {
-        (Some(RefineArg::Pem), true) => return Err(CliError::input(
-            "--refine pem: prediction-error refinement is not yet supported with measured inputs; use --refine none \
-                 (the default with --inputs)",
-        )),
-        (Some(RefineArg::Pem), false) | (None, false) => Refine::Pem,
-        (Some(RefineArg::None), _) | (None, true) => Refine::None,
+    let refine = match args.refine {
+        Some(RefineArg::Pem) | None => Refine::Pem,
+        Some(RefineArg::None) => Refine::None,
     };
     let opts = IdentifyOptions {
         order,

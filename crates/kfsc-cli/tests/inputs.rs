@@ -36,7 +36,10 @@ fn the_pipeline_runs_with_inputs_and_applies_the_recorded_means() {
     let doc: Value = serde_json::from_str(&std::fs::read_to_string(&model).unwrap()).unwrap();
     // The defaults with inputs are recorded, not silently substituted.
     assert_eq!(doc["inputs"]["detrend"], "mean");
-    assert_eq!(doc["inputs"]["refine"], "none");
+    assert_eq!(doc["inputs"]["refine"], "pem");
+    let pem = &doc["inputs"]["refinement"];
+    assert!(pem["cost_after"].as_f64().unwrap() <= pem["cost_before"].as_f64().unwrap(), "{pem}");
+    assert!(pem["iterations"].as_u64().unwrap() > 0, "{pem}");
     assert_eq!(doc["inputs"]["feedthrough"], true);
     let d_hat = doc["D"][0][0].as_f64().unwrap();
     assert!((d_hat - 0.4).abs() < 0.05, "D^ = {d_hat}");
@@ -97,7 +100,12 @@ fn bad_inputs_are_clear_errors() {
     let (y, u) = (path(&d, "y.csv"), path(&d, "u.csv"));
     ok(&kfsc(&["simulate", &spec, "--samples", "3000", "-o", &y, "--inputs-out", &u]));
     bad(&kfsc(&["identify", &y, "--inputs", &u, &u, "--order", "3"]), 2, "2 input files for 1 output files");
-    bad(&kfsc(&["identify", &y, "--inputs", &u, "--order", "3", "--refine", "pem"]), 2, "not yet supported");
+    // --refine none is recorded as such, without a refinement report.
+    let none = path(&d, "none.json");
+    ok(&kfsc(&["identify", &y, "--inputs", &u, "--order", "3", "--refine", "none", "-o", &none]));
+    let doc: Value = serde_json::from_str(&std::fs::read_to_string(&none).unwrap()).unwrap();
+    assert_eq!(doc["inputs"]["refine"], "none");
+    assert!(doc["inputs"].get("refinement").is_none(), "{doc}");
     bad(&kfsc(&["identify", &y, "--order", "3", "--no-feedthrough"]), 2, "apply to identification with --inputs");
     let constant = path(&d, "constant.csv");
     write_csv(&constant, &vec![1.0; 3000]);

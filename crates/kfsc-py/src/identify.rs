@@ -51,10 +51,10 @@ use crate::model::PyInnovationsModel;
 ///     estimated state sequence and the regular Riccati equation (``"covariance"``), or as
 ///     Algorithm 1 states them (``"algorithm1"``, the paper's).
 /// refine : {"pem", "none"}, optional
-///     Prediction-error refinement of ``(A, C, K)`` from the subspace estimate
-///     (Levenberg-Marquardt), or none (the paper's). See ``refinement`` of the result.
-///     Default ``"pem"``, and ``"none"`` with ``u``: refinement with measured inputs is not
-///     yet supported, and ``refine="pem"`` with ``u`` raises ``ValueError``.
+///     Prediction-error refinement of ``(A, C, K)`` (with ``u``: ``(A, C, K, B, D)``, ``D``
+///     held at 0 without feedthrough) from the subspace estimate (Levenberg-Marquardt), or
+///     none (the paper's). See ``refinement`` of the result. Default (``None``) ``"pem"``,
+///     with or without ``u``.
 /// u : array_like, shape (T, m_u), or list of such arrays, optional
 ///     The measured inputs that drove ``y`` (one array per output trajectory, the same
 ///     rows): identifies ``x+ = A x + B u + K e``, ``y = C x + D u + e`` by PO-MOESP, ``B, D``
@@ -110,10 +110,9 @@ pub(crate) fn identify(
 ) -> PyResult<PyIdentifiedModel> {
     let unmasked = crate::validate::unmask(y)?;
     let data = trajectory_views("y", &unmasked)?;
-    let refine = match (refine, u.is_some()) {
-        (Some(r), _) => r.parse().map_err(to_py)?,
-        (None, false) => Refine::Pem,
-        (None, true) => Refine::None,
+    let refine = match refine {
+        Some(r) => r.parse().map_err(to_py)?,
+        None => Refine::Pem,
     };
     let options = IdentifyOptions {
         order: crate::convert::order(order)?,

@@ -69,7 +69,9 @@ def test_models_carry_b_and_d_and_round_trip_through_pickle():
 def test_identify_recovers_the_input_response_and_records_its_defaults():
     truth, y, u = data(SISO, 20_000, 1)
     ident = kfsc.identify(y, order=3, past=8, future=8, u=u)
-    assert ident.refinement is None  # the default with u: no refinement, recorded truthfully
+    # The default with u, as without: prediction-error refinement, with its report.
+    assert ident.refinement is not None and ident.refinement["cost_after"] <= ident.refinement["cost_before"]
+    assert kfsc.identify(y, order=3, past=8, future=8, u=u, refine="none").refinement is None
     want = input_markov(truth.A, truth.B, truth.C, truth.D)
     got = input_markov(ident.A, ident.B, ident.C, ident.D)
     # About 1% relative error at T = 2e4 (the 1/sqrt(T) slope is tested in the Rust crate).
@@ -80,8 +82,6 @@ def test_identify_recovers_the_input_response_and_records_its_defaults():
     np.testing.assert_array_equal(back.u_mean, ident.u_mean)
     detrended = kfsc.identify(y + 3.0, order=3, past=8, future=8, u=u - 1.0, detrend="mean")
     assert abs(detrended.y_mean[0] - 3.0 - y.mean()) < 1e-12
-    with pytest.raises(ValueError, match="not yet supported with measured inputs"):
-        kfsc.identify(y, order=3, u=u, refine="pem")
     with pytest.raises(ValueError, match="persistently exciting"):
         kfsc.identify(y, order=3, u=np.ones_like(u))
     with pytest.raises(ValueError, match="`u`"):
@@ -146,7 +146,8 @@ def test_as_good_as_nfoursid_on_the_same_data(system):
     # paired difference of two near-optimal predictors on the same data is far smaller.
     truth, y, u = data(system, 4000, 3)
     _, y_val, u_val = data(system, 4000, 4)
-    ident = kfsc.identify(y, order=3, past=8, future=8, u=u)
+    ident = kfsc.identify(y, order=3, past=8, future=8, u=u, refine="pem")
+    assert ident.refinement["iterations"] > 0
     ss, peer_gain = nfoursid_predictor(y, u, order=3, rows=8)
     want = input_markov(truth.A, truth.B, truth.C, truth.D)
     ours = input_markov(ident.A, ident.B, ident.C, ident.D)

@@ -17,15 +17,16 @@
 //! - a file input is one recorded signal: it cannot be redrawn per trial, so trials would
 //!   not be independent draws of the experiment.
 //!
-//! Identification with inputs has no prediction-error refinement and no Algorithm-1 noise
-//! route, and Theorems 1 and 3 bound the output-only error (they say nothing of `B - B^`,
-//! `D - D^`): a spec asking for any of them with an input is refused, naming the key,
+//! Identification with inputs has no Algorithm-1 noise route (its refinement, the default
+//! `refine = "pem"`, runs over `A, C, K, B, D`), and Theorems 1 and 3 bound the output-only
+//! error (they say nothing of `B - B^`, `D - D^`): a spec asking for either with an input is
+//! refused, naming the key,
 //! before any trial runs (by [`super::plan()`], so `kfsc check` agrees with `kfsc run`).
 
 use faer::Mat;
 
 use crate::error::{Error, Result};
-use crate::identify::{NoiseRoute, Refine};
+use crate::identify::NoiseRoute;
 use crate::model::InnovationsModel;
 use crate::simulate::{input_seed, white_input};
 use crate::spec::{InputSpec, Spec, SweepPoint};
@@ -101,13 +102,6 @@ pub fn trial_input(spec: &Spec, truth: &InnovationsModel, points: &[SweepPoint])
     }
     for point in points {
         let id = spec.at_point(point)?.identification.to_options(Some(truth.n()))?;
-        if id.refine == Refine::Pem {
-            return Err(Error::invalid(
-                "identification.refine",
-                "\"pem\" (the default)",
-                "\"none\" with a measured input: prediction-error refinement is not yet supported with inputs",
-            ));
-        }
         if id.noise == NoiseRoute::Algorithm1 {
             return Err(Error::invalid(
                 "identification.noise",

@@ -109,9 +109,6 @@ fn inputs_the_run_cannot_redraw_or_evaluate_exactly_are_refused_by_the_plan() {
     s.experiment.guarantees = true;
     more.push((s, "experiment.guarantees"));
     let mut s = input_spec(&[500], 1, WHITE);
-    s.identification.refine = "pem".into();
-    more.push((s, "identification.refine"));
-    let mut s = input_spec(&[500], 1, WHITE);
     s.identification.noise = "algorithm1".into();
     more.push((s, "identification.noise"));
     let mut s = input_spec(&[500], 1, WHITE);
@@ -124,4 +121,23 @@ fn inputs_the_run_cannot_redraw_or_evaluate_exactly_are_refused_by_the_plan() {
         assert!(e.to_string().contains(needle), "{needle:?} not in {e}");
         assert!(run_unit(&spec, 0).is_err());
     }
+}
+
+/// The spec default `refine = "pem"` runs with an input (the refinement over `A, C, K, B, D`),
+/// and its trials are no worse than those without refinement on the same draws.
+#[test]
+fn a_white_input_run_with_the_default_refinement_runs() {
+    let mut spec = input_spec(&[1000], 6, WHITE);
+    spec.identification.refine = "pem".into();
+    let pem = run_all(&spec, 1);
+    let none = run_all(&input_spec(&[1000], 6, WHITE), 1);
+    let ce = |rows: &[TrialRow]| -> Vec<f64> { rows.iter().map(|r| r.ce.as_ref().unwrap().j_output).collect() };
+    let (a, b) = (ce(&pem), ce(&none));
+    assert!(a.iter().all(|j| j.is_finite() && *j > 0.0), "{a:?}");
+    let median = |v: &[f64]| {
+        let mut v = v.to_vec();
+        v.sort_by(f64::total_cmp);
+        (v[2] + v[3]) / 2.0
+    };
+    assert!(median(&a) <= median(&b), "median CE J_output {} with PEM against {} without", median(&a), median(&b));
 }
