@@ -9,7 +9,8 @@
 //!
 //! `identify_inputs`: identification with a measured input (PO-MOESP, `B, D` by least
 //! squares, the covariance route) on the paper's system with `B = [1, 0.5, 0.2]'`, `D = 0.3`
-//! and a white unit input, p = f = 10, T = 1e4, 1e5, 1e6.
+//! and a white unit input, p = f = 10, T = 1e4, 1e5, 1e6: `m1_mu1_p10` without refinement,
+//! `m1_mu1_p10_pem` with the prediction-error refinement over `A, C, K, B, D` (the default).
 
 mod common;
 
@@ -78,9 +79,16 @@ fn bench_inputs(c: &mut Criterion) {
         let u = white_input(mat![[1.0]].as_ref(), samples, input_seed(1)).expect("white input");
         let y = simulate_with_inputs(&system, u.as_ref(), 1, false).expect("simulation").outputs;
         group.throughput(Throughput::Bytes((samples * 2 * 8) as u64));
-        group.bench_with_input(BenchmarkId::new("m1_mu1_p10", samples), &(y, u), |b, (y, u)| {
+        let data = (y, u);
+        group.bench_with_input(BenchmarkId::new("m1_mu1_p10", samples), &data, |b, (y, u)| {
             b.iter(|| {
                 identify_with_inputs(&[black_box(y.as_ref())], &[u.as_ref()], &opts, &InputOptions::default()).unwrap()
+            })
+        });
+        let pem = IdentifyOptions { refine: Refine::Pem, ..opts };
+        group.bench_with_input(BenchmarkId::new("m1_mu1_p10_pem", samples), &data, |b, (y, u)| {
+            b.iter(|| {
+                identify_with_inputs(&[black_box(y.as_ref())], &[u.as_ref()], &pem, &InputOptions::default()).unwrap()
             })
         });
     }
