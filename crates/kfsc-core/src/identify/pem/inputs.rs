@@ -66,7 +66,8 @@ impl Problem {
         let (n, m, mu) = (self.n, self.m, self.layout.mu);
         let (a, c, k) = unpack(theta, n, m);
         let (b, d) = self.layout.unpack_inputs(theta);
-        let (a_rows, c_rows, k_rows, b_rows, d_rows) = (rows_of(&a), rows_of(&c), rows_of(&k), rows_of(&b), rows_of(&d));
+        let (a_rows, c_rows, k_rows, b_rows, d_rows) =
+            (rows_of(&a), rows_of(&c), rows_of(&k), rows_of(&b), rows_of(&d));
         let dot = |x: &[f64], y: &[f64]| x.iter().zip(y).map(|(u, v)| u * v).sum::<f64>();
         let mut x = vec![0.0; n];
         let mut next = vec![0.0; n];
@@ -168,7 +169,8 @@ impl Problem {
                 z[n + m..].copy_from_slice(uk);
                 // e = y - C x^ - D u.
                 for r in 0..m {
-                    z[n + r] = yk[r] - dot(&c_rows[r * n..(r + 1) * n], &z[..n]) - dot(&d_rows[r * mu..(r + 1) * mu], uk);
+                    z[n + r] =
+                        yk[r] - dot(&c_rows[r * n..(r + 1) * n], &z[..n]) - dot(&d_rows[r * mu..(r + 1) * mu], uk);
                 }
                 if step >= self.burn_in {
                     // U e and U d e / d s = -U C xi - U dC x^ - U dD u.

@@ -78,7 +78,8 @@ fn try_subspace(
     n: usize,
     feedthrough: bool,
 ) -> Option<crate::identify::IdentifiedModel> {
-    let opts = IdentifyOptions { past: 6, future: 6, refine: Refine::None, ..IdentifyOptions::with_order(Order::Fixed(n)) };
+    let opts =
+        IdentifyOptions { past: 6, future: 6, refine: Refine::None, ..IdentifyOptions::with_order(Order::Fixed(n)) };
     identify_with_inputs(&[y], &[u], &opts, &InputOptions { feedthrough, ..InputOptions::default() }).ok()
 }
 
@@ -95,7 +96,12 @@ fn the_gradient_with_inputs_matches_finite_differences() {
         assert_eq!(np, layout(&truth, feedthrough).len());
         let full = Mat::<f64>::identity(np, np);
         let ddlc = problem.basis(&theta).unwrap();
-        let scale = problem.linearise(&theta, whiten.as_ref(), full.as_ref()).gradient.iter().map(|g| g.abs()).fold(0.0, f64::max);
+        let scale = problem
+            .linearise(&theta, whiten.as_ref(), full.as_ref())
+            .gradient
+            .iter()
+            .map(|g| g.abs())
+            .fold(0.0, f64::max);
         assert!(scale > 1e-3, "the point is not away from the optimum: |g| = {scale:e}");
         for basis in [full.as_ref(), ddlc.as_ref()] {
             let lin = problem.linearise(&theta, whiten.as_ref(), basis);
@@ -255,8 +261,19 @@ fn the_input_response_after_refinement_is_no_worse_on_average() {
             }
             assert!(used >= 15, "the subspace step failed on {} of 20 seeds", 20 - used);
             let n = used as f64;
-            assert!(after <= before, "m = {}, T = {t}: mean error {} after against {} before", truth.m(), after / n, before / n);
-            eprintln!("m = {}, T = {t}: mean input-response error {} before, {} after ({used} seeds)", truth.m(), before / n, after / n);
+            assert!(
+                after <= before,
+                "m = {}, T = {t}: mean error {} after against {} before",
+                truth.m(),
+                after / n,
+                before / n
+            );
+            eprintln!(
+                "m = {}, T = {t}: mean input-response error {} before, {} after ({used} seeds)",
+                truth.m(),
+                before / n,
+                after / n
+            );
         }
     }
 }
@@ -268,7 +285,9 @@ fn bad_arguments_with_inputs_are_named() {
     let opts = PemOptions::default();
     // The output-only entry refuses a model with inputs; the input one a model without.
     assert!(refine(&[y.as_ref()], &truth, &opts).unwrap_err().to_string().contains("refine_with_inputs"));
-    let plain = InnovationsModel::new(truth.a().to_owned(), truth.c().to_owned(), truth.k().to_owned(), truth.r().to_owned()).unwrap();
+    let plain =
+        InnovationsModel::new(truth.a().to_owned(), truth.c().to_owned(), truth.k().to_owned(), truth.r().to_owned())
+            .unwrap();
     assert!(refine_with_inputs(&[y.as_ref()], &[u.as_ref()], &plain, true, &opts).is_err());
     let e = refine_with_inputs(&[y.as_ref()], &[u.as_ref().subrows(0, 199)], &truth, true, &opts).unwrap_err();
     assert!(e.to_string().contains('u'), "{e}");

@@ -65,6 +65,13 @@
 //! cost never increases (the reported costs are the exact recursion's). The iterations are
 //! capped by [`PemOptions::max_iterations`] and by [`PemOptions::max_work`] (charged at the
 //! exact recursion's cost).
+//!
+//! With measured inputs ([`refine_with_inputs`], [`inputs`]) the predictor is
+//! `x^_{k+1} = (A - K C) x^_k + (B - K D) u_k + K y_k`, `e_k = y_k - C x^_k - D u_k`, over
+//! `theta = (A, C, K, B, D)` (`D` not a parameter without feedthrough, so it stays 0), the
+//! orbit's tangent `(A X - X A, C X, -X K, -X B, 0)`, `d = 2 n m + n m_u (+ m m_u)`, and the
+//! same loop, stability rule and work cap, with the exact recursions throughout. The
+//! output-only path (`m_u = 0`) is unchanged: it never enters [`inputs`].
 
 use faer::linalg::solvers::Solve;
 use faer::{Mat, MatRef};
@@ -78,9 +85,9 @@ mod inputs;
 mod lagged;
 mod recursion;
 
-use coords::{pack, unpack};
 #[cfg(test)]
 use coords::ddlc_basis;
+use coords::{pack, unpack};
 use lagged::Lagged;
 use recursion::Problem;
 
@@ -179,7 +186,13 @@ pub fn refine_with_inputs(
     }
     for (i, (u, y)) in inputs.iter().zip(trajectories).enumerate() {
         let name = if inputs.len() == 1 { "u".to_string() } else { format!("u[{i}]") };
-        crate::linalg::check_shape(&name, *u, y.nrows(), mu, "T x m_u (a row per output row, the model's input count)")?;
+        crate::linalg::check_shape(
+            &name,
+            *u,
+            y.nrows(),
+            mu,
+            "T x m_u (a row per output row, the model's input count)",
+        )?;
         check_finite(&name, *u)?;
     }
     refine_general(trajectories, Some((inputs, feedthrough)), start, options, false)
