@@ -8,8 +8,9 @@ use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
 
 use super::super::coords::Layout;
+use super::super::lagged::{self, Lagged};
 use super::super::recursion::Problem;
-use super::super::{refine, refine_with_inputs, whitening, PemOptions};
+use super::super::{refine, refine_general, refine_with_inputs, whitening, PemOptions};
 use crate::identify::{identify_with_inputs, markov_parameters, IdentifyOptions, InputOptions, Order, Refine};
 use crate::model::{InnovationsModel, SystemModel};
 use crate::simulate::simulate_with_inputs;
@@ -296,4 +297,72 @@ fn bad_arguments_with_inputs_are_named() {
     let mut nan = u.clone();
     nan[(5, 0)] = f64::NAN;
     assert!(refine_with_inputs(&[y.as_ref()], &[nan.as_ref()], &truth, true, &opts).is_err());
+}
+
+/// The lagged form with inputs against the exact recursions: cost, gradient (also against
+/// central differences of itself) and Gauss-Newton matrix, SISO with `D` and 2x2 without.
+#[test]
+fn the_lagged_form_with_inputs_matches_the_exact_recursions() {
+    for (truth, feedthrough, seed) in [(siso(), true, 21), (mimo(false), false, 22)] {
+        let (n, m) = (truth.n(), truth.m());
+        let (problem, theta, whiten) = perturbed(&truth, feedthrough, seed);
+        let (_, x_rms) = problem.residual_covariance_and_state_rms(&theta);
+        let (tail, _) = Lagged::tails(x_rms, m);
+        let need = lagged::lags_needed(&theta, whiten.as_ref(), n, m, tail, 399, 399).unwrap();
+        assert!(need < 200, "{need} lags");
+        let form = Lagged::new(&problem, need + 20, x_rms);
+        let exact = problem.cost(&theta, whiten.as_ref());
+        let approx = form.cost(&theta, whiten.as_ref()).unwrap();
+        assert!((exact - approx).abs() < 1e-9 * exact, "exact {exact} vs lagged {approx}");
+        assert!(Lagged::new(&problem, need / 2, x_rms).cost(&theta, whiten.as_ref()).is_none());
+        let np = theta.len();
+        let full = Mat::<f64>::identity(np, np);
+        let ddlc = problem.basis(&theta).unwrap();
+        for basis in [full.as_ref(), ddlc.as_ref()] {
+            let lin = form.linearise(&theta, whiten.as_ref(), basis).unwrap();
+            let exact_lin = problem.linearise(&theta, whiten.as_ref(), basis);
+            let scale = exact_lin.gradient.iter().map(|g| g.abs()).fold(0.0, f64::max);
+            for (q, (a, b)) in lin.gradient.iter().zip(&exact_lin.gradient).enumerate() {
+                assert!((a - b).abs() < 1e-8 * scale, "direction {q}: lagged {a} vs exact {b}");
+                let h = 1e-6;
+                let up: Vec<f64> = theta.iter().enumerate().map(|(p, t)| t + h * basis[(p, q)]).collect();
+                let down: Vec<f64> = theta.iter().enumerate().map(|(p, t)| t - h * basis[(p, q)]).collect();
+                let fd =
+                    (form.cost(&up, whiten.as_ref()).unwrap() - form.cost(&down, whiten.as_ref()).unwrap()) / (2.0 * h);
+                assert!((fd - a).abs() < 1e-6 * scale, "direction {q}: lagged {a} vs central difference {fd}");
+            }
+            let h_err = (&lin.hessian - &exact_lin.hessian).norm_max() / exact_lin.hessian.norm_max();
+            assert!(h_err < 1e-3, "Gauss-Newton matrix relative error {h_err:e}");
+        }
+    }
+}
+
+/// With inputs the lagged and the exact loops reach the same optimum, and the lagged one's
+/// reported cost is the exact recursion's.
+#[test]
+fn the_lagged_and_exact_loops_with_inputs_agree() {
+    for (truth, feedthrough, seed) in [(siso(), true, 31), (mimo(false), false, 32)] {
+        let (y, u) = data(&truth, 2000, seed);
+        let start = subspace(y.as_ref(), u.as_ref(), 3, feedthrough).model;
+        let pem = PemOptions { burn_in: 6, ..PemOptions::default() };
+        let inputs = [u.as_ref()];
+        let run = |lagged| refine_general(&[y.as_ref()], Some((&inputs, feedthrough)), &start, &pem, lagged).unwrap();
+        let ((fast, fast_report), (slow, slow_report)) = (run(true), run(false));
+        assert!(fast_report.cost_after <= fast_report.cost_before, "{fast_report:?}");
+        let gap = (fast_report.cost_after - slow_report.cost_after).abs() / slow_report.cost_after;
+        assert!(gap < 1e-6, "lagged {fast_report:?} vs exact {slow_report:?}");
+        let lay = layout(&truth, feedthrough);
+        let problem = Problem::with_inputs(&[y.as_ref()], &inputs, 3, truth.m(), feedthrough, 6);
+        let theta0 = lay.pack(start.a(), start.c(), start.k(), start.b(), start.d());
+        let whiten = whitening(problem.residual_covariance(&theta0).as_ref()).unwrap();
+        let exact = problem.cost(&lay.pack(fast.a(), fast.c(), fast.k(), fast.b(), fast.d()), whiten.as_ref());
+        assert!((exact - fast_report.cost_after).abs() < 1e-12 * exact, "{exact} vs {fast_report:?}");
+        for (x, z) in [(fast.b(), slow.b()), (fast.k(), slow.k())] {
+            let want = markov_parameters(slow.a(), slow.c(), z, 10);
+            let got = markov_parameters(fast.a(), fast.c(), x, 10);
+            let size = want.iter().map(|w| w.norm_max()).fold(0.0, f64::max);
+            let err = want.iter().zip(&got).map(|(w, g)| (w - g).norm_max()).fold(0.0, f64::max);
+            assert!(err < 1e-2 * size, "Markov parameters differ by {err:e} of {size}");
+        }
+    }
 }

@@ -43,7 +43,8 @@
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatRef, Par};
 
-use super::coords::unpack;
+use super::coords::{unpack, Layout};
+use super::lagged_inputs::joint_lagged_products;
 use super::recursion::Problem;
 use super::Linearisation;
 use crate::linalg::symmetrize;
@@ -55,15 +56,18 @@ const HESSIAN_TAIL: f64 = 1e-5;
 
 /// `Sigma` for up to `lags` lags and the truncation thresholds on `||U C F^L||_F`.
 pub(super) struct Lagged {
-    n: usize,
-    m: usize,
+    pub(super) n: usize,
+    pub(super) m: usize,
     /// Lags held in `sigma`.
     pub(super) lags: usize,
     /// Lags at which the form is exact (`T_max - 1`).
-    exact_lags: usize,
-    sigma: Mat<f64>,
-    cost_tail: f64,
-    hessian_tail: f64,
+    pub(super) exact_lags: usize,
+    /// With inputs, the lagged products of `[u_t; y_t]` ([`super::lagged_inputs`]).
+    pub(super) sigma: Mat<f64>,
+    pub(super) cost_tail: f64,
+    pub(super) hessian_tail: f64,
+    /// The layout of `theta` (`mu = 0` without inputs).
+    pub(super) layout: Layout,
 }
 
 /// The lags a model needs: the first `L` with `||U C F^L||_F <= tail`, or `exact` (at which
@@ -109,7 +113,9 @@ impl Lagged {
         let (n, m) = (problem.n, problem.m);
         let exact_lags = problem.data.iter().map(|y| y.len() / m).max().unwrap_or(1).saturating_sub(1).max(1);
         let (cost_tail, hessian_tail) = Self::tails(x_rms, m);
-        Self { n, m, lags, exact_lags, sigma: lagged_products(problem, lags), cost_tail, hessian_tail }
+        let sigma =
+            if problem.layout.mu > 0 { joint_lagged_products(problem, lags) } else { lagged_products(problem, lags) };
+        Self { n, m, lags, exact_lags, sigma, cost_tail, hessian_tail, layout: problem.layout }
     }
 
     /// `V_L(theta)`; `None` if `theta` needs more lags than `sigma` holds.
@@ -134,6 +140,9 @@ impl Lagged {
         whiten: MatRef<'_, f64>,
         basis: Option<MatRef<'_, f64>>,
     ) -> Option<Linearisation> {
+        if self.layout.mu > 0 {
+            return self.evaluate_inputs(theta, whiten, basis);
+        }
         let (n, m) = (self.n, self.m);
         let d = basis.map_or(0, |b| b.ncols());
         let width = (self.lags + 1) * m;
@@ -272,12 +281,17 @@ const CHUNK: usize = 4096;
 /// `Sigma = (1/N) sum_t z_t z_t'` over the counted samples of every trajectory
 /// (`z_t = [y_t; ...; y_{t-lags}]`, zero before the record), `(lags + 1) m` square.
 pub(super) fn lagged_products(problem: &Problem, lags: usize) -> Mat<f64> {
-    let (m, b) = (problem.m, problem.burn_in);
+    lagged_products_of(&problem.data, problem.m, problem.burn_in, problem.counted, lags)
+}
+
+/// [`lagged_products`] of any row-major data of `m` entries per sample (with inputs, the
+/// joint samples `[u_t; y_t]` of [`super::lagged_inputs`]).
+pub(super) fn lagged_products_of(data: &[Vec<f64>], m: usize, b: usize, counted: usize, lags: usize) -> Mat<f64> {
     let width = (lags + 1) * m;
     // Row-major sums; only the blocks on and above the diagonal are filled, then mirrored.
     let mut sigma = vec![0.0; width * width];
     let mut local = vec![0.0; width * width];
-    for y in &problem.data {
+    for y in data {
         let len = y.len() / m;
         if len <= b {
             continue;
@@ -334,7 +348,7 @@ pub(super) fn lagged_products(problem: &Problem, lags: usize) -> Mat<f64> {
             *acc += v;
         }
     }
-    let scale = 1.0 / problem.counted as f64;
+    let scale = 1.0 / counted as f64;
     for bi in 0..=lags {
         for bj in 0..bi {
             for r in 0..m {

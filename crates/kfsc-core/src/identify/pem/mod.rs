@@ -70,8 +70,9 @@
 //! `x^_{k+1} = (A - K C) x^_k + (B - K D) u_k + K y_k`, `e_k = y_k - C x^_k - D u_k`, over
 //! `theta = (A, C, K, B, D)` (`D` not a parameter without feedthrough, so it stays 0), the
 //! orbit's tangent `(A X - X A, C X, -X K, -X B, 0)`, `d = 2 n m + n m_u (+ m m_u)`, and the
-//! same loop, stability rule and work cap, with the exact recursions throughout. The
-//! output-only path (`m_u = 0`) is unchanged: it never enters [`inputs`].
+//! same loop, stability rule and work cap; the lagged form over the joint samples `[u; y]`
+//! ([`lagged_inputs`]) where it is the cheaper. The output-only path (`m_u = 0`) is
+//! unchanged: it never enters [`inputs`] or [`lagged_inputs`].
 
 use faer::linalg::solvers::Solve;
 use faer::{Mat, MatRef};
@@ -83,6 +84,7 @@ use crate::model::InnovationsModel;
 mod coords;
 mod inputs;
 mod lagged;
+mod lagged_inputs;
 mod recursion;
 
 #[cfg(test)]
@@ -157,8 +159,8 @@ pub fn refine(
 
 /// [`refine`] for a model with measured inputs (`start` with `B`, `D`; `u_i` the `T_i x m_u`
 /// inputs that drove the outputs `y_i`): the predictor of [`inputs`] over
-/// `theta = (A, C, K, B, D)`, with `D` held at 0 unless `feedthrough`. Exact recursions
-/// throughout (the lagged form is output-only).
+/// `theta = (A, C, K, B, D)`, with `D` held at 0 unless `feedthrough`; the lagged form of
+/// [`lagged_inputs`] where it is the cheaper, as without inputs.
 pub fn refine_with_inputs(
     trajectories: &[MatRef<'_, f64>],
     inputs: &[MatRef<'_, f64>],
@@ -195,7 +197,7 @@ pub fn refine_with_inputs(
         )?;
         check_finite(&name, *u)?;
     }
-    refine_general(trajectories, Some((inputs, feedthrough)), start, options, false)
+    refine_general(trajectories, Some((inputs, feedthrough)), start, options, true)
 }
 
 /// [`refine`], with the lagged form ([`lagged`]) where it is the cheaper or, for
@@ -271,10 +273,8 @@ fn refine_general(
     // cannot tell it from a slow drift) but makes a poor filter. Steps beyond
     // rho_max = max(rho_0, 1 - 10 / T_min) are rejected like unstable ones.
     let rho_max = rho.max(1.0 - 10.0 / problem.shortest() as f64).min(1.0 - 1e-9);
-    // With inputs the lagged form is off (x_rms = 0 builds none): exact recursions only.
-    let lagged_scale = if layout.mu > 0 { 0.0 } else { x_rms };
-    let mut eval = Evaluator::new(&problem, whiten.as_ref(), &theta0, lagged_scale, d, exact_per_linearisation);
-    if !lagged_form || layout.mu > 0 {
+    let mut eval = Evaluator::new(&problem, whiten.as_ref(), &theta0, x_rms, d, exact_per_linearisation);
+    if !lagged_form {
         eval.lagged = None;
     }
     let mut state = Loop { theta: theta0.clone(), cost: cost_before, iterations: 0, evaluations: 1, converged: false };
@@ -361,9 +361,11 @@ impl<'a> Evaluator<'a> {
         // products with Sigma of the Gauss-Newton matrix, truncated at about L / 2 lags (its
         // tail 1e-5 against the cost's 1e-10), so a quarter of the cost each; it is used while
         // cheaper than the exact pass (whose trial costs are a pass over the data too).
+        // With inputs the lagged samples are [u_t; y_t], q = m_u + m entries (q = m without).
+        let q = m + problem.layout.mu;
         let lagged_cost = |lags: usize| {
-            let w = ((lags + 1) * m) as f64;
-            (lags * d * 2 * m * n * (n + m)) as f64 + (1.0 + d as f64 / 4.0) * m as f64 * w * w
+            let w = ((lags + 1) * q) as f64;
+            (lags * d * 2 * m * n * (n + q)) as f64 + (1.0 + d as f64 / 4.0) * m as f64 * w * w
         };
         let mut lag_cap = 0;
         while lag_cap < longest.saturating_sub(1) && lagged_cost(lag_cap + 1) <= exact {
