@@ -102,6 +102,16 @@ fn a_recorded_input_gives_the_optimal_held_out_error_by_file_column_or_flag() {
     let d_hat = inputs["D"][0][0].as_f64().unwrap();
     assert!((d_hat - 0.4).abs() < 0.05, "D^ = {d_hat}, D = 0.4");
 
+    // The default refinement (the spec says nothing of `refine`): PEM over A, C, K, B, D,
+    // recorded in the report, and the held-out error as close to the truth's.
+    let no_pem = ID.replace("refine = \"none\"\n", "");
+    let pem = run_spec(&dir, "pem.toml", &format!("[data]\npath = \"y.csv\"\ninputs = \"u.csv\"\n{no_pem}"));
+    assert_eq!(pem["inputs"]["refine"].as_str(), Some("pem"));
+    for who in ["ce", "robust"] {
+        let mse = total(&pem, who);
+        assert!(mse >= optimum * 0.995 && mse < optimum * 1.02, "pem, {who}: {mse} against the truth's {optimum}");
+    }
+
     // The same record without its input: the input's response becomes unexplained error.
     let output_only = run_spec(&dir, "none.toml", &format!("[data]\npath = \"y.csv\"\n{ID}"));
     assert!(output_only.get("inputs").is_none());
@@ -123,8 +133,9 @@ fn a_recorded_input_gives_the_optimal_held_out_error_by_file_column_or_flag() {
     }
     // examples/data-inputs.toml on the data its comment makes (the command of record()).
     let example_spec = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/data-inputs.toml");
+    // It leaves `refine` at its default, so it is the PEM run's record.
     let rep = run_spec(&dir, "example.toml", &std::fs::read_to_string(example_spec).unwrap());
-    assert_eq!(rep["ce"]["mse"], by_file["ce"]["mse"]);
+    assert_eq!(rep["ce"]["mse"], pem["ce"]["mse"]);
     std::fs::write(dir.join("id.toml"), ID).unwrap();
     let flag = path(&dir, "out-flag");
     let text = ok(&kfsc(&[
@@ -189,7 +200,6 @@ fn every_bad_recorded_input_exits_2_naming_the_key() {
     std::fs::write(dir.join("u-nan.csv"), nan.join("\n")).unwrap();
     let yu = std::fs::read_to_string(dir.join("yu.csv")).unwrap();
     std::fs::write(dir.join("yu-nan.csv"), yu.replacen("\n", "\n1.0,NaN\n", 1)).unwrap();
-    let no_pem = ID.replace("refine = \"none\"\n", "");
     let cases: Vec<(&str, String, &str)> = vec![
         ("both", "path = \"yu.csv\"\ninputs = \"u.csv\"\ninput_columns = [1]".into(), "data.input_columns"),
         ("twice", "path = \"yu.csv\"\ninput_columns = [1, 1]".into(), "data.input_columns"),
@@ -217,7 +227,6 @@ fn every_bad_recorded_input_exits_2_naming_the_key() {
     bad(&kfsc(&["check", &spec]), 2, "u-nan.csv: line 10, column 1: NaN is not finite");
     // Options identification with inputs does not have, and keys without an input.
     for (name, text, needle) in [
-        ("pem", format!("[data]\npath = \"y.csv\"\ninputs = \"u.csv\"\n{no_pem}"), "identification.refine"),
         (
             "algorithm1",
             format!("[data]\npath = \"y.csv\"\ninputs = \"u.csv\"\n{ID}noise = \"algorithm1\"\n"),

@@ -65,6 +65,14 @@
 //! cost never increases (the reported costs are the exact recursion's). The iterations are
 //! capped by [`PemOptions::max_iterations`] and by [`PemOptions::max_work`] (charged at the
 //! exact recursion's cost).
+//!
+//! With measured inputs ([`refine_with_inputs`], [`inputs`]) the predictor is
+//! `x^_{k+1} = (A - K C) x^_k + (B - K D) u_k + K y_k`, `e_k = y_k - C x^_k - D u_k`, over
+//! `theta = (A, C, K, B, D)` (`D` not a parameter without feedthrough, so it stays 0), the
+//! orbit's tangent `(A X - X A, C X, -X K, -X B, 0)`, `d = 2 n m + n m_u (+ m m_u)`, and the
+//! same loop, stability rule and work cap; the lagged form over the joint samples `[u; y]`
+//! ([`lagged_inputs`]) where it is the cheaper. The output-only path (`m_u = 0`) is
+//! unchanged: it never enters [`inputs`] or [`lagged_inputs`].
 
 use faer::linalg::solvers::Solve;
 use faer::{Mat, MatRef};
@@ -74,10 +82,14 @@ use crate::linalg::{check_finite, symmetrize};
 use crate::model::InnovationsModel;
 
 mod coords;
+mod inputs;
 mod lagged;
+mod lagged_inputs;
 mod recursion;
 
-use coords::{ddlc_basis, pack, unpack};
+#[cfg(test)]
+use coords::ddlc_basis;
+use coords::{pack, unpack};
 use lagged::Lagged;
 use recursion::Problem;
 
@@ -135,13 +147,75 @@ pub fn refine(
     start: &InnovationsModel,
     options: &PemOptions,
 ) -> Result<(InnovationsModel, PemReport)> {
+    if start.inputs() > 0 {
+        return Err(Error::invalid(
+            "start",
+            format!("a model with {} inputs", start.inputs()),
+            "an output-only model (with inputs use refine_with_inputs)",
+        ));
+    }
     refine_with(trajectories, start, options, true)
+}
+
+/// [`refine`] for a model with measured inputs (`start` with `B`, `D`; `u_i` the `T_i x m_u`
+/// inputs that drove the outputs `y_i`): the predictor of [`inputs`] over
+/// `theta = (A, C, K, B, D)`, with `D` held at 0 unless `feedthrough`; the lagged form of
+/// [`lagged_inputs`] where it is the cheaper, as without inputs.
+pub fn refine_with_inputs(
+    trajectories: &[MatRef<'_, f64>],
+    inputs: &[MatRef<'_, f64>],
+    start: &InnovationsModel,
+    feedthrough: bool,
+    options: &PemOptions,
+) -> Result<(InnovationsModel, PemReport)> {
+    let mu = start.inputs();
+    if mu == 0 {
+        return Err(Error::invalid("start", "a model without inputs", "a model with B, D (without inputs use refine)"));
+    }
+    if !feedthrough && start.d().norm_max() != 0.0 {
+        return Err(Error::invalid(
+            "start",
+            format!("a model with D != 0 (max |D| = {:e})", start.d().norm_max()),
+            "D = 0 when feedthrough = false",
+        ));
+    }
+    if inputs.len() != trajectories.len() {
+        return Err(Error::invalid(
+            "inputs",
+            format!("{} input matrices for {} output trajectories", inputs.len(), trajectories.len()),
+            "one input matrix per output trajectory",
+        ));
+    }
+    for (i, (u, y)) in inputs.iter().zip(trajectories).enumerate() {
+        let name = if inputs.len() == 1 { "u".to_string() } else { format!("u[{i}]") };
+        crate::linalg::check_shape(
+            &name,
+            *u,
+            y.nrows(),
+            mu,
+            "T x m_u (a row per output row, the model's input count)",
+        )?;
+        check_finite(&name, *u)?;
+    }
+    refine_general(trajectories, Some((inputs, feedthrough)), start, options, true)
 }
 
 /// [`refine`], with the lagged form ([`lagged`]) where it is the cheaper or, for
 /// `lagged_form = false`, the exact recursions throughout (a reference for the tests).
 fn refine_with(
     trajectories: &[MatRef<'_, f64>],
+    start: &InnovationsModel,
+    options: &PemOptions,
+    lagged_form: bool,
+) -> Result<(InnovationsModel, PemReport)> {
+    refine_general(trajectories, None, start, options, lagged_form)
+}
+
+/// The refinement, output-only (`inputs = None`: exactly the path of [`refine_with`]) or with
+/// the inputs and whether `D` is a parameter.
+fn refine_general(
+    trajectories: &[MatRef<'_, f64>],
+    inputs: Option<(&[MatRef<'_, f64>], bool)>,
     start: &InnovationsModel,
     options: &PemOptions,
     lagged_form: bool,
@@ -165,7 +239,11 @@ fn refine_with(
     if rho >= 1.0 {
         return Err(Error::invalid("start", format!("a model with rho(A - K C) = {rho}"), "rho(A - K C) < 1"));
     }
-    let problem = Problem::new(trajectories, n, m, options.burn_in);
+    let problem = match inputs {
+        None => Problem::new(trajectories, n, m, options.burn_in),
+        Some((u, feedthrough)) => Problem::with_inputs(trajectories, u, n, m, feedthrough, options.burn_in),
+    };
+    let layout = problem.layout;
     if problem.counted == 0 {
         return Err(Error::invalid(
             "trajectories",
@@ -173,14 +251,22 @@ fn refine_with(
             format!("more than burn_in = {} samples", options.burn_in),
         ));
     }
-    let theta0 = pack(start.a(), start.c(), start.k());
+    let theta0 = if layout.mu > 0 {
+        layout.pack(start.a(), start.c(), start.k(), start.b(), start.d())
+    } else {
+        pack(start.a(), start.c(), start.k())
+    };
     let (r0, x_rms) = problem.residual_covariance_and_state_rms(&theta0);
     let whiten = whitening(r0.as_ref())?;
     let log_det_before = log_det(r0.as_ref())?;
     // V at the start, exactly: tr(U R_0 U') = m up to rounding.
     let cost_before = weighted_trace(whiten.as_ref(), r0.as_ref());
-    let d = 2 * n * m;
-    let exact_per_linearisation = problem.counted as f64 * (d * n * (2 * n + 3 * m) + d * d * m + 1) as f64;
+    let d = layout.ddlc_dimension();
+    let mu = layout.mu;
+    // With inputs, the sensitivities' forcing also acts on u_k and the Jacobian rows take
+    // U dD u_k: d (2 n mu + m mu) more per sample (zero without inputs).
+    let exact_per_linearisation =
+        problem.counted as f64 * (d * n * (2 * n + 3 * m) + d * mu * (2 * n + m) + d * d * m + 1) as f64;
     let iteration_cap = options.max_iterations.min((options.max_work / exact_per_linearisation).floor() as usize);
     // The predictor's memory 1 / (1 - rho) must stay well inside the record: a pole of
     // A - K C near the unit circle, nearly cancelled by one of A, barely changes V (the data
@@ -194,7 +280,7 @@ fn refine_with(
     let mut state = Loop { theta: theta0.clone(), cost: cost_before, iterations: 0, evaluations: 1, converged: false };
     if iteration_cap > 0 {
         state.cost = eval.cost(&state.theta)?;
-        run_lm(&mut state, &mut eval, iteration_cap, options.tolerance, rho_max, n, m)?;
+        run_lm(&mut state, &mut eval, iteration_cap, options.tolerance, rho_max)?;
     }
     let mut r = problem.residual_covariance(&state.theta);
     let mut cost = weighted_trace(whiten.as_ref(), r.as_ref());
@@ -205,7 +291,7 @@ fn refine_with(
         state.converged = false;
         state.cost = cost;
         if state.iterations < iteration_cap {
-            run_lm(&mut state, &mut eval, iteration_cap, options.tolerance, rho_max, n, m)?;
+            run_lm(&mut state, &mut eval, iteration_cap, options.tolerance, rho_max)?;
         }
         r = problem.residual_covariance(&state.theta);
         cost = weighted_trace(whiten.as_ref(), r.as_ref());
@@ -219,7 +305,11 @@ fn refine_with(
     }
     let (a, c, k) = unpack(&theta, n, m);
     let log_det_after = log_det(r.as_ref())?;
-    let model = InnovationsModel::new(a, c, k, r)?;
+    let mut model = InnovationsModel::new(a, c, k, r)?;
+    if layout.mu > 0 {
+        let (b, dd) = layout.unpack_inputs(&theta);
+        model = model.with_inputs(b, dd)?;
+    }
     let report = PemReport {
         iterations: state.iterations,
         iteration_cap,
@@ -271,9 +361,11 @@ impl<'a> Evaluator<'a> {
         // products with Sigma of the Gauss-Newton matrix, truncated at about L / 2 lags (its
         // tail 1e-5 against the cost's 1e-10), so a quarter of the cost each; it is used while
         // cheaper than the exact pass (whose trial costs are a pass over the data too).
+        // With inputs the lagged samples are [u_t; y_t], q = m_u + m entries (q = m without).
+        let q = m + problem.layout.mu;
         let lagged_cost = |lags: usize| {
-            let w = ((lags + 1) * m) as f64;
-            (lags * d * 2 * m * n * (n + m)) as f64 + (1.0 + d as f64 / 4.0) * m as f64 * w * w
+            let w = ((lags + 1) * q) as f64;
+            (lags * d * 2 * m * n * (n + q)) as f64 + (1.0 + d as f64 / 4.0) * m as f64 * w * w
         };
         let mut lag_cap = 0;
         while lag_cap < longest.saturating_sub(1) && lagged_cost(lag_cap + 1) <= exact {
@@ -344,10 +436,8 @@ fn run_lm(
     iteration_cap: usize,
     tolerance: f64,
     rho_max: f64,
-    n: usize,
-    m: usize,
 ) -> Result<()> {
-    let mut basis = ddlc_basis(&state.theta, n, m)?;
+    let mut basis = eval.problem.basis(&state.theta)?;
     let mut lin = eval.linearise(&state.theta, basis.as_ref())?;
     state.evaluations += 1;
     let mut lagged = eval.lagged.is_some();
@@ -398,7 +488,7 @@ fn run_lm(
             }
         }
         if state.iterations < iteration_cap {
-            basis = ddlc_basis(&state.theta, n, m)?;
+            basis = eval.problem.basis(&state.theta)?;
             lin = eval.linearise(&state.theta, basis.as_ref())?;
             state.evaluations += 1;
             if lagged && eval.lagged.is_none() {
