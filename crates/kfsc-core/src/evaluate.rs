@@ -27,8 +27,10 @@
 //! `J` had to use the direct coordinates `[x; x~]` (orders differ, or `S` ill-conditioned).
 
 pub mod inputs;
+pub mod prbs;
 
 pub use inputs::{evaluate_empirical_with_inputs, evaluate_with_inputs};
+pub use prbs::{evaluate_with_prbs, Prbs};
 
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatRef, Par};

@@ -390,6 +390,49 @@ pub fn prbs_input(amplitude: f64, period: usize, columns: usize, samples: usize,
     Ok(u)
 }
 
+/// A stationary PRBS: [`prbs_input`]'s sequence with a uniformly random phase, so that the
+/// first clock edge falls at a uniform sample in `0..period` (the first level lasts `1..=period`
+/// samples). The phase is the first draw of the seed's stream, the levels the next ones.
+/// Each column's autocovariance is then `amplitude^2 (1 - |tau|/period)` for `|tau| < period`
+/// and 0 beyond, at every `k` ([`crate::evaluate::prbs`]); [`prbs_input`] (what
+/// `kfsc simulate` draws) starts every level at a multiple of `period`, so its covariance
+/// depends on `k mod period`.
+pub fn stationary_prbs_input(
+    amplitude: f64,
+    period: usize,
+    columns: usize,
+    samples: usize,
+    seed: u64,
+) -> Result<Mat<f64>> {
+    use rand::Rng;
+    if !(amplitude.is_finite() && amplitude > 0.0) {
+        return Err(Error::invalid("amplitude", amplitude, "a finite number > 0"));
+    }
+    if period == 0 {
+        return Err(Error::invalid("period", period, "a whole number of samples >= 1"));
+    }
+    if columns == 0 {
+        return Err(Error::invalid("columns", columns, "at least 1 input column"));
+    }
+    check_trajectory(samples, columns, "samples")?;
+    let mut rng = StdRng::seed_from_u64(seed);
+    // Sample k lies in the level of index floor((k + phase) / period).
+    let phase = rng.random_range(0..period);
+    let mut level = vec![amplitude; columns];
+    let mut u = Mat::zeros(samples, columns);
+    for k in 0..samples {
+        if k == 0 || (k + phase) % period == 0 {
+            for l in level.iter_mut() {
+                *l = if rng.random::<bool>() { amplitude } else { -amplitude };
+            }
+        }
+        for (j, l) in level.iter().enumerate() {
+            u[(k, j)] = *l;
+        }
+    }
+    Ok(u)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -504,6 +547,31 @@ mod tests {
         let same = simulate_with_inputs(&SystemModel::Innovations(base), empty.as_ref(), 4, false).unwrap();
         let diff = (&same.outputs - &noise.outputs).norm_max();
         assert!(diff < 1e-12, "{diff:e}");
+    }
+
+    #[test]
+    fn the_random_phase_prbs_is_stationary() {
+        // Over 20 000 seeds, E[u_k u_{k+tau}] at k = 0, 1, 2 is 4 (1 - tau/3) for tau < 3 and
+        // 0 beyond, at every k (the fixed-phase PRBS has 4 at k = 0, tau = 2, and 0 at k = 2,
+        // tau = 1). Standard error of each average: 4 / sqrt(20 000) = 0.03; bound 0.15.
+        let draws = 20_000;
+        let mut sums = [[0.0; 4]; 3];
+        for seed in 0..draws {
+            let u = stationary_prbs_input(2.0, 3, 1, 8, seed).unwrap();
+            assert!(u.col(0).iter().all(|v| v.abs() == 2.0));
+            for (k, row) in sums.iter_mut().enumerate() {
+                for (tau, s) in row.iter_mut().enumerate() {
+                    *s += u[(k, 0)] * u[(k + tau, 0)];
+                }
+            }
+        }
+        for row in sums {
+            for (tau, s) in row.iter().enumerate() {
+                let expected = if tau < 3 { 4.0 * (1.0 - tau as f64 / 3.0) } else { 0.0 };
+                assert!((s / draws as f64 - expected).abs() < 0.15, "tau {tau}: {} vs {expected}", s / draws as f64);
+            }
+        }
+        assert!(matches!(stationary_prbs_input(1.0, 0, 1, 10, 0), Err(Error::InvalidOption { .. })));
     }
 
     #[test]

@@ -106,23 +106,29 @@ pub fn input_error(
     Ok(InputErrorPart { state: state.max(0.0), output: (output + lag0).max(0.0) })
 }
 
-fn trace_of(e: MatRef<'_, f64>, sigma: MatRef<'_, f64>) -> f64 {
+pub(super) fn trace_of(e: MatRef<'_, f64>, sigma: MatRef<'_, f64>) -> f64 {
     (e * sigma * e.transpose()).diagonal().column_vector().iter().sum()
 }
 
-fn unstable() -> Error {
+pub(super) fn unstable() -> Error {
     Error::Verification {
         what: "input part of J".into(),
         detail: "the joint system of the input response is not stable".into(),
     }
 }
 
-fn static_part(
-    truth: &InnovationsModel,
-    p: &StaticPredictor,
-    s: MatRef<'_, f64>,
-    sigma_u: MatRef<'_, f64>,
-) -> Result<(f64, f64)> {
+/// The static filter's joint system of the input response, `xi+ = F xi + H u`, with the
+/// state and output error maps `e_state xi_k`, `e_out xi_k` (the output error also has the
+/// feedthrough term `(D - D^) u_k`, not included): in the error coordinates `[x; x - S x~]`
+/// when `S` is square and invertible, else in `[x; x~]`.
+pub(super) struct StaticJoint {
+    pub f: Mat<f64>,
+    pub h: Mat<f64>,
+    pub e_state: Mat<f64>,
+    pub e_out: Mat<f64>,
+}
+
+pub(super) fn static_joint(truth: &InnovationsModel, p: &StaticPredictor, s: MatRef<'_, f64>) -> Result<StaticJoint> {
     let (n, nh) = (truth.n(), p.a.nrows());
     let (a, b, c, d) = (truth.a(), truth.b(), truth.c(), truth.d());
     let closed = &p.a - &p.gain * &p.c;
@@ -142,7 +148,7 @@ fn static_part(
     } else {
         None
     };
-    let (f, h, e_state, e_out) = match &s_inv {
+    Ok(match &s_inv {
         Some(si) => {
             let mut t = Mat::<f64>::identity(dim, dim);
             let mut t_inv = Mat::<f64>::identity(dim, dim);
@@ -159,7 +165,7 @@ fn static_part(
             let mut e_out = Mat::<f64>::zeros(truth.m(), dim);
             e_out.as_mut().subcols_mut(0, n).copy_from(c - &chs);
             e_out.as_mut().subcols_mut(n, n).copy_from(&chs);
-            (f2, h2, e_state, e_out)
+            StaticJoint { f: f2, h: h2, e_state, e_out }
         }
         None => {
             let mut e_state = Mat::<f64>::zeros(n, dim);
@@ -168,20 +174,34 @@ fn static_part(
             let mut e_out = Mat::<f64>::zeros(truth.m(), dim);
             e_out.as_mut().subcols_mut(0, n).copy_from(c);
             e_out.as_mut().subcols_mut(n, nh).copy_from(-p.c.clone());
-            (f, h, e_state, e_out)
+            StaticJoint { f, h, e_state, e_out }
         }
-    };
+    })
+}
+
+fn static_part(
+    truth: &InnovationsModel,
+    p: &StaticPredictor,
+    s: MatRef<'_, f64>,
+    sigma_u: MatRef<'_, f64>,
+) -> Result<(f64, f64)> {
+    let StaticJoint { f, h, e_state, e_out } = static_joint(truth, p, s)?;
     let w = &h * sigma_u * h.transpose();
     let sigma = discrete_lyapunov(f.as_ref(), w.as_ref())?.ok_or_else(unstable)?;
     Ok((trace_of(e_state.as_ref(), sigma.as_ref()), trace_of(e_out.as_ref(), sigma.as_ref())))
 }
 
-fn fir_part(
-    truth: &InnovationsModel,
-    p: &FirPredictor,
-    s: MatRef<'_, f64>,
-    sigma_u: MatRef<'_, f64>,
-) -> Result<(f64, f64)> {
+/// The FIR filter's error impulse response on `u`: `state[j-1] = E_j`, `output[j-1]` its
+/// output counterpart (`j = 1..=T_h`; lag 0 is `(D - D^)` for the output and nothing for
+/// the state), and the tail maps `x`, `xo` (`E_{T_h+1+i} = X A^i B`).
+pub(super) struct FirImpulse {
+    pub state: Vec<Mat<f64>>,
+    pub output: Vec<Mat<f64>>,
+    pub x: Mat<f64>,
+    pub xo: Mat<f64>,
+}
+
+pub(super) fn fir_impulse(truth: &InnovationsModel, p: &FirPredictor, s: MatRef<'_, f64>) -> FirImpulse {
     let (a, b, c, d) = (truth.a(), truth.b(), truth.c(), truth.d());
     let th = p.phi_v.len();
     // H_0 = D, H_i = C A^{i-1} B; powers A^{j-1} B.
@@ -192,16 +212,14 @@ fn fir_part(
     }
     let markov = |i: usize| if i == 0 { d.to_owned() } else { c * &a_pow_b[i - 1] };
     let markovs: Vec<Mat<f64>> = (0..th).map(markov).collect();
-    let (mut state, mut output) = (0.0, 0.0);
+    let (mut state, mut output) = (Vec::with_capacity(th), Vec::with_capacity(th));
     for j in 1..=th {
         let mut inner = -p.input_taps[j - 1].clone();
         for t in 1..=j {
             inner += &p.phi_v[t - 1] * &markovs[j - t];
         }
-        let e = &a_pow_b[j - 1] + s * &inner;
-        let o = c * &a_pow_b[j - 1] + &p.c * &inner;
-        state += trace_of(e.as_ref(), sigma_u);
-        output += trace_of(o.as_ref(), sigma_u);
+        state.push(&a_pow_b[j - 1] + s * &inner);
+        output.push(c * &a_pow_b[j - 1] + &p.c * &inner);
     }
     // The tail: X A^i B, X = A^{T_h} + S sum_t Phi_v,t C A^{T_h-t}.
     let n = truth.n();
@@ -216,11 +234,22 @@ fn fir_part(
     }
     let x = &a_pows[th] + s * &sum;
     let xo = c * &a_pows[th] + &p.c * &sum;
+    FirImpulse { state, output, x, xo }
+}
+
+fn fir_part(
+    truth: &InnovationsModel,
+    p: &FirPredictor,
+    s: MatRef<'_, f64>,
+    sigma_u: MatRef<'_, f64>,
+) -> Result<(f64, f64)> {
+    let (a, b) = (truth.a(), truth.b());
+    let imp = fir_impulse(truth, p, s);
+    let state: f64 = imp.state.iter().map(|e| trace_of(e.as_ref(), sigma_u)).sum();
+    let output: f64 = imp.output.iter().map(|o| trace_of(o.as_ref(), sigma_u)).sum();
     let bsb = b * sigma_u * b.transpose();
     let gamma_u = discrete_lyapunov(a, bsb.as_ref())?.ok_or_else(unstable)?;
-    state += trace_of(x.as_ref(), gamma_u.as_ref());
-    output += trace_of(xo.as_ref(), gamma_u.as_ref());
-    Ok((state, output))
+    Ok((state + trace_of(imp.x.as_ref(), gamma_u.as_ref()), output + trace_of(imp.xo.as_ref(), gamma_u.as_ref())))
 }
 
 /// Empirical `J` on a simulated run of the true system driven by the given input `u`
