@@ -28,9 +28,11 @@
 
 pub mod inputs;
 pub mod prbs;
+pub mod signal;
 
 pub use inputs::{evaluate_empirical_with_inputs, evaluate_with_inputs};
 pub use prbs::{evaluate_with_prbs, Prbs};
+pub use signal::evaluate_with_input_signal;
 
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatRef, Par};
