@@ -461,11 +461,41 @@ pub enum InputSpec {
         #[serde(default)]
         columns: Option<usize>,
     },
-    /// A recorded input (CSV, one row per time step, `m_u` columns); front ends read it.
+    /// A recorded input (CSV, one row per time step, `m_u` columns); front ends read it and
+    /// attach its values ([`InputSpec::attach_signal`]).
     File {
-        /// The CSV path (relative to the working directory).
+        /// The CSV path (relative to the spec file's folder; for a spec given as a Python dict,
+        /// to the working directory).
         path: String,
+        /// The FNV-1a hash of the signal's values ([`signal_hash`]), set when the front end
+        /// attaches the file: it enters the spec's hash, so a run's identity covers the file's
+        /// content. Given in a spec, it pins the file: a different content is an error.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        content_hash: Option<String>,
+        /// The file's values (`rows x m_u`), attached by the front end; never serialised.
+        #[serde(skip)]
+        signal: Option<std::sync::Arc<Mat<f64>>>,
     },
+}
+
+/// The FNV-1a hash (16 hex digits) of a signal's values: its shape, then the bits of every
+/// entry row by row. Two files with the same numbers in different formatting hash alike.
+pub fn signal_hash(u: faer::MatRef<'_, f64>) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut eat = |bytes: [u8; 8]| {
+        for b in bytes {
+            h ^= u64::from(b);
+            h = h.wrapping_mul(0x0100_0000_01b3);
+        }
+    };
+    eat((u.nrows() as u64).to_le_bytes());
+    eat((u.ncols() as u64).to_le_bytes());
+    for i in 0..u.nrows() {
+        for j in 0..u.ncols() {
+            eat(u[(i, j)].to_bits().to_le_bytes());
+        }
+    }
+    format!("{h:016x}")
 }
 
 fn one() -> f64 {
@@ -638,6 +668,44 @@ impl SystemSpec {
 }
 
 impl InputSpec {
+    /// Attaches the values of a `kind = "file"` input (read by a front end from `path`):
+    /// every entry finite, at least one row; sets `content_hash` ([`signal_hash`]), or checks
+    /// it against the one the spec pins. Errors name `input.path` / `input.content_hash`.
+    pub fn attach_signal(&mut self, u: Mat<f64>) -> Result<()> {
+        let InputSpec::File { path, content_hash, signal } = self else {
+            return Err(Error::invalid("input.kind", "not \"file\"", "\"file\" to attach a signal to"));
+        };
+        if u.nrows() == 0 || u.ncols() == 0 {
+            return Err(Error::invalid(
+                "input.path",
+                format!("{path:?} ({} x {})", u.nrows(), u.ncols()),
+                "a CSV with at least one row and one column",
+            ));
+        }
+        for j in 0..u.ncols() {
+            for i in 0..u.nrows() {
+                if !u[(i, j)].is_finite() {
+                    return Err(Error::invalid(
+                        "input.path",
+                        format!("{path:?} (row {}, column {}: {})", i + 1, j + 1, u[(i, j)]),
+                        "finite numbers only",
+                    ));
+                }
+            }
+        }
+        let hash = signal_hash(u.as_ref());
+        if let Some(pinned) = content_hash.as_ref().filter(|p| **p != hash) {
+            return Err(Error::invalid(
+                "input.content_hash",
+                pinned.clone(),
+                format!("the hash of {path:?} as it is now ({hash}): the file changed"),
+            ));
+        }
+        *content_hash = Some(hash);
+        *signal = Some(std::sync::Arc::new(u));
+        Ok(())
+    }
+
     /// The input for `samples` steps of a system with `inputs` input columns, from `seed`
     /// ([`crate::simulate::input_seed`] gives a stream distinct from the noise's). `File`
     /// inputs are read by the front ends: here they are an error.
@@ -654,10 +722,20 @@ impl InputSpec {
                 }
                 prbs_input(*amplitude, *period, cols, samples, seed)
             }
-            InputSpec::File { path } => Err(Error::invalid(
-                "kind",
-                format!("\"file\" ({path})"),
-                "\"white\" or \"prbs\" here: a file input is read by the command line or Python front end",
+            InputSpec::File { signal: Some(u), path, .. } => {
+                if u.nrows() < samples {
+                    return Err(Error::invalid(
+                        "path",
+                        format!("{path:?} ({} rows)", u.nrows()),
+                        format!("a file of at least {samples} rows (one per sample)"),
+                    ));
+                }
+                Ok(u.as_ref().subrows(0, samples).to_owned())
+            }
+            InputSpec::File { path, signal: None, .. } => Err(Error::invalid(
+                "path",
+                format!("{path:?} (not read)"),
+                "a file the command line or Python front end has read (InputSpec::attach_signal)",
             )),
         };
         let u = build().map_err(|e| in_table("input", e))?;
@@ -866,9 +944,16 @@ mod tests {
         assert!(file.input.as_ref().unwrap().generate(10, 1, 0).is_err());
         let bad = serde_json::from_str::<Spec>(r#"{"input": {"kind": "sine"}}"#);
         assert!(bad.is_err());
-        // The Monte Carlo experiment refuses a system with inputs rather than dropping them.
+        // An attached file gives its first rows; a short one names input.path.
+        let mut attached = file.input.clone().unwrap();
+        attached.attach_signal(Mat::from_fn(20, 1, |i, _| i as f64)).unwrap();
+        assert_eq!(attached.generate(10, 1, 0).unwrap(), Mat::from_fn(10, 1, |i, _| i as f64));
+        let e = attached.generate(30, 1, 0).unwrap_err();
+        assert!(e.to_string().contains("input.path") && e.to_string().contains("20 rows"), "{e}");
+        // The Monte Carlo experiment runs a PRBS input (issue 14), but it refuses the default
+        // guarantees = true with any input rather than report bounds that do not apply.
         let e = crate::experiment::plan::plan(&spec).unwrap_err();
-        assert!(e.to_string().contains("does not yet support measured inputs"), "{e}");
+        assert!(e.to_string().contains("experiment.guarantees"), "{e}");
         let d_only: Spec =
             toml_like(r#"{"system": {"A": [[0.5]], "C": [[1.0]], "K": [[0.3]], "R": [[1.0]], "D": [[2.0]]}}"#);
         let e = d_only.system.as_ref().unwrap().to_model().unwrap_err();

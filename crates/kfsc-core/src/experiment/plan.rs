@@ -145,9 +145,9 @@ fn run_size(spec: &Spec, points: &[SweepPoint], samples: &[usize]) -> Result<Run
         .ok_or_else(|| Error::invalid("system", "missing", "a [system] to simulate"))?
         .to_model()?
         .to_innovations()?;
-    // A measured input runs only as a fresh white draw per trial, with the identification
-    // options identification with inputs supports (super::inputs; docs/inputs.md).
-    super::inputs::trial_input(spec, &truth, points)?;
+    // A measured input: its table, an attached file's size, and the identification options
+    // identification with inputs supports (super::inputs; docs/inputs.md).
+    super::inputs::trial_input(spec, &truth, points, samples.last().copied().unwrap_or(0))?;
     let (n, m) = (truth.n(), truth.m());
     let mut size = RunSize {
         outputs: m,

@@ -63,7 +63,11 @@ fn prepare(spec: &Spec, plan: &Plan) -> Result<Prepared> {
             })
         })
         .collect::<Result<Vec<_>>>()?;
-    let input = trial_input(spec, &truth_inn, &plan.points)?;
+    let input = trial_input(spec, &truth_inn, &plan.points, plan.samples.last().copied().unwrap_or(0))?;
+    if let Some(file @ TrialInput::File { .. }) = &input {
+        // The plan of a file input is defined without its values (kfsc merge); trials are not.
+        file.signal()?;
+    }
     let constants =
         spec.experiment.guarantees.then(|| constants_cell(fnv1a(&serde_json::to_string(system).unwrap_or_default())));
     Ok(Prepared { truth, truth_inn, settings, input, constants })

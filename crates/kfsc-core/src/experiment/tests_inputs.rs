@@ -2,6 +2,8 @@
 
 use std::sync::atomic::AtomicBool;
 
+use faer::Mat;
+
 use super::*;
 use crate::spec::Spec;
 
@@ -85,7 +87,7 @@ fn the_input_changes_the_trial_and_its_draw_is_not_the_noise() {
         assert_ne!(s.ce, l.ce);
         assert!(l.ce.unwrap().j_state.is_finite());
     }
-    let input = trial_input(&input_spec(&[600], 1, WHITE), &spec_truth(), &[Default::default()]).unwrap().unwrap();
+    let input = trial_input(&input_spec(&[600], 1, WHITE), &spec_truth(), &[Default::default()], 600).unwrap().unwrap();
     let u = input.draw(200, 5).unwrap();
     let noise = crate::simulate::white_input(faer::mat![[2.0]].as_ref(), 200, 5).unwrap();
     assert_ne!(u, noise, "the input must come from its own stream, not the noise's");
@@ -98,8 +100,9 @@ fn spec_truth() -> crate::model::InnovationsModel {
 #[test]
 fn inputs_the_run_cannot_redraw_or_evaluate_exactly_are_refused_by_the_plan() {
     let cases: Vec<(Spec, &str)> = vec![
-        (input_spec(&[500], 1, r#"{"kind": "file", "path": "u.csv"}"#), "cannot be redrawn per trial"),
-        (input_spec(&[500], 1, r#"{"kind": "prbs", "period": 2}"#), "does not yet support measured inputs"),
+        (input_spec(&[500], 1, r#"{"kind": "prbs", "period": 0}"#), "input.period"),
+        (input_spec(&[500], 1, r#"{"kind": "prbs", "amplitude": -1.0}"#), "input.amplitude"),
+        (input_spec(&[500], 1, r#"{"kind": "prbs", "columns": 2}"#), "input.columns"),
         (input_spec(&[500], 1, r#"{"kind": "white", "covariance": [[1.0, 0.0], [0.0, 1.0]]}"#), "input.covariance"),
         (input_spec(&[500], 1, r#"{"kind": "white", "covariance": [[-1.0]]}"#), "covariance"),
         (input_spec(&[500], 1, "null"), "an [input] table"),
@@ -124,4 +127,111 @@ fn inputs_the_run_cannot_redraw_or_evaluate_exactly_are_refused_by_the_plan() {
         assert!(e.to_string().contains(needle), "{needle:?} not in {e}");
         assert!(run_unit(&spec, 0).is_err());
     }
+}
+
+const PRBS: &str = r#"{"kind": "prbs", "amplitude": 1.5, "period": 3}"#;
+
+#[test]
+fn a_prbs_run_gives_finite_j_falling_with_the_sample_length() {
+    let spec = input_spec(&[500, 2000, 8000], 6, PRBS);
+    let rows = run_all(&spec, 2);
+    assert_eq!(rows.len(), 18);
+    for r in &rows {
+        assert!(r.failure.is_none() && r.ce_failure.is_none() && r.robust_failure.is_none(), "{r:?}");
+        for e in [r.ce.unwrap(), r.robust.unwrap()] {
+            assert!(e.j_state.is_finite() && e.j_output.is_finite() && e.j_state > 0.0, "{r:?}");
+        }
+    }
+    let rep = report(&rows, spec.experiment.condition_rho);
+    for robust in [false, true] {
+        let m: Vec<f64> = rep
+            .per_samples
+            .iter()
+            .map(|s| if robust { s.all.robust_j_state } else { s.all.ce_j_state }.unwrap().median)
+            .collect();
+        assert!(m[0] > m[1] && m[1] > m[2], "robust = {robust}: medians {m:?} do not fall with T");
+    }
+    // As for the white input: a 16-fold range of T with 6 trials gives the slope to about +-0.2.
+    let slope = rep.slope.ce_j_state.unwrap();
+    assert!((-0.8..-0.3).contains(&slope), "CE slope {slope}");
+}
+
+#[test]
+fn a_prbs_trial_draws_a_random_phase_prbs_from_the_input_stream() {
+    let input = trial_input(&input_spec(&[600], 1, PRBS), &spec_truth(), &[Default::default()], 600).unwrap().unwrap();
+    let u = input.draw(600, 5).unwrap();
+    assert_eq!(u, crate::simulate::stationary_prbs_input(1.5, 3, 1, 600, crate::simulate::input_seed(5)).unwrap());
+    assert!(u.col(0).iter().all(|v| v.abs() == 1.5));
+    // The phase varies over trials: the first level lasts 1, 2 or 3 samples.
+    let mut firsts = std::collections::BTreeSet::new();
+    for seed in 0..40 {
+        let u = input.draw(10, seed).unwrap();
+        firsts.insert((1..10).find(|&k| u[(k, 0)] != u[(0, 0)]).unwrap_or(10).min(4));
+    }
+    assert!(firsts.contains(&1) && firsts.contains(&2), "{firsts:?}");
+}
+
+/// A fixed design of 8000 rows (a PRBS drawn once), attached as a front end would.
+fn file_spec(samples: &[usize], trials: usize, rows: usize) -> Spec {
+    let mut spec = input_spec(samples, trials, r#"{"kind": "file", "path": "u.csv"}"#);
+    let u = crate::simulate::prbs_input(1.5, 1, 1, rows, 99).unwrap();
+    spec.input.as_mut().unwrap().attach_signal(u).unwrap();
+    spec
+}
+
+#[test]
+fn a_file_run_is_a_fixed_design_with_deterministic_input_error() {
+    let spec = file_spec(&[500, 2000, 8000], 6, 8000);
+    let one = run_all(&spec, 1);
+    let two = run_all(&spec, 2);
+    assert_eq!(without_timings(&one), without_timings(&two));
+    // At T = 500 an identified A^ can have rho >= 1, a failure of the least squares for B, D
+    // (as with a white input, docs/inputs.md): recorded in the row, left out of the statistics.
+    let failed = one.iter().filter(|r| r.failure.is_some()).count();
+    assert!(failed <= 1, "{failed} failed trials");
+    for r in one.iter().filter(|r| r.failure.is_none() || r.samples > 500) {
+        assert!(r.failure.is_none(), "{r:?}");
+        assert!(r.ce.unwrap().j_state.is_finite() && r.robust.unwrap().j_state > 0.0, "{r:?}");
+    }
+    let rep = report(&one, spec.experiment.condition_rho);
+    let m: Vec<f64> = rep.per_samples.iter().map(|s| s.all.ce_j_state.unwrap().median).collect();
+    assert!(m[0] > m[1] && m[1] > m[2], "medians {m:?} do not fall with T");
+    // Every trial's input is the file's first T rows: the trial at T = 500 identifies from
+    // exactly those, so re-running it alone with the same file gives the same row.
+    let unit = run_unit(&spec, 0).unwrap();
+    assert_eq!(without_timings(&unit)[0], without_timings(&one[..1])[0]);
+    // The content is in the spec's hash; the same path with other values is another run.
+    let other = {
+        let mut s = input_spec(&[500, 2000, 8000], 6, r#"{"kind": "file", "path": "u.csv"}"#);
+        s.input.as_mut().unwrap().attach_signal(crate::simulate::prbs_input(1.5, 1, 1, 8000, 98).unwrap()).unwrap();
+        s
+    };
+    assert_ne!(plan(&spec).unwrap().spec_hash, plan(&other).unwrap().spec_hash);
+}
+
+#[test]
+fn bad_file_inputs_are_refused_naming_input_path() {
+    // Too short for the largest T: the plan says so before any trial.
+    let e = plan(&file_spec(&[500, 2000], 1, 1999)).unwrap_err().to_string();
+    assert!(e.contains("input.path") && e.contains("1999 rows") && e.contains("2000"), "{e}");
+    // Wrong columns.
+    let mut s = input_spec(&[500], 1, r#"{"kind": "file", "path": "u.csv"}"#);
+    s.input.as_mut().unwrap().attach_signal(Mat::from_fn(600, 2, |i, j| (i + j) as f64)).unwrap();
+    let e = plan(&s).unwrap_err().to_string();
+    assert!(e.contains("input.path") && e.contains("2 columns"), "{e}");
+    // Not finite.
+    let mut s = input_spec(&[500], 1, r#"{"kind": "file", "path": "u.csv"}"#);
+    let mut u = Mat::from_fn(600, 1, |i, _| i as f64);
+    u[(7, 0)] = f64::NAN;
+    let e = s.input.as_mut().unwrap().attach_signal(u).unwrap_err().to_string();
+    assert!(e.contains("input.path") && e.contains("row 8"), "{e}");
+    // A pinned hash that the file no longer has.
+    let mut s = input_spec(&[500], 1, r#"{"kind": "file", "path": "u.csv", "content_hash": "0123456789abcdef"}"#);
+    let e = s.input.as_mut().unwrap().attach_signal(Mat::from_fn(600, 1, |i, _| i as f64)).unwrap_err().to_string();
+    assert!(e.contains("input.content_hash") && e.contains("changed"), "{e}");
+    // Not attached: the plan is defined (kfsc merge needs it), the trials are not.
+    let s = input_spec(&[500], 1, r#"{"kind": "file", "path": "u.csv"}"#);
+    assert!(plan(&s).is_ok());
+    let e = run_unit(&s, 0).unwrap_err().to_string();
+    assert!(e.contains("input.path") && e.contains("not read"), "{e}");
 }

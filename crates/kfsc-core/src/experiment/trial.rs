@@ -1,9 +1,10 @@
 //! One Monte Carlo trial: simulate, identify, design both filters, evaluate; its row.
 //!
-//! With a measured input ([`TrialInput`], [`run_trial_with_inputs`]) the trial draws its
-//! white input from the trial seed's input stream, simulates with it (the same noise draws
-//! as without), identifies with [`identify_with_inputs`] and evaluates `J` exactly with the
-//! input's covariance ([`evaluate_with_inputs`]); the row has the same fields.
+//! With a measured input ([`TrialInput`], [`run_trial_with_inputs`]) the trial takes its
+//! input (a white or PRBS draw from the trial seed's input stream, or a file's first `T`
+//! rows), simulates with it (the same noise draws as without), identifies with
+//! [`identify_with_inputs`] and evaluates `J` exactly for that input ([`TrialInput::evaluate`]);
+//! the row has the same fields.
 //!
 //! A trial is left out of the statistics only when no filter at all could be designed
 //! (method.md section 6): a failed robust design keeps the CE filter's `J` (and a failed CE
@@ -18,7 +19,7 @@ use super::inputs::TrialInput;
 use super::json_f64;
 use crate::bounds::{auto_regularization, theorem1, theorem3_on_aligned_model, Constants};
 use crate::error::Error;
-use crate::evaluate::{alignment_from_observability, evaluate, evaluate_with_inputs};
+use crate::evaluate::{alignment_from_observability, evaluate};
 use crate::filter::{design_ce, design_robust, Predictor, RobustFilter};
 use crate::identify::{identify, identify_with_inputs, IdentifyOptions, InputOptions};
 use crate::model::{InnovationsModel, SystemModel};
@@ -295,7 +296,7 @@ fn trial_stages(
     let score = |p: &Predictor| {
         match input {
             None => evaluate(truth_inn, p, s.as_ref()),
-            Some(i) => evaluate_with_inputs(truth_inn, p, s.as_ref(), i.covariance.as_ref()),
+            Some(i) => i.evaluate(truth_inn, p, s.as_ref()),
         }
         .map(|j| FilterError { j_state: j.j_state, j_output: j.j_output })
         .map_err(|e| ("evaluate", e))
