@@ -304,13 +304,17 @@ pub struct EvaluateArgs {
     /// Write the JSON here instead of stdout.
     #[arg(short, long)]
     pub output: Option<PathBuf>,
-    /// With a [system] B and an [input] table that is not white: the length of the simulated
-    /// run of the empirical J.
+    /// With a [system] B and an empirical J (a file input, or --empirical): the length of the
+    /// simulated run.
     #[arg(long, default_value_t = 200_000)]
     pub samples: usize,
     /// With an empirical J: the seed of the simulated run.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// With a [system] B: the empirical J on one simulated run (--samples, --seed) even where
+    /// an exact one exists (white and PRBS inputs).
+    #[arg(long)]
+    pub empirical: bool,
 }
 
 /// `kfsc filter`.

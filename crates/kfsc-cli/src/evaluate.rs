@@ -5,22 +5,29 @@
 //! says so in `basis`.
 //!
 //! A system with inputs (`[system] B`) is evaluated with its `[input]` table: a white input
-//! gives the exact `J` ([`kfsc_core::evaluate::evaluate_with_inputs`]); any other input an
-//! empirical `J` on one simulated run of `--samples` steps (`--seed`), and `input` in the
-//! output says which.
+//! gives the exact `J` ([`kfsc_core::evaluate::evaluate_with_inputs`]), a PRBS the exact `J`
+//! of the stationary (random-phase) PRBS ([`kfsc_core::evaluate::evaluate_with_prbs`]); a
+//! file input, or `--empirical`, an empirical `J` on one simulated run of `--samples` steps
+//! (`--seed`). `input` in the output says which input and route, `evaluation` is `"exact"`
+//! or `"empirical"`.
 
-use kfsc_core::evaluate::{alignment, evaluate, evaluate_empirical_with_inputs, evaluate_with_inputs, Basis};
+use kfsc_core::evaluate::{
+    alignment, evaluate, evaluate_empirical_with_inputs, evaluate_with_inputs, evaluate_with_prbs, Basis, Prbs,
+};
 use kfsc_core::linalg::mat_from_rows;
 use kfsc_core::spec::{InputSpec, Spec};
 use kfsc_core::{Evaluation, InnovationsModel};
 use serde_json::{json, Value};
+use std::path::Path;
 
 use crate::args::EvaluateArgs;
 use crate::error::{CliError, CliResult};
 use crate::files::{json_text, number, read_filters, read_system, write_output, FilterDoc};
 
 pub fn run(args: &EvaluateArgs) -> CliResult<()> {
-    let (spec, _, truth) = read_system(&args.spec)?;
+    let (mut spec, _, truth) = read_system(&args.spec)?;
+    let spec_origin = args.spec.display().to_string();
+    crate::simulate::attach_input_file(&mut spec, args.spec.parent().unwrap_or(Path::new(".")), &spec_origin)?;
     let origin = args.filter.display().to_string();
     let file = read_filters(&args.filter)?;
     let results = file
@@ -80,9 +87,15 @@ fn evaluate_one(
     }
     let spec_origin = args.spec.display().to_string();
     let (evaluation, input) = match &spec.input {
-        Some(InputSpec::White { covariance }) => {
+        Some(InputSpec::White { covariance }) if !args.empirical => {
             let cov = mat_from_rows("input.covariance", covariance).map_err(|e| CliError::core(&spec_origin, e))?;
             (evaluate_with_inputs(truth, &predictor, s.as_ref(), cov.as_ref()).map_err(core)?, "white (exact)")
+        }
+        Some(table @ InputSpec::Prbs { amplitude, period, .. }) if !args.empirical => {
+            // The table's own checks (amplitude, period, columns), errors naming input.*.
+            table.generate(1, truth.inputs(), 0).map_err(|e| CliError::core(&spec_origin, e))?;
+            let prbs = Prbs { amplitude: *amplitude, period: *period };
+            (evaluate_with_prbs(truth, &predictor, s.as_ref(), &prbs).map_err(core)?, "prbs (exact, stationary)")
         }
         _ => {
             let u = crate::simulate::input_for(spec, truth.inputs(), args.samples, args.seed, &spec_origin)?;
@@ -100,5 +113,6 @@ fn evaluate_one(
         "stable": stable,
         "basis": basis,
         "input": input,
+        "evaluation": if input.starts_with("empirical") { "empirical" } else { "exact" },
     }))
 }

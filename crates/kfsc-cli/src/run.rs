@@ -86,8 +86,11 @@ fn load_or(path: Option<&Path>, fallback: &str, fallback_name: &str) -> CliResul
 /// it starts (the spec, Assumption 1 on the system, the memory budget of the plan; for
 /// `[data]`, the recording and the budget of its identification and design).
 pub fn check(args: &CheckArgs) -> CliResult<()> {
-    let loaded = load(Some(&args.spec))?;
+    let mut loaded = load(Some(&args.spec))?;
     loaded.spec.validate().map_err(|e| CliError::core(args.spec.display(), e))?;
+    if loaded.spec.system.is_some() {
+        crate::simulate::attach_input_file(&mut loaded.spec, &loaded.base, &args.spec.display().to_string())?;
+    }
     if loaded.spec.data.is_some() {
         let data = crate::data_run::prepare(&loaded)?;
         println!(
@@ -181,6 +184,11 @@ pub fn settings_hash(spec: &Spec) -> String {
     if !spec.sweep.is_empty() {
         key["sweep"] = json!(spec.sweep);
     }
+    // Likewise without an input; with one, the table (for a file, its path and the hash of
+    // its values) is part of the key, so --resume refuses a changed input file.
+    if let Some(input) = &spec.input {
+        key["input"] = json!(input);
+    }
     fnv1a(&key.to_string())
 }
 
@@ -270,6 +278,9 @@ pub fn run(args: &RunArgs) -> CliResult<()> {
         crate::outdir::write_manifest(&out, "data", crate::outdir::DATA_FILES)?;
         return crate::data_run::run(&data, &out);
     }
+    // A file input is read (relative to the spec's folder) and attached before the plan,
+    // which checks its size; the hash of its values enters spec.json and the run's hashes.
+    crate::simulate::attach_input_file(&mut loaded.spec, &loaded.base, &origin)?;
     let plan = plan(&loaded.spec).map_err(|e| CliError::core(&origin, e))?;
     crate::outdir::claim(&out, args.resume, args.force)?;
     crate::outdir::write_manifest(
@@ -316,7 +327,7 @@ fn monte_carlo(
             std::fs::read_to_string(&run_path).ok().and_then(|t| serde_json::from_str(&t).ok()).unwrap_or_default();
         if old["settings_hash"].as_str().is_some_and(|h| h != hash) {
             return Err(CliError::input(format!(
-                "{}: --resume: the rows there come from different settings (system, identification, robust, sweep or seed); use another -o/--output",
+                "{}: --resume: the rows there come from different settings (system, input, identification, robust, sweep or seed); use another -o/--output",
                 out.display()
             )));
         }

@@ -8,7 +8,12 @@
 //!
 //! A `[system]` with `B` is driven by the `[input]` table: `white` and `prbs` inputs are drawn
 //! from the seed's input stream ([`kfsc_core::simulate::input_seed`], distinct from the
-//! noise's), a `file` input supplies its first T rows. `--inputs-out` writes the input used.
+//! noise's), a `file` input (its path relative to the spec's folder) supplies its first T
+//! rows. `--inputs-out` writes the input used. The PRBS here starts a level at every multiple
+//! of the period, as it always did; `kfsc run`'s trials draw the random-phase (stationary)
+//! PRBS instead ([`kfsc_core::simulate::stationary_prbs_input`]).
+
+use std::path::Path;
 
 use faer::Mat;
 use kfsc_core::budget::check_trajectory;
@@ -19,8 +24,26 @@ use crate::args::SimulateArgs;
 use crate::error::{CliError, CliResult};
 use crate::files::{read_csv, read_system, write_csv};
 
-/// The input of `samples` steps for a system with `inputs` input columns, as `[input]` says;
-/// `origin` names the spec in errors.
+/// Reads the file of a `kind = "file"` `[input]` table and attaches its values to the spec
+/// ([`InputSpec::attach_signal`], which also records the hash of its values); any other
+/// table is left alone. A relative `path` is resolved against `base`, the spec file's folder
+/// (as `[data] path` is). Every error names `input.path` and the file.
+pub fn attach_input_file(spec: &mut Spec, base: &Path, origin: &str) -> CliResult<()> {
+    let Some(table @ InputSpec::File { .. }) = spec.input.as_mut() else {
+        return Ok(());
+    };
+    let InputSpec::File { path, signal: None, .. } = &*table else {
+        return Ok(());
+    };
+    let resolved = base.join(path);
+    let u = read_csv(&resolved).map_err(|e| {
+        CliError::input(format!("{origin}: input.path = {path:?} (relative to the spec's folder): {e}"))
+    })?;
+    table.attach_signal(u).map_err(|e| CliError::core(origin, e))
+}
+
+/// The input of `samples` steps for a system with `inputs` input columns, as `[input]` says
+/// (a file input attached first, [`attach_input_file`]); `origin` names the spec in errors.
 pub fn input_for(spec: &Spec, inputs: usize, samples: usize, seed: u64, origin: &str) -> CliResult<Mat<f64>> {
     let table = spec.input.as_ref().ok_or_else(|| {
         CliError::input(format!(
@@ -28,20 +51,16 @@ pub fn input_for(spec: &Spec, inputs: usize, samples: usize, seed: u64, origin: 
              \"prbs\" or \"file\""
         ))
     })?;
-    match table {
-        InputSpec::File { path } => {
-            let u = read_csv(std::path::Path::new(path))?;
-            if u.ncols() != inputs || u.nrows() < samples {
-                return Err(CliError::input(format!(
-                    "{origin}: [input] path = {path:?} is {} x {}, expected at least {samples} rows and {inputs} columns",
-                    u.nrows(),
-                    u.ncols()
-                )));
-            }
-            Ok(u.as_ref().subrows(0, samples).to_owned())
+    if let InputSpec::File { path, signal: Some(u), .. } = table {
+        if u.ncols() != inputs || u.nrows() < samples {
+            return Err(CliError::input(format!(
+                "{origin}: [input] path = {path:?} is {} x {}, expected at least {samples} rows and {inputs} columns",
+                u.nrows(),
+                u.ncols()
+            )));
         }
-        other => other.generate(samples, inputs, input_seed(seed)).map_err(|e| CliError::core(origin, e)),
     }
+    table.generate(samples, inputs, input_seed(seed)).map_err(|e| CliError::core(origin, e))
 }
 
 pub fn run(args: &SimulateArgs) -> CliResult<()> {
@@ -49,7 +68,8 @@ pub fn run(args: &SimulateArgs) -> CliResult<()> {
         return Err(CliError::input("--samples: must be at least 1"));
     }
     let origin = args.spec.display().to_string();
-    let (spec, model, inn) = read_system(&args.spec)?;
+    let (mut spec, model, inn) = read_system(&args.spec)?;
+    attach_input_file(&mut spec, args.spec.parent().unwrap_or(Path::new(".")), &origin)?;
     check_trajectory(args.samples, inn.m(), "--samples").map_err(|e| CliError::core(&origin, e))?;
     let allowed = args.allow_unstable || spec.system.as_ref().is_some_and(|s| s.allow_unstable);
     let rho = inn.rho_a().map_err(|e| CliError::core(&origin, e))?;

@@ -67,7 +67,7 @@ fn the_pipeline_runs_with_inputs_and_applies_the_recorded_means() {
 }
 
 #[test]
-fn the_exact_model_has_zero_error_and_a_prbs_input_is_evaluated_empirically() {
+fn the_exact_model_has_zero_error_and_a_prbs_input_is_evaluated_exactly_or_on_request_empirically() {
     let d = scratch("inputs_exact");
     let spec = path(&d, "sys.toml");
     std::fs::write(&spec, format!("{SYSTEM}\n[input]\nkind = \"prbs\"\namplitude = 2.0\nperiod = 3\n")).unwrap();
@@ -80,8 +80,14 @@ fn the_exact_model_has_zero_error_and_a_prbs_input_is_evaluated_empirically() {
     .unwrap();
     let filters = path(&d, "filter.json");
     ok(&kfsc(&["design", &model, "--method", "ce", "-o", &filters]));
-    let eval: Value = serde_json::from_str(&ok(&kfsc(&["evaluate", &spec, &filters, "--samples", "20000"]))).unwrap();
+    let eval: Value = serde_json::from_str(&ok(&kfsc(&["evaluate", &spec, &filters]))).unwrap();
+    assert_eq!(eval["input"], "prbs (exact, stationary)");
+    assert_eq!(eval["evaluation"], "exact");
+    assert!(eval["j_state"].as_f64().unwrap() < 1e-9, "{eval}");
+    let args = ["evaluate", &spec, &filters, "--samples", "20000", "--empirical"];
+    let eval: Value = serde_json::from_str(&ok(&kfsc(&args))).unwrap();
     assert_eq!(eval["input"], "empirical (one simulated run)");
+    assert_eq!(eval["evaluation"], "empirical");
     assert!(eval["j_state"].as_f64().unwrap() < 1e-9, "{eval}");
     // The PRBS the simulation used takes the two levels only.
     let (y, u) = (path(&d, "y.csv"), path(&d, "u.csv"));
