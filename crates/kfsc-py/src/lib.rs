@@ -50,6 +50,7 @@ fn kfsc_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(run::_run_unit, m)?)?;
     m.add_function(wrap_pyfunction!(run::_report, m)?)?;
     m.add_function(wrap_pyfunction!(run::_run_local, m)?)?;
+    m.add_function(wrap_pyfunction!(run::_input_hash, m)?)?;
     // The core's time alone on a call's arguments, for the overhead in benches/peers.
     m.add_function(wrap_pyfunction!(timing::_core_time, m)?)?;
     Ok(())

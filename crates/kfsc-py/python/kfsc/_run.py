@@ -16,13 +16,61 @@ from kfsc import _kfsc
 SpecLike = Union[str, "os.PathLike[str]", Mapping[str, Any]]
 
 
-def run_unit(spec_json: str, index: int) -> str:
+def run_unit(spec_json: str, index: int, signal: Any = None) -> str:
     """Work unit ``index`` of the run ``spec_json``: its trial rows as JSON text.
 
     The function an executor maps: a pure function of its arguments, importable by
-    reference in a fresh worker process (``kfsc._run.run_unit``).
+    reference in a fresh worker process (``kfsc._run.run_unit``). ``signal`` is the array of
+    a ``kind = "file"`` input (read once by ``kfsc.run``, shipped with each unit).
     """
-    return _kfsc._run_unit(spec_json, index)
+    return _kfsc._run_unit(spec_json, index, signal)
+
+
+def _base(spec: Any) -> Path:
+    """The folder a relative ``[input] path`` is resolved against: the TOML file's (as the
+    CLI does, and as for ``[data] path``), or the working directory for a dict."""
+    if isinstance(spec, (str, os.PathLike)):
+        return Path(spec).parent
+    return Path.cwd()
+
+
+def _read_input_file(path: Path) -> Any:
+    """The values of an input file as a float64 array ``(rows, columns)``: ``.npy``, or the
+    CLI's CSV format (comma-separated numbers, a row per time step, blank lines skipped, the
+    first non-blank line a header when one of its fields is not a number). Errors name
+    ``input.path``; finiteness and the shape are checked by the core."""
+    import numpy as np
+
+    try:
+        if path.suffix == ".npy":
+            u = np.load(path, allow_pickle=False)
+        else:
+            lines = path.read_text().splitlines()
+            first = next((i for i, line in enumerate(lines) if line.strip()), None)
+            if first is None:
+                raise ValueError("no rows")
+            skip = first
+            try:
+                [float(f) for f in lines[first].split(",")]
+            except ValueError:
+                skip = first + 1  # a header row
+            u = np.loadtxt(path, delimiter=",", skiprows=skip, ndmin=2, dtype=float, comments=None)
+    except (OSError, ValueError) as e:
+        raise _kfsc.SpecError(f"input.path = {str(path)!r}: cannot read: {e}") from None
+    u = np.asarray(u, dtype=float)
+    return u.reshape(-1, 1) if u.ndim == 1 else u
+
+
+def _attach(spec_dict: dict, base: Path) -> Any:
+    """The array of a ``kind = "file"`` input (``None`` for any other spec), with its
+    ``content_hash`` recorded in the spec (so ``spec.json`` carries the file's identity)."""
+    table = spec_dict.get("input")
+    if not isinstance(table, dict) or table.get("kind") != "file" or not isinstance(table.get("path"), str):
+        return None
+    signal = _read_input_file(base / table["path"])
+    # A hash the spec pins is compared by the core; otherwise record the file's.
+    table.setdefault("content_hash", _kfsc._input_hash(signal))
+    return signal
 
 
 def _load(spec: SpecLike) -> dict:
@@ -117,7 +165,9 @@ def run(
     ----------
     spec : path or dict
         A TOML spec file (as for ``kfsc run``) or a dict of the same structure
-        (``{"system": {"A": ..., ...}, "experiment": {...}, ...}``).
+        (``{"system": {"A": ..., ...}, "experiment": {...}, ...}``). An ``[input]`` of
+        ``kind = "file"`` is read here (its ``path`` relative to the TOML file's folder, or
+        to the working directory for a dict) and shipped to the workers with each unit.
     samples, trials, seed, threads : optional
         Override ``[experiment]`` ``samples`` (an int or a list), ``trials``, ``seed`` and
         ``threads`` (0: all cores; used only without an executor).
@@ -155,6 +205,7 @@ def run(
         ``Ctrl-C`` during a local run stops it after the trials in flight.
     """
     spec_dict = _load(spec)
+    signal = _attach(spec_dict, _base(spec))
     if out is not None:
         _claim(Path(out), force)
     experiment = spec_dict.setdefault("experiment", {})
@@ -175,11 +226,11 @@ def run(
     except (TypeError, ValueError) as e:
         raise _kfsc.SpecError(f"invalid spec: {e}") from None
     if executor is None:
-        report_json, rows_json = _kfsc._run_local(text, _whole("threads", experiment.get("threads", 0), 0))
+        report_json, rows_json = _kfsc._run_local(text, _whole("threads", experiment.get("threads", 0), 0), signal)
         rows = json.loads(rows_json)
     else:
-        plan = json.loads(_kfsc._plan(text))
-        futures = [executor.submit(run_unit, text, unit["index"]) for unit in plan["units"]]
+        plan = json.loads(_kfsc._plan(text, signal))
+        futures = [executor.submit(run_unit, text, unit["index"], signal) for unit in plan["units"]]
         rows = [row for future in futures for row in json.loads(future.result())]
         report_json = _kfsc._report(text, json.dumps(rows))
     report = json.loads(report_json)
