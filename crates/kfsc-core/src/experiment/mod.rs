@@ -15,8 +15,9 @@
 //! sees the same simulated trajectories (common random numbers): differences between points
 //! are the settings', not the noise's.
 //!
-//! Measured inputs: a system with `B` runs with a white `[input]`, a fresh draw per trial
-//! ([`inputs`](mod@inputs) says which specs run and why).
+//! Measured inputs: a system with `B` runs with a white or PRBS `[input]` (a fresh draw per
+//! trial) or a file input (a fixed design, the same signal in every trial), `J` exact for
+//! each ([`inputs`](mod@inputs) says which specs run and why).
 //!
 //! Files: [`trial`] (one trial and its row), [`inputs`](mod@inputs) (the measured input), [`plan`](mod@plan) (work units and the
 //! spec's hash), [`runner`] (trials in parallel, work units), [`stats`] (order statistics),
