@@ -174,3 +174,24 @@ fn bad_file_inputs_exit_2_naming_input_path() {
         }
     }
 }
+
+#[test]
+fn shards_of_a_file_run_merge_into_the_whole_run_without_rereading_the_file() {
+    let dir = scratch("run_inputs_file_shards");
+    let spec = file_spec(&dir, 8000);
+    let run = |extra: &[&str], out: &Path| {
+        let base = ["run", spec.as_str(), "--samples", "1000,4000", "--trials", "4", "--out"];
+        let o = kfsc(&[&base[..], &[out.to_str().unwrap()], extra].concat());
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    let (whole, a, b, merged) = (dir.join("whole"), dir.join("a"), dir.join("b"), dir.join("merged"));
+    run(&[], &whole);
+    run(&["--shard", "0/2"], &a);
+    run(&["--shard", "1/2"], &b);
+    // The file is gone: merge works from the shards' spec.json (the content hash in it).
+    std::fs::remove_file(dir.join("u.csv")).unwrap();
+    let o = kfsc(&["merge", a.to_str().unwrap(), b.to_str().unwrap(), "--out", merged.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let read = |d: &Path| std::fs::read_to_string(d.join("report.json")).unwrap();
+    assert_eq!(read(&whole), read(&merged));
+}
