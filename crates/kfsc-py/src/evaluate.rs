@@ -42,6 +42,10 @@ use crate::model::innovations_of;
 ///     For a true system with measured inputs (``B``): the covariance of a white Gaussian
 ///     input; ``J^2`` is then the noise part plus the input part, which depends on
 ///     ``B - S B^`` and ``D - D^`` (zero for the exact model; docs/inputs.md).
+/// input_prbs : (float, int), optional
+///     Instead of ``input_covariance``: the input is a stationary (random-phase) PRBS of this
+///     ``(amplitude, period)``, each input column independent; ``J`` is exact for it (it
+///     depends on the input's autocovariance ``amplitude^2 (1 - |tau|/period)`` only).
 ///
 /// Returns
 /// -------
@@ -59,13 +63,14 @@ use crate::model::innovations_of;
 /// RiccatiError
 ///     A noise-form truth without a stabilizing Riccati solution.
 #[pyfunction]
-#[pyo3(signature = (true_model, filter, basis = None, input_covariance = None))]
+#[pyo3(signature = (true_model, filter, basis = None, input_covariance = None, input_prbs = None))]
 pub(crate) fn evaluate<'py>(
     py: Python<'py>,
     true_model: &Bound<'py, PyAny>,
     filter: PyRef<'py, PyFilter>,
     basis: Option<&str>,
     input_covariance: Option<&Bound<'py, PyAny>>,
+    input_prbs: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let truth = innovations_of("true_model", true_model)?;
     let model = &filter.source.model;
@@ -93,11 +98,33 @@ pub(crate) fn evaluate<'py>(
         kfsc_core::Predictor::Static(_) => 100.0 * joint.powi(3),
         kfsc_core::Predictor::Fir(f) => 10.0 * (f.phi_v.len() as f64).powi(2) * joint.powi(2),
     };
+    if let Some(prbs) = input_prbs {
+        if input_covariance.is_some() {
+            return Err(PyValueError::new_err("pass one of `input_covariance` and `input_prbs`, not both"));
+        }
+        let pair: (Bound<'py, PyAny>, Bound<'py, PyAny>) = prbs.extract().map_err(|_| {
+            pyo3::exceptions::PyTypeError::new_err("`input_prbs` must be a pair (amplitude, period), e.g. (1.0, 3)")
+        })?;
+        let amplitude = crate::convert::real("input_prbs[0] (amplitude)", &pair.0)?;
+        let period = crate::convert::count("input_prbs[1] (period)", &pair.1, 1)?;
+        // The doubling of the weighted power sums: about 4 log2(P) products of the joint size.
+        let work = work * (2.0 + 4.0 * (period as f64 + 1.0).log2());
+        let prbs = kfsc_core::evaluate::Prbs { amplitude, period };
+        let j = core_call_sized(py, work, || {
+            kfsc_core::evaluate::evaluate_with_prbs(&truth, predictor, s.as_ref(), &prbs)
+        })?;
+        let out = PyDict::new(py);
+        out.set_item("j_state", j.j_state)?;
+        out.set_item("j_output", j.j_output)?;
+        out.set_item("stable", j.stable)?;
+        out.set_item("basis", basis)?;
+        return Ok(out);
+    }
     let j = match (input_covariance, truth.inputs()) {
         (None, 0) => core_call_sized(py, work, || kfsc_core::evaluate(&truth, predictor, s.as_ref()))?,
         (None, mu) => {
             return Err(PyValueError::new_err(format!(
-                "the true system has {mu} measured inputs: pass `input_covariance` ({mu}, {mu}), the covariance of a \
+                "the true system has {mu} measured inputs: pass `input_prbs` (amplitude, period) or `input_covariance` ({mu}, {mu}), the covariance of a \
                  white input"
             )))
         }

@@ -264,6 +264,7 @@ def evaluate(
     filter: Filter,
     basis: Literal["true"] | None = None,
     input_covariance: ArrayLike | None = None,
+    input_prbs: tuple[float, int] | None = None,
 ) -> _Evaluation: ...
 
 # Building blocks of kfsc.run (specs, plans, rows and reports cross as JSON text).
