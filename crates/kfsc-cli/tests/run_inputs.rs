@@ -129,6 +129,7 @@ fn a_file_run_is_deterministic_across_threads_and_resume_refuses_a_changed_file(
         reports.push(report);
     }
     assert_eq!(reports[0], reports[1]);
+    assert_eq!(reports[0]["input"]["kind"], "file", "{}", reports[0]["input"]);
     // The hash of the file's values is in spec.json; a changed file is another run.
     let saved: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("t1/spec.json")).unwrap()).unwrap();

@@ -131,14 +131,16 @@ pub fn trial_input(
                 "system.B (n x m_u) for the input to drive, or no [input] table",
             ))
         }
-        (_, None) => return Err(Error::invalid(
-            "input",
-            "missing",
-            format!(
+        (_, None) => {
+            return Err(Error::invalid(
+                "input",
+                "missing",
+                format!(
                 "an [input] table for the {mu} input(s) of system.B: kind = \"white\" with covariance ({mu} x {mu}), \
                      \"prbs\" or \"file\""
             ),
-        )),
+            ))
+        }
         (_, Some(table)) => table,
     };
     let input = match table {
@@ -202,4 +204,53 @@ pub fn trial_input(
         }
     }
     Ok(Some(input))
+}
+
+/// What drove a run's input and how its `J` is defined, as the report records it.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct InputRecord {
+    /// `"white"`, `"prbs"` or `"file"`.
+    pub kind: String,
+    /// A file input's `path`, as the spec writes it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub path: Option<String>,
+    /// A file input's `content_hash` (the hash of its values).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub content_hash: Option<String>,
+    /// The definition of `J` with this input.
+    pub j: String,
+}
+
+impl InputRecord {
+    /// The record of the spec's `[input]` (`None` without one).
+    pub fn of(spec: &Spec) -> Option<InputRecord> {
+        let exact = "J^2 = J_e^2 + J_u^2 (input independent of the noise)";
+        Some(match spec.input.as_ref()? {
+            InputSpec::White { .. } => InputRecord {
+                kind: "white".into(),
+                path: None,
+                content_hash: None,
+                j: format!("{exact}; a white Gaussian input drawn afresh per trial, J_u exact for its covariance"),
+            },
+            InputSpec::Prbs { .. } => InputRecord {
+                kind: "prbs".into(),
+                path: None,
+                content_hash: None,
+                j: format!(
+                    "{exact}; a random-phase (stationary) PRBS drawn afresh per trial, J_u exact for its \
+                     autocovariance a^2 (1 - |tau|/P)"
+                ),
+            },
+            InputSpec::File { path, content_hash, .. } => InputRecord {
+                kind: "file".into(),
+                path: Some(path.clone()),
+                content_hash: content_hash.clone(),
+                j: format!(
+                    "{exact}; a fixed design: every trial's input is the file's first T rows, and J_u^2 = (1/N) \
+                     sum_k ||d_k||^2 over the file's N rows, d the noise-free error of the filter on the true \
+                     system driven by the file from rest"
+                ),
+            },
+        })
+    }
 }

@@ -34,7 +34,7 @@ mod tests;
 mod tests_inputs;
 pub mod trial;
 
-pub use inputs::{trial_input, TrialInput};
+pub use inputs::{trial_input, InputRecord, TrialInput};
 pub use plan::{fnv1a, plan, spec_hash, Plan, TrialKey, Unit};
 pub use report::{report, report_for, PointReport, Report, RunReport, SampleStats, Slopes, SweepReport};
 pub use runner::{run_trials, run_unit};

@@ -9,6 +9,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
+use super::inputs::InputRecord;
 use super::json_f64;
 use super::plan::plan;
 use super::stats::{guarantee_stats, loglog_slope, GuaranteeStats, PairSummary, Summary};
@@ -38,6 +39,9 @@ pub struct SweepReport {
     pub sweep: Vec<String>,
     /// The points.
     pub points: Vec<PointReport>,
+    /// The measured input and how `J` treats it (absent without an input).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub input: Option<InputRecord>,
 }
 
 /// A run's report: without a sweep, the experiment report as before; with one, per point.
@@ -57,8 +61,9 @@ pub fn report_for(spec: &Spec, rows: &[TrialRow]) -> Result<RunReport> {
     let mut seen = std::collections::HashSet::new();
     let rows: Vec<&TrialRow> = rows.iter().filter(|r| plan.contains(&r.key()) && seen.insert(r.key())).collect();
     let condition_rho = spec.experiment.condition_rho;
+    let input = InputRecord::of(spec);
     if spec.sweep.is_empty() {
-        return Ok(RunReport::Single(report_of(rows, condition_rho)));
+        return Ok(RunReport::Single(Report { input, ..report_of(rows, condition_rho) }));
     }
     let points = plan
         .points
@@ -70,7 +75,7 @@ pub fn report_for(spec: &Spec, rows: &[TrialRow]) -> Result<RunReport> {
             PointReport { point: i, values: values.clone(), per_samples: rep.per_samples, slope: rep.slope }
         })
         .collect();
-    Ok(RunReport::Sweep(SweepReport { condition_rho, sweep: spec.sweep.keys().cloned().collect(), points }))
+    Ok(RunReport::Sweep(SweepReport { condition_rho, sweep: spec.sweep.keys().cloned().collect(), points, input }))
 }
 
 /// The statistics of one sample length (method.md section 6).
@@ -138,6 +143,9 @@ pub struct Report {
     pub per_samples: Vec<SampleStats>,
     /// Fitted slopes of the median against T.
     pub slope: Slopes,
+    /// The measured input and how `J` treats it (absent without an input).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub input: Option<InputRecord>,
 }
 
 /// The report of a set of rows (any order; they are sorted first).
@@ -211,5 +219,5 @@ fn report_of(mut rows: Vec<&TrialRow>, condition_rho: f64) -> Report {
         loglog_slope(&pts)
     };
     let slope = Slopes { ce_j_state: median(|p| p.ce_j_state), robust_j_state: median(|p| p.robust_j_state) };
-    Report { condition_rho, per_samples, slope }
+    Report { condition_rho, per_samples, slope, input: None }
 }

@@ -200,6 +200,15 @@ fn a_file_run_is_a_fixed_design_with_deterministic_input_error() {
     // exactly those, so re-running it alone with the same file gives the same row.
     let unit = run_unit(&spec, 0).unwrap();
     assert_eq!(without_timings(&unit)[0], without_timings(&one[..1])[0]);
+    // The report says what the input was and how J treats it.
+    let RunReport::Single(full) = report_for(&spec, &one).unwrap() else { panic!("no sweep here") };
+    let record = full.input.unwrap();
+    assert_eq!((record.kind.as_str(), record.path.as_deref()), ("file", Some("u.csv")));
+    assert_eq!(
+        record.content_hash.as_deref(),
+        Some(crate::spec::signal_hash(crate::simulate::prbs_input(1.5, 1, 1, 8000, 99).unwrap().as_ref()).as_str())
+    );
+    assert!(record.j.contains("first T rows"), "{}", record.j);
     // The content is in the spec's hash; the same path with other values is another run.
     let other = {
         let mut s = input_spec(&[500, 2000, 8000], 6, r#"{"kind": "file", "path": "u.csv"}"#);
