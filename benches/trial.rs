@@ -15,6 +15,7 @@ fn bench(c: &mut Criterion) {
     let system = SystemModel::Innovations(truth.clone());
     let settings = TrialSettings {
         identification: common::options(3, 5),
+        inputs: kfsc_core::identify::InputOptions::default(),
         robust: RobustOptions::default(),
         auto_regularization: false,
         constants: None,

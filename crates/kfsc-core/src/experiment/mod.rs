@@ -15,8 +15,9 @@
 //! sees the same simulated trajectories (common random numbers): differences between points
 //! are the settings', not the noise's.
 //!
-//! Measured inputs: a system with `B` runs with a white `[input]`, a fresh draw per trial
-//! ([`inputs`](mod@inputs) says which specs run and why).
+//! Measured inputs: a system with `B` runs with a white or PRBS `[input]` (a fresh draw per
+//! trial) or a file input (a fixed design, the same signal in every trial), `J` exact for
+//! each ([`inputs`](mod@inputs) says which specs run and why).
 //!
 //! Files: [`trial`] (one trial and its row), [`inputs`](mod@inputs) (the measured input), [`plan`](mod@plan) (work units and the
 //! spec's hash), [`runner`] (trials in parallel, work units), [`stats`] (order statistics),
@@ -33,7 +34,7 @@ mod tests;
 mod tests_inputs;
 pub mod trial;
 
-pub use inputs::{trial_input, TrialInput};
+pub use inputs::{trial_input, InputRecord, TrialInput};
 pub use plan::{fnv1a, plan, spec_hash, Plan, TrialKey, Unit};
 pub use report::{report, report_for, PointReport, Report, RunReport, SampleStats, Slopes, SweepReport};
 pub use runner::{run_trials, run_unit};

@@ -17,6 +17,7 @@ use super::plan::{fnv1a, plan, Plan, TrialKey};
 use super::trial::{run_trial_with_inputs, TrialRow, TrialSettings};
 use crate::bounds::Constants;
 use crate::error::{Error, Result};
+use crate::identify::{Detrend, InputOptions};
 use crate::model::{InnovationsModel, SystemModel};
 use crate::spec::Spec;
 
@@ -55,15 +56,25 @@ fn prepare(spec: &Spec, plan: &Plan) -> Result<Prepared> {
         .map(|point| {
             let at = spec.at_point(point)?;
             let (robust, auto_regularization) = at.robust.to_options()?;
+            // Simulated data are zero-mean: no detrending (a `detrend` key is a spec error).
+            let inputs = match truth_inn.inputs() {
+                0 => InputOptions::default(),
+                _ => at.identification.input_options(Detrend::None, true, "")?,
+            };
             Ok(TrialSettings {
                 identification: at.identification.to_options(Some(truth_inn.n()))?,
+                inputs,
                 robust,
                 auto_regularization,
                 constants: None,
             })
         })
         .collect::<Result<Vec<_>>>()?;
-    let input = trial_input(spec, &truth_inn, &plan.points)?;
+    let input = trial_input(spec, &truth_inn, &plan.points, plan.samples.last().copied().unwrap_or(0))?;
+    if let Some(file @ TrialInput::File { .. }) = &input {
+        // The plan of a file input is defined without its values (kfsc merge); trials are not.
+        file.signal()?;
+    }
     let constants =
         spec.experiment.guarantees.then(|| constants_cell(fnv1a(&serde_json::to_string(system).unwrap_or_default())));
     Ok(Prepared { truth, truth_inn, settings, input, constants })
