@@ -65,6 +65,17 @@
 //! cost never increases (the reported costs are the exact recursion's). The iterations are
 //! capped by [`PemOptions::max_iterations`] and by [`PemOptions::max_work`] (charged at the
 //! exact recursion's cost).
+//!
+//! The loop stops when a step's decrease of `V`, or the undamped Gauss-Newton model's
+//! predicted decrease, falls below `tolerance * V` (numerical) or below
+//! `statistical_tolerance / N` (`N` the counted residuals). The second is the statistical
+//! resolution of the record: with `W = R_0^{-1}`, `N (V_1 - V_2)` is about the
+//! likelihood-ratio statistic `2 (log L_2 - log L_1)` of Gaussian innovations, whose sampling
+//! spread is `sqrt(2 d)` (`d = 2 n m`). A remaining gain of `0.03` of those units is small
+//! against the refined model's own expected excess error (about `d` units, Akaike's FPE); on
+//! fresh seeds of the accuracy benchmark's systems this stop halves the evaluations at
+//! `T = 500` with the same distribution of `J_output` (docs/accuracy.md, "Tails at small
+//! T").
 
 use faer::linalg::solvers::Solve;
 use faer::{Mat, MatRef};
@@ -89,6 +100,13 @@ pub struct PemOptions {
     /// Stop when a step lowers `V` by less than `tolerance * V`, or when the undamped
     /// Gauss-Newton model predicts less than that (default `1e-7`).
     pub tolerance: f64,
+    /// Also stop when a step lowers `N V` by less than this, or when the undamped
+    /// Gauss-Newton model predicts less (`N` the counted residuals; default `0.03`, `0` for
+    /// the numerical tolerance alone). With `V` normalised by `R_0`, `N dV` is about twice
+    /// the change of the Gaussian log-likelihood, the scale of the likelihood-ratio statistic
+    /// (spread `sqrt(2 d)`, `d = 2 n m`): what is left to gain is then far below what the data
+    /// resolve, and further steps move along directions the record does not determine.
+    pub statistical_tolerance: f64,
     /// Cap on the estimated work, in flops, of the linearisations (default `2e10`, a few
     /// seconds): the iteration cap is lowered to fit it, to zero for models too large.
     pub max_work: f64,
@@ -101,7 +119,7 @@ pub struct PemOptions {
 
 impl Default for PemOptions {
     fn default() -> Self {
-        Self { max_iterations: 30, tolerance: 1e-7, max_work: 2e10, burn_in: 0 }
+        Self { max_iterations: 30, tolerance: 1e-7, statistical_tolerance: 0.03, max_work: 2e10, burn_in: 0 }
     }
 }
 
@@ -149,6 +167,9 @@ fn refine_with(
     if !(options.tolerance.is_finite() && options.tolerance >= 0.0) {
         return Err(Error::invalid("tolerance", options.tolerance, "a finite number >= 0"));
     }
+    if !(options.statistical_tolerance.is_finite() && options.statistical_tolerance >= 0.0) {
+        return Err(Error::invalid("statistical_tolerance", options.statistical_tolerance, "a finite number >= 0"));
+    }
     if options.max_work.is_nan() || options.max_work < 0.0 {
         return Err(Error::invalid("max_work", options.max_work, "a number >= 0"));
     }
@@ -187,6 +208,7 @@ fn refine_with(
     // cannot tell it from a slow drift) but makes a poor filter. Steps beyond
     // rho_max = max(rho_0, 1 - 10 / T_min) are rejected like unstable ones.
     let rho_max = rho.max(1.0 - 10.0 / problem.shortest() as f64).min(1.0 - 1e-9);
+    let stop = Stop { relative: options.tolerance, absolute: options.statistical_tolerance / problem.counted as f64 };
     let mut eval = Evaluator::new(&problem, whiten.as_ref(), &theta0, x_rms, d, exact_per_linearisation);
     if !lagged_form {
         eval.lagged = None;
@@ -194,7 +216,7 @@ fn refine_with(
     let mut state = Loop { theta: theta0.clone(), cost: cost_before, iterations: 0, evaluations: 1, converged: false };
     if iteration_cap > 0 {
         state.cost = eval.cost(&state.theta)?;
-        run_lm(&mut state, &mut eval, iteration_cap, options.tolerance, rho_max, n, m)?;
+        run_lm(&mut state, &mut eval, iteration_cap, stop, rho_max, n, m)?;
     }
     let mut r = problem.residual_covariance(&state.theta);
     let mut cost = weighted_trace(whiten.as_ref(), r.as_ref());
@@ -205,7 +227,7 @@ fn refine_with(
         state.converged = false;
         state.cost = cost;
         if state.iterations < iteration_cap {
-            run_lm(&mut state, &mut eval, iteration_cap, options.tolerance, rho_max, n, m)?;
+            run_lm(&mut state, &mut eval, iteration_cap, stop, rho_max, n, m)?;
         }
         r = problem.residual_covariance(&state.theta);
         cost = weighted_trace(whiten.as_ref(), r.as_ref());
@@ -337,12 +359,27 @@ impl<'a> Evaluator<'a> {
     }
 }
 
+/// When the loop stops: a decrease of `V` (achieved by a step, or predicted by the undamped
+/// Gauss-Newton model) at most `relative * V` or at most `absolute`
+/// ([`PemOptions::tolerance`], [`PemOptions::statistical_tolerance`] over `N`).
+#[derive(Debug, Clone, Copy)]
+struct Stop {
+    relative: f64,
+    absolute: f64,
+}
+
+impl Stop {
+    fn reached(&self, decrease: f64, cost: f64) -> bool {
+        decrease <= self.relative * cost || decrease <= self.absolute
+    }
+}
+
 /// Levenberg-Marquardt from `state` until the tolerance, the cap or no descent step.
 fn run_lm(
     state: &mut Loop,
     eval: &mut Evaluator<'_>,
     iteration_cap: usize,
-    tolerance: f64,
+    stop: Stop,
     rho_max: f64,
     n: usize,
     m: usize,
@@ -362,7 +399,7 @@ fn run_lm(
     'outer: while state.iterations < iteration_cap {
         // The undamped Gauss-Newton model's decrease bounds what is left to gain.
         if let Some(full) = lm_step(&lin, basis.as_ref(), 0.0) {
-            if predicted_decrease(&lin, basis.as_ref(), &full) <= tolerance * state.cost {
+            if stop.reached(predicted_decrease(&lin, basis.as_ref(), &full), state.cost) {
                 state.converged = true;
                 break 'outer;
             }
@@ -381,7 +418,7 @@ fn run_lm(
                         state.iterations += 1;
                         lambda = (lambda * (1.0 / 3.0f64).max(1.0 - (2.0 * gain - 1.0).powi(3))).max(1e-12);
                         grow = 2.0;
-                        if decrease <= tolerance * trial {
+                        if stop.reached(decrease, trial) {
                             state.converged = true;
                             break 'outer;
                         }

@@ -186,6 +186,10 @@ fn bad_inputs_are_named() {
     let y = Mat::<f64>::from_fn(10, 1, |k, _| k as f64);
     let bad = PemOptions { tolerance: f64::NAN, ..PemOptions::default() };
     assert!(matches!(refine(&[y.as_ref()], &truth, &bad), Err(Error::InvalidOption { .. })));
+    for v in [f64::NAN, -1.0, f64::INFINITY] {
+        let bad = PemOptions { statistical_tolerance: v, ..PemOptions::default() };
+        assert!(matches!(refine(&[y.as_ref()], &truth, &bad), Err(Error::InvalidOption { .. })), "{v}");
+    }
     let unstable = InnovationsModel::new(mat![[1.5]], mat![[1.0]], mat![[0.1]], mat![[1.0]]).unwrap();
     let y1 = Mat::<f64>::from_fn(10, 1, |k, _| (k as f64).sin());
     assert!(matches!(refine(&[y1.as_ref()], &unstable, &PemOptions::default()), Err(Error::InvalidOption { .. })));
@@ -286,7 +290,9 @@ fn the_lagged_and_exact_loops_agree() {
             ..crate::identify::IdentifyOptions::with_order(crate::identify::Order::Fixed(truth.n()))
         };
         let start = crate::identify::identify(&[y.as_ref()], &opts).unwrap().model;
-        let pem = PemOptions { burn_in: 5, ..PemOptions::default() };
+        // The numerical stop alone: this compares the two forms at one optimum, which the
+        // statistical stop (0.03 / N) would leave up to ~1e-4 apart at T = 500.
+        let pem = PemOptions { burn_in: 5, statistical_tolerance: 0.0, ..PemOptions::default() };
         let (fast, fast_report) = refine_with(&[y.as_ref()], &start, &pem, true).unwrap();
         let (slow, slow_report) = refine_with(&[y.as_ref()], &start, &pem, false).unwrap();
         assert!(fast_report.cost_after <= fast_report.cost_before, "{fast_report:?}");
@@ -341,4 +347,35 @@ fn the_fixed_size_pass_equals_the_general_one() {
         let fixed = visits(&problem, &theta, true);
         assert!(general.iter().zip(&fixed).all(|(a, b)| a.to_bits() == b.to_bits()));
     }
+}
+
+/// The statistical stop ends the loop within a small part of a likelihood unit of the
+/// numerical optimum, in fewer evaluations: `N (V_stat - V_num)` far below the spread
+/// `sqrt(2 d)` of the likelihood-ratio statistic, on every seed.
+#[test]
+fn the_statistical_stop_is_within_a_fraction_of_a_likelihood_unit() {
+    let (mut evals_stat, mut evals_num, mut worst) = (0, 0, 0.0f64);
+    for (truth, samples) in [(paper(), 500), (two_output(), 500), (paper(), 2000)] {
+        for seed in 0..10 {
+            let y = simulate_innovations(&truth, samples, 700 + seed, false).unwrap().outputs;
+            let opts = crate::identify::IdentifyOptions {
+                refine: crate::identify::Refine::None,
+                ..crate::identify::IdentifyOptions::with_order(crate::identify::Order::Fixed(truth.n()))
+            };
+            let start = crate::identify::identify(&[y.as_ref()], &opts).unwrap().model;
+            let stat = PemOptions { burn_in: 5, ..PemOptions::default() };
+            let num = PemOptions { statistical_tolerance: 0.0, ..stat };
+            let (_, a) = refine(&[y.as_ref()], &start, &stat).unwrap();
+            let (_, b) = refine(&[y.as_ref()], &start, &num).unwrap();
+            let counted = (samples - 5) as f64;
+            let gap = counted * (a.cost_after - b.cost_after);
+            worst = worst.max(gap);
+            assert!(a.converged && b.converged, "{a:?} {b:?}");
+            assert!(gap < 0.5, "n = {}, T = {samples}, seed {seed}: N dV = {gap} ({a:?} vs {b:?})", truth.n());
+            evals_stat += a.evaluations;
+            evals_num += b.evaluations;
+        }
+    }
+    println!("worst N dV {worst:.3}, evaluations {evals_stat} against {evals_num}");
+    assert!(evals_stat < evals_num, "{evals_stat} evaluations against {evals_num}");
 }
