@@ -66,9 +66,10 @@
 //! capped by [`PemOptions::max_iterations`] and by [`PemOptions::max_work`] (charged at the
 //! exact recursion's cost).
 //!
-//! The loop stops when a step's decrease of `V`, or the undamped Gauss-Newton model's
-//! predicted decrease, falls below `tolerance * V` (numerical) or below
-//! `statistical_tolerance / N` (`N` the counted residuals). The second is the statistical
+//! The loop stops when a step's decrease of `V` falls below `tolerance * V`, or when the
+//! undamped Gauss-Newton model's predicted decrease (what is left to gain) falls below
+//! `tolerance * V` (numerical) or below `statistical_tolerance / N` (`N` the counted
+//! residuals). The second is the statistical
 //! resolution of the record: with `W = R_0^{-1}`, `N (V_1 - V_2)` is about the
 //! likelihood-ratio statistic `2 (log L_2 - log L_1)` of Gaussian innovations, whose sampling
 //! spread is `sqrt(2 d)` (`d = 2 n m`). A remaining gain of `0.03` of those units is small
@@ -100,9 +101,9 @@ pub struct PemOptions {
     /// Stop when a step lowers `V` by less than `tolerance * V`, or when the undamped
     /// Gauss-Newton model predicts less than that (default `1e-7`).
     pub tolerance: f64,
-    /// Also stop when a step lowers `N V` by less than this, or when the undamped
-    /// Gauss-Newton model predicts less (`N` the counted residuals; default `0.03`, `0` for
-    /// the numerical tolerance alone). With `V` normalised by `R_0`, `N dV` is about twice
+    /// Also stop when the undamped Gauss-Newton model predicts that less than this is left to
+    /// gain in `N V` (`N` the counted residuals; default `0.03`, `0` for the numerical
+    /// tolerance alone). With `V` normalised by `R_0`, `N dV` is about twice
     /// the change of the Gaussian log-likelihood, the scale of the likelihood-ratio statistic
     /// (spread `sqrt(2 d)`, `d = 2 n m`): what is left to gain is then far below what the data
     /// resolve, and further steps move along directions the record does not determine.
@@ -359,9 +360,8 @@ impl<'a> Evaluator<'a> {
     }
 }
 
-/// When the loop stops: a decrease of `V` (achieved by a step, or predicted by the undamped
-/// Gauss-Newton model) at most `relative * V` or at most `absolute`
-/// ([`PemOptions::tolerance`], [`PemOptions::statistical_tolerance`] over `N`).
+/// When the loop stops ([`PemOptions::tolerance`] as `relative`,
+/// [`PemOptions::statistical_tolerance`] over `N` as `absolute`).
 #[derive(Debug, Clone, Copy)]
 struct Stop {
     relative: f64,
@@ -369,8 +369,18 @@ struct Stop {
 }
 
 impl Stop {
-    fn reached(&self, decrease: f64, cost: f64) -> bool {
-        decrease <= self.relative * cost || decrease <= self.absolute
+    /// An accepted step's decrease: numerically nothing left. Only the relative test: a small
+    /// achieved decrease may be a short, damped step in a long slow descent, which says
+    /// nothing about what is left to gain (with the statistical threshold here too, one
+    /// benchmark trial stopped 1.2 likelihood units short of the optimum).
+    fn step_small(&self, decrease: f64, cost: f64) -> bool {
+        decrease <= self.relative * cost
+    }
+
+    /// The undamped Gauss-Newton model's predicted decrease, an estimate of all that is left
+    /// to gain: numerically nothing, or less than the data resolve.
+    fn gain_left_small(&self, predicted: f64, cost: f64) -> bool {
+        predicted <= self.relative * cost || predicted <= self.absolute
     }
 }
 
@@ -399,7 +409,7 @@ fn run_lm(
     'outer: while state.iterations < iteration_cap {
         // The undamped Gauss-Newton model's decrease bounds what is left to gain.
         if let Some(full) = lm_step(&lin, basis.as_ref(), 0.0) {
-            if stop.reached(predicted_decrease(&lin, basis.as_ref(), &full), state.cost) {
+            if stop.gain_left_small(predicted_decrease(&lin, basis.as_ref(), &full), state.cost) {
                 state.converged = true;
                 break 'outer;
             }
@@ -418,7 +428,7 @@ fn run_lm(
                         state.iterations += 1;
                         lambda = (lambda * (1.0 / 3.0f64).max(1.0 - (2.0 * gain - 1.0).powi(3))).max(1e-12);
                         grow = 2.0;
-                        if stop.reached(decrease, trial) {
+                        if stop.step_small(decrease, trial) {
                             state.converged = true;
                             break 'outer;
                         }

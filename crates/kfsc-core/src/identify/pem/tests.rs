@@ -379,3 +379,25 @@ fn the_statistical_stop_is_within_a_fraction_of_a_likelihood_unit() {
     println!("worst N dV {worst:.3}, evaluations {evals_stat} against {evals_num}");
     assert!(evals_stat < evals_num, "{evals_stat} evaluations against {evals_num}");
 }
+
+/// A slow descent is not cut short by the statistical stop: on this trial of the accuracy
+/// benchmark (paper, T = 500, trial 1, seed 812025130) a statistical test of each accepted
+/// step's decrease stopped after 2 steps, 1.2 likelihood units short of the optimum the
+/// numerical stop reaches in 10 (`J_output` 0.77 against 0.69); the statistical threshold
+/// applies to the Gauss-Newton model's predicted remaining decrease only.
+#[test]
+fn the_statistical_stop_does_not_cut_a_slow_descent_short() {
+    let truth = paper();
+    let y = simulate_innovations(&truth, 500, 812_025_130, false).unwrap().outputs;
+    let opts = crate::identify::IdentifyOptions {
+        refine: crate::identify::Refine::None,
+        ..crate::identify::IdentifyOptions::with_order(crate::identify::Order::Fixed(3))
+    };
+    let start = crate::identify::identify(&[y.as_ref()], &opts).unwrap().model;
+    let stat = PemOptions { burn_in: 5, ..PemOptions::default() };
+    let num = PemOptions { statistical_tolerance: 0.0, ..stat };
+    let (_, a) = refine(&[y.as_ref()], &start, &stat).unwrap();
+    let (_, b) = refine(&[y.as_ref()], &start, &num).unwrap();
+    let gap = 495.0 * (a.cost_after - b.cost_after);
+    assert!(gap < 0.1, "N dV = {gap}: {a:?} vs {b:?}");
+}
