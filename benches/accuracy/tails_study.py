@@ -5,6 +5,14 @@ Seeds are crc32("tails-study/system/T/trial"), a namespace disjoint from compare
 crc32("system/T/trial"), so nothing here is chosen on the benchmark's trials.
 
     .venv/bin/python benches/accuracy/tails_study.py diagnose --system paper --samples 500 --trials 200
+
+Modes: `lr` (both routes, nfoursid with --peers, and the likelihood-ratio-test choice),
+`diagnose` (in-sample costs of the truth and of each fit, PEM from the truth by scipy),
+`candidates` (hold-out choice), `kfold` (k-fold choice), `scipy` (independent PEM with the
+memory bound rho <= rho_0 and with an estimated initial state), `mle` (SARIMAX). The sweeps
+of PEM's memory constant and stopping threshold in docs/accuracy.md were made with a
+temporary build switch that is not in the library. The results are in docs/accuracy.md,
+"Tails at small T".
 """
 
 import os
