@@ -111,9 +111,7 @@ def main() -> None:
     # evaluate
     truth = {n: system(n, 1, 7) for n in ns}
     ce = {n: kfsc.ce_filter(truth[n]) for n in ns}
-    # n = 100 is left out: there the joint Lyapunov equation's squared Smith iteration
-    # overflows on this random system (an open defect, docs/performance.md "Scaling").
-    sweep("evaluate", "CE filter against n (m=1)", [n for n in ns if n <= 30], lambda n: ("evaluate", (truth[n], ce[n])))
+    sweep("evaluate", "CE filter against n (m=1)", ns, lambda n: ("evaluate", (truth[n], ce[n])))
     th = [10, 30, 100, 300] if not args.quick else [10, 30, 100]
     t3 = system(3, 1, 8)
     fir = {h: kfsc.robust_filter(t3, horizon=h) for h in th}
