@@ -283,7 +283,7 @@ fn static_joint_error(
         return Ok(Evaluation::UNSTABLE);
     };
     let residual = lyapunov_residual(f.as_ref(), w.as_ref(), sigma.as_ref());
-    if !(residual <= LYAPUNOV_TOLERANCE) {
+    if residual.is_nan() || residual > LYAPUNOV_TOLERANCE {
         return Err(Error::Verification {
             what: format!("joint Lyapunov equation of the static filter ({})", method.name()),
             detail: format!(
@@ -516,28 +516,6 @@ mod tests {
         assert_eq!(Method::DirectCoordinates { rcond: None }.name(), "direct_coordinates");
     }
 
-    /// A seeded random `n`-state, one-output model with `rho(A) = 0.9` and `rho(A - K C)`
-    /// below 0.95 (the system of benches/peers/scaling.py, drawn here by `rand`).
-    fn random_siso(n: usize, seed: u64) -> InnovationsModel {
-        use rand::rngs::StdRng;
-        use rand::SeedableRng;
-        use rand_distr::{Distribution, StandardNormal};
-        let mut rng = StdRng::seed_from_u64(seed);
-        let mut draw = |r: usize, c: usize| {
-            Mat::from_fn(r, c, |_, _| {
-                let v: f64 = StandardNormal.sample(&mut rng);
-                v
-            })
-        };
-        let mut a = draw(n, n);
-        a *= 0.9 / spectral_radius(a.as_ref()).unwrap();
-        let (c, mut k) = (draw(1, n), draw(n, 1));
-        while spectral_radius((&a - &k * &c).as_ref()).unwrap() > 0.95 {
-            k *= 0.7;
-        }
-        InnovationsModel::new(a, c, k, Mat::identity(1, 1)).unwrap()
-    }
-
     #[test]
     fn large_models_aligned_through_their_observability_matrix_fall_back_to_direct_coordinates() {
         // One output, n = 50 and 100: S = O_f^+ O_f(A, C) over n + 1 block rows is the
@@ -548,7 +526,7 @@ mod tests {
         // stable joint system unstable, J = inf (n = 100, seed 5). Before the fallback these
         // were a verification error (docs/performance.md, "Scaling") or a wrong J.
         for (n, seed) in [(50, 0), (50, 6), (100, 5)] {
-            let truth = random_siso(n, seed);
+            let truth = crate::test_systems::random_siso(n, seed);
             let s = alignment_from_model(&truth, truth.a(), truth.c(), n + 1).unwrap();
             let ce = Predictor::Static(design_ce(&truth).unwrap().predictor);
             let e = evaluate(&truth, &ce, s.as_ref()).unwrap();

@@ -122,13 +122,20 @@ pub(super) fn unstable() -> Error {
 /// feedthrough term `(D - D^) u_k`, not included): in the error coordinates `[x; x - S x~]`
 /// when `S` is square and invertible, else in `[x; x~]`.
 pub(super) struct StaticJoint {
+    /// Whether these are the error coordinates (else the direct ones).
+    pub error_coordinates: bool,
     pub f: Mat<f64>,
     pub h: Mat<f64>,
     pub e_state: Mat<f64>,
     pub e_out: Mat<f64>,
 }
 
-pub(super) fn static_joint(truth: &InnovationsModel, p: &StaticPredictor, s: MatRef<'_, f64>) -> Result<StaticJoint> {
+pub(super) fn static_joint(
+    truth: &InnovationsModel,
+    p: &StaticPredictor,
+    s: MatRef<'_, f64>,
+    error_coordinates: bool,
+) -> Result<StaticJoint> {
     let (n, nh) = (truth.n(), p.a.nrows());
     let (a, b, c, d) = (truth.a(), truth.b(), truth.c(), truth.d());
     let closed = &p.a - &p.gain * &p.c;
@@ -143,7 +150,7 @@ pub(super) fn static_joint(truth: &InnovationsModel, p: &StaticPredictor, s: Mat
     h.as_mut().subrows_mut(0, n).copy_from(b);
     h.as_mut().subrows_mut(n, nh).copy_from(&h_hat);
     // Error coordinates [x; x - S x~] when S is square and invertible: T = [[I, 0], [I, -S]].
-    let s_inv = if n == nh && crate::linalg::rank(s)? == n {
+    let s_inv = if error_coordinates && n == nh && crate::linalg::rank(s)? == n {
         Some(solve_left(s, Mat::<f64>::identity(n, n).as_ref()))
     } else {
         None
@@ -165,7 +172,7 @@ pub(super) fn static_joint(truth: &InnovationsModel, p: &StaticPredictor, s: Mat
             let mut e_out = Mat::<f64>::zeros(truth.m(), dim);
             e_out.as_mut().subcols_mut(0, n).copy_from(c - &chs);
             e_out.as_mut().subcols_mut(n, n).copy_from(&chs);
-            StaticJoint { f: f2, h: h2, e_state, e_out }
+            StaticJoint { error_coordinates: true, f: f2, h: h2, e_state, e_out }
         }
         None => {
             let mut e_state = Mat::<f64>::zeros(n, dim);
@@ -174,9 +181,44 @@ pub(super) fn static_joint(truth: &InnovationsModel, p: &StaticPredictor, s: Mat
             let mut e_out = Mat::<f64>::zeros(truth.m(), dim);
             e_out.as_mut().subcols_mut(0, n).copy_from(c);
             e_out.as_mut().subcols_mut(n, nh).copy_from(-p.c.clone());
-            StaticJoint { f, h, e_state, e_out }
+            StaticJoint { error_coordinates: false, f, h, e_state, e_out }
         }
     })
+}
+
+/// `part` of the static filter's joint system, in the error coordinates when `S` allows,
+/// and again in the direct coordinates when that fails a check: `S F S^-1` can be too far
+/// from normal for the doubling even for an invertible `S` (overflow, a residual, or a
+/// spurious eigenvalue past 1; the same fallback as the output-only evaluation).
+pub(super) fn static_input_part(
+    truth: &InnovationsModel,
+    p: &StaticPredictor,
+    s: MatRef<'_, f64>,
+    part: impl Fn(&StaticJoint) -> Result<(f64, f64)>,
+) -> Result<(f64, f64)> {
+    let joint = static_joint(truth, p, s, true)?;
+    match part(&joint) {
+        Err(Error::Verification { .. }) if joint.error_coordinates => part(&static_joint(truth, p, s, false)?),
+        other => other,
+    }
+}
+
+/// The stationary solution of `X = F X F' + W`, checked by its relative residual; an
+/// unstable `F` is [`unstable`].
+pub(super) fn checked_lyapunov(f: MatRef<'_, f64>, w: MatRef<'_, f64>) -> Result<Mat<f64>> {
+    let x = discrete_lyapunov(f, w)?.ok_or_else(unstable)?;
+    let residual = crate::lyapunov::lyapunov_residual(f, w, x.as_ref());
+    if residual.is_nan() || residual > super::LYAPUNOV_TOLERANCE {
+        return Err(Error::Verification {
+            what: "input part of J (joint Lyapunov equation)".into(),
+            detail: format!(
+                "relative residual {residual:.3e} > {:e} (||X||_F = {:.3e})",
+                super::LYAPUNOV_TOLERANCE,
+                x.norm_l2()
+            ),
+        });
+    }
+    Ok(x)
 }
 
 fn static_part(
@@ -185,10 +227,11 @@ fn static_part(
     s: MatRef<'_, f64>,
     sigma_u: MatRef<'_, f64>,
 ) -> Result<(f64, f64)> {
-    let StaticJoint { f, h, e_state, e_out } = static_joint(truth, p, s)?;
-    let w = &h * sigma_u * h.transpose();
-    let sigma = discrete_lyapunov(f.as_ref(), w.as_ref())?.ok_or_else(unstable)?;
-    Ok((trace_of(e_state.as_ref(), sigma.as_ref()), trace_of(e_out.as_ref(), sigma.as_ref())))
+    static_input_part(truth, p, s, |StaticJoint { f, h, e_state, e_out, .. }| {
+        let w = h * sigma_u * h.transpose();
+        let sigma = checked_lyapunov(f.as_ref(), w.as_ref())?;
+        Ok((trace_of(e_state.as_ref(), sigma.as_ref()), trace_of(e_out.as_ref(), sigma.as_ref())))
+    })
 }
 
 /// The FIR filter's error impulse response on `u`: `state[j-1] = E_j`, `output[j-1]` its
@@ -310,6 +353,38 @@ mod tests {
             let v: f64 = StandardNormal.sample(&mut rng);
             scale * v
         })
+    }
+
+    #[test]
+    fn a_large_model_aligned_through_its_observability_matrix_falls_back_to_direct_coordinates() {
+        // n = 50, one output (seed 0 of test_systems::random_siso): S = O_f^+ O_f(A, C) has
+        // rcond 1e-8 in rounding, and in the error coordinates the doubling overflowed. The
+        // exact model's input error is zero in the direct coordinates, white and PRBS alike.
+        let base = crate::test_systems::random_siso(50, 0);
+        let b = Mat::from_fn(50, 1, |i, _| ((i % 7) as f64 - 3.0) / 3.0);
+        let truth = base.with_inputs(b, mat![[0.5]]).unwrap();
+        let s = super::super::alignment_from_model(&truth, truth.a(), truth.c(), 51).unwrap();
+        let ce = Predictor::Static(design_ce(&truth).unwrap().predictor);
+        let Predictor::Static(sp) = &ce else { unreachable!() };
+        let white = |error_coordinates| {
+            let j = static_joint(&truth, sp, s.as_ref(), error_coordinates)?;
+            let w = &j.h * j.h.transpose();
+            checked_lyapunov(j.f.as_ref(), w.as_ref()).map(|_| j.error_coordinates)
+        };
+        assert!(matches!(white(true), Err(Error::Verification { .. })), "the error coordinates did not fail");
+        assert!(!white(false).unwrap());
+        let part = input_error(&truth, &ce, s.as_ref(), mat![[2.0]].as_ref()).unwrap();
+        // J_output's input part does not involve S; in the direct coordinates its square is a
+        // difference of covariances of order 1 .. 100, rounding about 1e-14.
+        assert!(part.output < 1e-10, "{part:?}");
+        let prbs = crate::evaluate::prbs::prbs_input_error(
+            &truth,
+            &ce,
+            s.as_ref(),
+            &crate::evaluate::Prbs { amplitude: 1.0, period: 3 },
+        )
+        .unwrap();
+        assert!(prbs.output < 1e-10, "{prbs:?}");
     }
 
     #[test]

@@ -40,7 +40,9 @@
 
 use faer::{Mat, MatRef};
 
-use super::inputs::{fir_impulse, static_joint, trace_of, unstable, InputErrorPart, StaticJoint};
+use super::inputs::{
+    checked_lyapunov, fir_impulse, static_input_part, trace_of, unstable, InputErrorPart, StaticJoint,
+};
 use super::{evaluate, Evaluation};
 use crate::error::{Error, Result};
 use crate::filter::{FirPredictor, Predictor, StaticPredictor};
@@ -182,22 +184,23 @@ pub fn prbs_input_error(
 }
 
 fn static_part(truth: &InnovationsModel, p: &StaticPredictor, s: MatRef<'_, f64>, prbs: &Prbs) -> Result<(f64, f64)> {
-    let StaticJoint { f, h, e_state, e_out } = static_joint(truth, p, s)?;
-    let (a2, period) = (prbs.amplitude * prbs.amplitude, prbs.period as f64);
-    let hh = &h * h.transpose();
-    let x = discrete_lyapunov(f.as_ref(), hh.as_ref())?.ok_or_else(unstable)?;
-    // Sigma = a^2 (M X + X M' - X), M = sum_{tau < P} (1 - tau/P) F^tau.
-    let m = PowerSums::of(f.as_ref(), prbs.period).triangle(0.0, period);
-    let mx = &m * &x;
-    let sigma = (&mx + mx.transpose() - &x) * a2;
-    // E[xi_k u_k'] = sum_{i <= P-2} rho(i+1) F^i H = a^2 sum_{i < P-1} (1 - (i+1)/P) F^i H.
-    let cross = PowerSums::of(f.as_ref(), prbs.period - 1).triangle(1.0, period) * &h * a2;
-    let d_err = truth.d() - p.d.as_ref();
-    let state = trace_of(e_state.as_ref(), sigma.as_ref());
-    let output = trace_of(e_out.as_ref(), sigma.as_ref())
-        + 2.0 * inner((&e_out * &cross).as_ref(), d_err.as_ref())
-        + a2 * inner(d_err.as_ref(), d_err.as_ref());
-    Ok((state, output))
+    static_input_part(truth, p, s, |StaticJoint { f, h, e_state, e_out, .. }| {
+        let (a2, period) = (prbs.amplitude * prbs.amplitude, prbs.period as f64);
+        let hh = h * h.transpose();
+        let x = checked_lyapunov(f.as_ref(), hh.as_ref())?;
+        // Sigma = a^2 (M X + X M' - X), M = sum_{tau < P} (1 - tau/P) F^tau.
+        let m = PowerSums::of(f.as_ref(), prbs.period).triangle(0.0, period);
+        let mx = &m * &x;
+        let sigma = (&mx + mx.transpose() - &x) * a2;
+        // E[xi_k u_k'] = sum_{i <= P-2} rho(i+1) F^i H = a^2 sum_{i < P-1} (1 - (i+1)/P) F^i H.
+        let cross = PowerSums::of(f.as_ref(), prbs.period - 1).triangle(1.0, period) * h * a2;
+        let d_err = truth.d() - p.d.as_ref();
+        let state = trace_of(e_state.as_ref(), sigma.as_ref());
+        let output = trace_of(e_out.as_ref(), sigma.as_ref())
+            + 2.0 * inner((e_out * &cross).as_ref(), d_err.as_ref())
+            + a2 * inner(d_err.as_ref(), d_err.as_ref());
+        Ok((state, output))
+    })
 }
 
 fn fir_part(truth: &InnovationsModel, p: &FirPredictor, s: MatRef<'_, f64>, prbs: &Prbs) -> Result<(f64, f64)> {
@@ -250,7 +253,7 @@ fn fir_part(truth: &InnovationsModel, p: &FirPredictor, s: MatRef<'_, f64>, prbs
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::evaluate::inputs::{evaluate_empirical_with_inputs, evaluate_with_inputs, input_error};
+    use crate::evaluate::inputs::{evaluate_empirical_with_inputs, evaluate_with_inputs, input_error, static_joint};
     use crate::filter::{design_ce, design_robust};
     use crate::simulate::stationary_prbs_input;
     use crate::sls::RobustOptions;
@@ -361,7 +364,7 @@ mod tests {
             assert!(big.state.is_finite() && (big.state - bigger.state).abs() < 1e-6 * big.state, "{big:?} {bigger:?}");
             if let Predictor::Static(sp) = &p {
                 // The static filter's DC gain of the state error: E (I - F)^{-1} H.
-                let j = static_joint(&truth, sp, id.as_ref()).unwrap();
+                let j = static_joint(&truth, sp, id.as_ref(), true).unwrap();
                 let dim = j.f.nrows();
                 let gain = &j.e_state
                     * crate::linalg::solve_left((Mat::<f64>::identity(dim, dim) - &j.f).as_ref(), j.h.as_ref());

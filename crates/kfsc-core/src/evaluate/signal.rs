@@ -130,7 +130,7 @@ mod tests {
         let (mut s2, mut o2) = (0.0, 0.0);
         match p {
             Predictor::Static(sp) => {
-                let j = static_joint(truth, sp, id.as_ref()).unwrap();
+                let j = static_joint(truth, sp, id.as_ref(), true).unwrap();
                 let mut xi = faer::Col::<f64>::zeros(j.f.nrows());
                 for k in 0..u.nrows() {
                     let uk = u.row(k).transpose().to_owned();
