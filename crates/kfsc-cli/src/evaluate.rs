@@ -6,13 +6,16 @@
 //!
 //! A system with inputs (`[system] B`) is evaluated with its `[input]` table: a white input
 //! gives the exact `J` ([`kfsc_core::evaluate::evaluate_with_inputs`]), a PRBS the exact `J`
-//! of the stationary (random-phase) PRBS ([`kfsc_core::evaluate::evaluate_with_prbs`]); a
-//! file input, or `--empirical`, an empirical `J` on one simulated run of `--samples` steps
-//! (`--seed`). `input` in the output says which input and route, `evaluation` is `"exact"`
-//! or `"empirical"`.
+//! of the stationary (random-phase) PRBS ([`kfsc_core::evaluate::evaluate_with_prbs`]), a
+//! file input the exact `J` of that fixed signal (the noise part plus the mean square
+//! noise-free error over the file from rest, [`kfsc_core::evaluate::evaluate_with_input_signal`],
+//! as `kfsc run` defines it); `--empirical`, an empirical `J` on one simulated run of
+//! `--samples` steps (`--seed`). `input` in the output says which input and route,
+//! `evaluation` is `"exact"` or `"empirical"`, `method` how the noise part was computed.
 
 use kfsc_core::evaluate::{
-    alignment, evaluate, evaluate_empirical_with_inputs, evaluate_with_inputs, evaluate_with_prbs, Basis, Prbs,
+    alignment, evaluate, evaluate_empirical_with_inputs, evaluate_with_input_signal, evaluate_with_inputs,
+    evaluate_with_prbs, Basis, Prbs,
 };
 use kfsc_core::linalg::mat_from_rows;
 use kfsc_core::spec::{InputSpec, Spec};
@@ -76,13 +79,14 @@ fn evaluate_one(
         other => other.name(),
     };
     if truth.inputs() == 0 {
-        let Evaluation { j_state, j_output, stable, .. } = evaluate(truth, &predictor, s.as_ref()).map_err(core)?;
+        let Evaluation { j_state, j_output, stable, method } = evaluate(truth, &predictor, s.as_ref()).map_err(core)?;
         return Ok(json!({
             "kind": doc.kind(),
             "j_state": number(j_state),
             "j_output": number(j_output),
             "stable": stable,
             "basis": basis,
+            "method": method.name(),
         }));
     }
     let spec_origin = args.spec.display().to_string();
@@ -97,6 +101,10 @@ fn evaluate_one(
             let prbs = Prbs { amplitude: *amplitude, period: *period };
             (evaluate_with_prbs(truth, &predictor, s.as_ref(), &prbs).map_err(core)?, "prbs (exact, stationary)")
         }
+        Some(InputSpec::File { signal: Some(u), .. }) if !args.empirical => (
+            evaluate_with_input_signal(truth, &predictor, s.as_ref(), (**u).as_ref()).map_err(core)?,
+            "file (exact, fixed signal)",
+        ),
         _ => {
             let u = crate::simulate::input_for(spec, truth.inputs(), args.samples, args.seed, &spec_origin)?;
             let burn_in = (args.samples / 100).max(1).min(args.samples.saturating_sub(1));
@@ -105,13 +113,14 @@ fn evaluate_one(
             (e, "empirical (one simulated run)")
         }
     };
-    let Evaluation { j_state, j_output, stable, .. } = evaluation;
+    let Evaluation { j_state, j_output, stable, method } = evaluation;
     Ok(json!({
         "kind": doc.kind(),
         "j_state": number(j_state),
         "j_output": number(j_output),
         "stable": stable,
         "basis": basis,
+        "method": method.name(),
         "input": input,
         "evaluation": if input.starts_with("empirical") { "empirical" } else { "exact" },
     }))

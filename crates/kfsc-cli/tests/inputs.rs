@@ -92,6 +92,19 @@ fn the_exact_model_has_zero_error_and_a_prbs_input_is_evaluated_exactly_or_on_re
     assert_eq!(eval["input"], "empirical (one simulated run)");
     assert_eq!(eval["evaluation"], "empirical");
     assert!(eval["j_state"].as_f64().unwrap() < 1e-9, "{eval}");
+    // A file input is a fixed signal: its J is exact for that signal (zero input part for
+    // the exact model), not a simulation, unless --empirical asks.
+    let rows: String = (0..300).map(|k| format!("{}\n", ((k * 7919) % 13) as f64 / 6.0 - 1.0)).collect();
+    std::fs::write(d.join("u-file.csv"), rows).unwrap();
+    let file_spec = path(&d, "sys-file.toml");
+    std::fs::write(&file_spec, format!("{SYSTEM}\n[input]\nkind = \"file\"\npath = \"u-file.csv\"\n")).unwrap();
+    let eval: Value = serde_json::from_str(&ok(&kfsc(&["evaluate", &file_spec, &filters]))).unwrap();
+    assert_eq!(
+        (eval["input"].as_str(), eval["evaluation"].as_str()),
+        (Some("file (exact, fixed signal)"), Some("exact"))
+    );
+    assert_eq!(eval["method"], "error_coordinates");
+    assert!(eval["j_state"].as_f64().unwrap() < 1e-9, "{eval}");
     // The PRBS the simulation used takes the two levels only.
     let (y, u) = (path(&d, "y.csv"), path(&d, "u.csv"));
     ok(&kfsc(&["simulate", &spec, "--samples", "300", "-o", &y, "--inputs-out", &u]));

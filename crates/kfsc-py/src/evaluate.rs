@@ -46,14 +46,20 @@ use crate::model::innovations_of;
 ///     Instead of ``input_covariance``: the input is a stationary (random-phase) PRBS of this
 ///     ``(amplitude, period)``, each input column independent; ``J`` is exact for it (it
 ///     depends on the input's autocovariance ``amplitude^2 (1 - |tau|/period)`` only).
+/// input_signal : array_like, shape (N, m_u), optional
+///     Instead: one recorded input (a fixed design). ``J^2`` is the noise part plus
+///     ``(1/N) sum_k ||d_k||^2``, ``d`` the noise-free error of the filter on the true system
+///     driven by this signal from rest (what ``kfsc run`` uses for ``[input] kind = "file"``).
 ///
 /// Returns
 /// -------
 /// dict
-///     ``{"j_state": float, "j_output": float, "stable": bool, "basis": str}``; both J are
-///     ``math.inf`` (and ``stable`` is False) when the joint system of truth and filter is
-///     not stable. ``basis`` says which alignment was used: ``"observability"``, ``"true"``
-///     or ``"model"``.
+///     ``{"j_state": float, "j_output": float, "stable": bool, "basis": str, "method": str}``;
+///     both J are ``math.inf`` (and ``stable`` is False) when the joint system of truth and
+///     filter is not stable. ``basis`` says which alignment was used: ``"observability"``,
+///     ``"true"`` or ``"model"``; ``method`` how J was computed: ``"error_coordinates"``,
+///     ``"direct_coordinates"`` (a static filter whose alignment could not be inverted, or
+///     whose error-coordinate solve failed its check), ``"fir_closed_form"`` or ``"unstable"``.
 ///
 /// Raises
 /// ------
@@ -63,7 +69,7 @@ use crate::model::innovations_of;
 /// RiccatiError
 ///     A noise-form truth without a stabilizing Riccati solution.
 #[pyfunction]
-#[pyo3(signature = (true_model, filter, basis = None, input_covariance = None, input_prbs = None))]
+#[pyo3(signature = (true_model, filter, basis = None, input_covariance = None, input_prbs = None, input_signal = None))]
 pub(crate) fn evaluate<'py>(
     py: Python<'py>,
     true_model: &Bound<'py, PyAny>,
@@ -71,6 +77,7 @@ pub(crate) fn evaluate<'py>(
     basis: Option<&str>,
     input_covariance: Option<&Bound<'py, PyAny>>,
     input_prbs: Option<&Bound<'py, PyAny>>,
+    input_signal: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let truth = innovations_of("true_model", true_model)?;
     let model = &filter.source.model;
@@ -98,10 +105,21 @@ pub(crate) fn evaluate<'py>(
         kfsc_core::Predictor::Static(_) => 100.0 * joint.powi(3),
         kfsc_core::Predictor::Fir(f) => 10.0 * (f.phi_v.len() as f64).powi(2) * joint.powi(2),
     };
-    if let Some(prbs) = input_prbs {
-        if input_covariance.is_some() {
-            return Err(PyValueError::new_err("pass one of `input_covariance` and `input_prbs`, not both"));
-        }
+    let given: Vec<&str> = [
+        ("`input_covariance`", input_covariance.is_some()),
+        ("`input_prbs`", input_prbs.is_some()),
+        ("`input_signal`", input_signal.is_some()),
+    ]
+    .iter()
+    .filter_map(|(name, g)| g.then_some(*name))
+    .collect();
+    if given.len() > 1 {
+        return Err(PyValueError::new_err(format!(
+            "{} were given: pass one input description, not both",
+            given.join(" and ")
+        )));
+    }
+    let j = if let Some(prbs) = input_prbs {
         let pair: (Bound<'py, PyAny>, Bound<'py, PyAny>) = prbs.extract().map_err(|_| {
             pyo3::exceptions::PyTypeError::new_err("`input_prbs` must be a pair (amplitude, period), e.g. (1.0, 3)")
         })?;
@@ -110,29 +128,42 @@ pub(crate) fn evaluate<'py>(
         // The doubling of the weighted power sums: about 4 log2(P) products of the joint size.
         let work = work * (2.0 + 4.0 * (period as f64 + 1.0).log2());
         let prbs = kfsc_core::evaluate::Prbs { amplitude, period };
-        let j = core_call_sized(py, work, || {
-            kfsc_core::evaluate::evaluate_with_prbs(&truth, predictor, s.as_ref(), &prbs)
-        })?;
-        let out = PyDict::new(py);
-        out.set_item("j_state", j.j_state)?;
-        out.set_item("j_output", j.j_output)?;
-        out.set_item("stable", j.stable)?;
-        out.set_item("basis", basis)?;
-        return Ok(out);
-    }
-    let j = match (input_covariance, truth.inputs()) {
-        (None, 0) => core_call_sized(py, work, || kfsc_core::evaluate(&truth, predictor, s.as_ref()))?,
-        (None, mu) => {
+        core_call_sized(py, work, || kfsc_core::evaluate::evaluate_with_prbs(&truth, predictor, s.as_ref(), &prbs))?
+    } else if let Some(signal) = input_signal {
+        let u = crate::convert::trajectory("input_signal", signal)?;
+        kfsc_core::linalg::check_finite("input_signal", u.as_ref()).map_err(to_py)?;
+        if u.ncols() != truth.inputs() {
             return Err(PyValueError::new_err(format!(
-                "the true system has {mu} measured inputs: pass `input_prbs` (amplitude, period) or `input_covariance` ({mu}, {mu}), the covariance of a \
-                 white input"
-            )))
+                "`input_signal` has {} columns; the true system has {} measured inputs (shape (N, m_u))",
+                u.ncols(),
+                truth.inputs()
+            )));
         }
-        (Some(cov), _) => {
-            let cov = crate::convert::matrix("input_covariance", cov, "(m_u, m_u)")?;
-            core_call_sized(py, work, || {
-                kfsc_core::evaluate::evaluate_with_inputs(&truth, predictor, s.as_ref(), cov.as_ref())
-            })?
+        // One pass of the noise-free error system over the signal (an FIR filter's taps
+        // per row), on top of the noise part.
+        let taps = match predictor {
+            kfsc_core::Predictor::Static(_) => 1.0,
+            kfsc_core::Predictor::Fir(f) => f.phi_v.len() as f64,
+        };
+        let work = work + 4.0 * u.nrows() as f64 * joint * (joint + u.ncols() as f64) * taps;
+        core_call_sized(py, work, || {
+            kfsc_core::evaluate::evaluate_with_input_signal(&truth, predictor, s.as_ref(), u.as_ref())
+        })?
+    } else {
+        match (input_covariance, truth.inputs()) {
+            (None, 0) => core_call_sized(py, work, || kfsc_core::evaluate(&truth, predictor, s.as_ref()))?,
+            (None, mu) => {
+                return Err(PyValueError::new_err(format!(
+                    "the true system has {mu} measured inputs: pass `input_covariance` ({mu}, {mu}), the covariance \
+                     of a white input, `input_prbs` (amplitude, period) or `input_signal` (N, {mu}), a recorded input"
+                )))
+            }
+            (Some(cov), _) => {
+                let cov = crate::convert::matrix("input_covariance", cov, "(m_u, m_u)")?;
+                core_call_sized(py, work, || {
+                    kfsc_core::evaluate::evaluate_with_inputs(&truth, predictor, s.as_ref(), cov.as_ref())
+                })?
+            }
         }
     };
     let out = PyDict::new(py);
@@ -140,5 +171,6 @@ pub(crate) fn evaluate<'py>(
     out.set_item("j_output", j.j_output)?;
     out.set_item("stable", j.stable)?;
     out.set_item("basis", basis)?;
+    out.set_item("method", j.method.name())?;
     Ok(out)
 }

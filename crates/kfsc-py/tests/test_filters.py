@@ -119,8 +119,8 @@ def test_robust_errors(paper_id: kfsc.IdentifiedModel) -> None:
 def test_evaluate(paper: kfsc.InnovationsModel, paper_id: kfsc.IdentifiedModel) -> None:
     # The true model's own filter has J = 0 in the true basis.
     j = kfsc.evaluate(paper, kfsc.ce_filter(paper), basis="true")
-    assert set(j) == {"j_state", "j_output", "stable", "basis"}
-    assert j["stable"] is True and j["basis"] == "true"
+    assert set(j) == {"j_state", "j_output", "stable", "basis", "method"}
+    assert j["stable"] is True and j["basis"] == "true" and j["method"] == "error_coordinates"
     assert j["j_state"] < 1e-12 and j["j_output"] < 1e-12
     # Without O^_f, the alignment comes from the model's own (A, C): exact here too.
     j = kfsc.evaluate(paper, kfsc.ce_filter(paper))

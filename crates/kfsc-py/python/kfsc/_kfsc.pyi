@@ -234,6 +234,7 @@ class _Evaluation(TypedDict):
     j_output: float
     stable: bool
     basis: Literal["observability", "true", "model"]
+    method: Literal["error_coordinates", "direct_coordinates", "fir_closed_form", "unstable"]
 
 def identify(
     y: ArrayLike | Sequence[NDArray[np.generic]],
@@ -265,6 +266,7 @@ def evaluate(
     basis: Literal["true"] | None = None,
     input_covariance: ArrayLike | None = None,
     input_prbs: tuple[float, int] | None = None,
+    input_signal: ArrayLike | None = None,
 ) -> _Evaluation: ...
 
 # Building blocks of kfsc.run (specs, plans, rows and reports cross as JSON text).
