@@ -76,11 +76,22 @@ pub fn evaluate_with_inputs(
     input_covariance: MatRef<'_, f64>,
 ) -> Result<Evaluation> {
     check_dimensions(truth, predictor, input_covariance)?;
+    with_input_part(truth, predictor, s, || input_error(truth, predictor, s, input_covariance))
+}
+
+/// `J^2 = J_e^2 + J_u^2` (the input independent of the noise): the output-only evaluation,
+/// plus the input part `part` when the joint system is stable and the truth has inputs.
+pub(super) fn with_input_part(
+    truth: &InnovationsModel,
+    predictor: &Predictor,
+    s: MatRef<'_, f64>,
+    part: impl FnOnce() -> Result<InputErrorPart>,
+) -> Result<Evaluation> {
     let noise = evaluate(truth, predictor, s)?;
     if !noise.stable || truth.inputs() == 0 {
         return Ok(noise);
     }
-    let part = input_error(truth, predictor, s, input_covariance)?;
+    let part = part()?;
     Ok(Evaluation {
         j_state: (noise.j_state.powi(2) + part.state).sqrt(),
         j_output: (noise.j_output.powi(2) + part.output).sqrt(),

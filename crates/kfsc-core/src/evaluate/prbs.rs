@@ -41,9 +41,9 @@
 use faer::{Mat, MatRef};
 
 use super::inputs::{
-    checked_lyapunov, fir_impulse, static_input_part, trace_of, unstable, InputErrorPart, StaticJoint,
+    checked_lyapunov, fir_impulse, static_input_part, trace_of, unstable, with_input_part, InputErrorPart, StaticJoint,
 };
-use super::{evaluate, Evaluation};
+use super::Evaluation;
 use crate::error::{Error, Result};
 use crate::filter::{FirPredictor, Predictor, StaticPredictor};
 use crate::linalg::check_shape;
@@ -155,16 +155,7 @@ pub fn evaluate_with_prbs(
     prbs: &Prbs,
 ) -> Result<Evaluation> {
     check_inputs(truth, predictor, prbs)?;
-    let noise = evaluate(truth, predictor, s)?;
-    if !noise.stable || truth.inputs() == 0 {
-        return Ok(noise);
-    }
-    let part = prbs_input_error(truth, predictor, s, prbs)?;
-    Ok(Evaluation {
-        j_state: (noise.j_state.powi(2) + part.state).sqrt(),
-        j_output: (noise.j_output.powi(2) + part.output).sqrt(),
-        ..noise
-    })
+    with_input_part(truth, predictor, s, || prbs_input_error(truth, predictor, s, prbs))
 }
 
 /// The PRBS input response's part of `J^2` for a stable predictor and system.
@@ -253,6 +244,7 @@ fn fir_part(truth: &InnovationsModel, p: &FirPredictor, s: MatRef<'_, f64>, prbs
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::evaluate::evaluate;
     use crate::evaluate::inputs::{evaluate_empirical_with_inputs, evaluate_with_inputs, input_error, static_joint};
     use crate::filter::{design_ce, design_robust};
     use crate::simulate::stationary_prbs_input;
