@@ -219,6 +219,7 @@ pub fn run(prepared: &DataRun, out: &Path) -> CliResult<()> {
             "feedthrough": i.options.feedthrough,
             "refine": if id.refinement.is_some() { "pem" } else { "none" },
             "excitation_rank": id.inputs.as_ref().map(|r| r.excitation_rank),
+            "bd_route": id.inputs.as_ref().map(|r| r.bd_route.to_string()),
             "B": mat_to_rows(id.model.b()),
             "D": mat_to_rows(id.model.d()),
         });

@@ -44,6 +44,15 @@ pub struct InputsDoc {
     pub initial_states: Option<Vec<Vec<f64>>>,
     /// The rank of the input's window covariance (`m_u (past + future)`).
     pub excitation_rank: usize,
+    /// How `B, D` were estimated: `simulation` (the default, `rho(A^) < 1`) or
+    /// `state_sequence` (`rho(A^) >= 1`). Files written before the key existed were all
+    /// `simulation`, the only route then.
+    #[serde(default = "simulation_route")]
+    pub bd_route: String,
+}
+
+fn simulation_route() -> String {
+    kfsc_core::identify::BdRoute::Simulation.to_string()
 }
 
 impl InputsDoc {
@@ -65,6 +74,7 @@ impl InputsDoc {
             }),
             initial_states: r.initial_states.clone(),
             excitation_rank: r.excitation_rank,
+            bd_route: r.bd_route.to_string(),
         }
     }
 }

@@ -302,7 +302,7 @@ impl PyIdentifiedModel {
                 (
                     (array2(py, m.b()), array2(py, m.d())),
                     (r.detrend.to_string(), r.y_mean.clone(), r.u_mean.clone(), r.feedthrough),
-                    (r.initial_states.clone(), r.excitation_rank),
+                    (r.initial_states.clone(), r.excitation_rank, r.bd_route.to_string()),
                 )
             }),
         );
@@ -363,8 +363,11 @@ type Settings = (usize, usize, String, usize, usize);
 type Selection = Option<(Vec<f64>, Vec<f64>, usize)>;
 type RefinementState = (usize, usize, usize, f64, f64, f64, f64, bool);
 type Extras = (String, Option<RefinementState>);
-type InputState<'py> =
-    ((Bound<'py, PyAny>, Bound<'py, PyAny>), (String, Vec<f64>, Vec<f64>, bool), (Option<Vec<Vec<f64>>>, usize));
+type InputState<'py> = (
+    (Bound<'py, PyAny>, Bound<'py, PyAny>),
+    (String, Vec<f64>, Vec<f64>, bool),
+    (Option<Vec<Vec<f64>>>, usize, String),
+);
 
 fn refinement_tuple(r: &PemReport) -> RefinementState {
     (
@@ -415,7 +418,7 @@ fn restore_identified_model(
     .map_err(to_py)?;
     let (model, inputs) = match inputs {
         None => (model, None),
-        Some(((b, d), (detrend, y_mean, u_mean, feedthrough), (initial_states, excitation_rank))) => {
+        Some(((b, d), (detrend, y_mean, u_mean, feedthrough), (initial_states, excitation_rank, bd_route))) => {
             let model = model.with_inputs(matrix("B", &b, "(n, m_u)")?, matrix("D", &d, "(m, m_u)")?).map_err(to_py)?;
             let report = InputReport {
                 detrend: detrend.parse().map_err(to_py)?,
@@ -424,6 +427,7 @@ fn restore_identified_model(
                 feedthrough,
                 initial_states,
                 excitation_rank,
+                bd_route: bd_route.parse().map_err(to_py)?,
             };
             (model, Some(report))
         }

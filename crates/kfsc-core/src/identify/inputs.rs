@@ -25,6 +25,12 @@
 //!    `y_k = C A^k x_0 + sum_{j<k} C A^{k-1-j} B u_j + D u_k + noise`,
 //!    so one pass over the data accumulates the normal equations; each trajectory's `x_0` is
 //!    eliminated by its Schur complement. `feedthrough = false` fixes `D = 0`.
+//!    When `rho(A^) >= 1` those simulated regressors grow without bound, and `B, D` come
+//!    instead from the **state-sequence regression** (N4SID): least squares of
+//!    `x^_{k+1} - A^ x^_k` and `y_k - C^ x^_k` on `u_k`, from the window covariance (no
+//!    simulation); the initial states are then those of the covariance route's predictor
+//!    (`F = A - K C` stable), estimated as in step 4. [`InputReport::bd_route`] records
+//!    the route.
 //! 3. **`K, R`** by the covariance route ([`super::covariance`]): the residuals of the state
 //!    equations `w_k = x^_{k+1} - A x^_k - B u_k`, `v_k = y_k - C x^_k - D u_k` are linear in
 //!    the window `[z_{k-p}; ...; z_k]`, `[w; v] = M zeta_k`, so `[[Q, S], [S', R]] =
@@ -120,10 +126,47 @@ pub struct InputReport {
     pub u_mean: Vec<f64>,
     /// Whether `D` was estimated (false: fixed at 0).
     pub feedthrough: bool,
-    /// The estimated initial state of each trajectory (`None` when `x_0 = 0` was assumed).
+    /// The estimated initial state of each trajectory (`None` when `x_0 = 0` was assumed, and
+    /// from [`identify_deterministic`] on the state-sequence route, which has no `K` for the
+    /// predictor that estimates them; [`identify_with_inputs`] fills them in).
     pub initial_states: Option<Vec<Vec<f64>>>,
     /// The rank of the covariance of the input's windows of `p + f` samples (`m_u (p + f)`).
     pub excitation_rank: usize,
+    /// How `B, D` were estimated (step 2 of the module).
+    pub bd_route: BdRoute,
+}
+
+/// The route of step 2 of the module (`B, D` given `A^, C^`), recorded in [`InputReport`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum BdRoute {
+    /// Least squares on the simulated responses of `(A^, C^)` to each input entry, with the
+    /// initial states (SLICOT IB01BD); the route whenever `rho(A^) < 1`.
+    #[default]
+    Simulation,
+    /// Least squares of the state-equation residuals `x^_{k+1} - A^ x^_k`, `y_k - C^ x^_k` on
+    /// `u_k` (N4SID's state-sequence regression), taken when `rho(A^) >= 1`: the simulated
+    /// regressors would grow without bound.
+    StateSequence,
+}
+
+impl fmt::Display for BdRoute {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            BdRoute::Simulation => "simulation",
+            BdRoute::StateSequence => "state_sequence",
+        })
+    }
+}
+
+impl FromStr for BdRoute {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "simulation" => Ok(BdRoute::Simulation),
+            "state_sequence" => Ok(BdRoute::StateSequence),
+            other => Err(Error::invalid("bd_route", format!("{other:?}"), "\"simulation\" or \"state_sequence\"")),
+        }
+    }
 }
 
 /// The deterministic part `(A, B, C, D)` identified from input-output data, with the
@@ -188,6 +231,16 @@ pub fn identify_with_inputs(
     let sol = dare(real.a.as_ref(), real.c.as_ref(), noise.q.as_ref(), noise.r.as_ref(), Some(noise.s.as_ref()))?;
     let model = InnovationsModel::new(real.a.clone(), real.c.clone(), sol.gain, sol.innovation_covariance)?
         .with_inputs(real.b.clone(), real.d.clone())?;
+    let mut report = real.report;
+    if report.bd_route == BdRoute::StateSequence && input_opts.initial_state {
+        // The state-sequence route has no simulated x_0 (A^ is unstable): the initial states
+        // are those of the covariance route's predictor, whose F = A - K C is stable.
+        let y = detrended(trajectories, &report.y_mean);
+        let u = detrended(inputs, &report.u_mean);
+        let y_refs: Vec<MatRef<'_, f64>> = y.iter().map(|x| x.as_ref()).collect();
+        let u_refs: Vec<MatRef<'_, f64>> = u.iter().map(|x| x.as_ref()).collect();
+        report.initial_states = Some(predictor_initial_states(&model, &y_refs, &u_refs)?);
+    }
     let id = IdentifiedModel {
         model,
         singular_values: real.singular_values,
@@ -201,12 +254,17 @@ pub fn identify_with_inputs(
         noise: NoiseRoute::Covariance,
         noise_covariances: Some(noise),
         refinement: None,
-        inputs: Some(real.report),
+        inputs: Some(report),
     };
     match opts.refine {
         Refine::None => Ok(id),
         Refine::Pem => refine_identified_with_inputs(trajectories, inputs, id, input_opts.feedthrough, opts.past),
     }
+}
+
+/// `data` with the column means `mean` removed.
+fn detrended(data: &[MatRef<'_, f64>], mean: &[f64]) -> Vec<Mat<f64>> {
+    data.iter().map(|x| Mat::from_fn(x.nrows(), x.ncols(), |k, j| x[(k, j)] - mean[j])).collect()
 }
 
 /// Step 4 of the module: the prediction-error refinement of `id` on the data with the
@@ -427,7 +485,16 @@ pub fn identify_deterministic(
     let k_p = Mat::from_fn(n, p * q, |i, j| sqrt_s[i] * v1t_winv[(i, j)]);
     let c = o_f.as_ref().subrows(0, m).to_owned();
     let a = pseudo_inverse(o_f.as_ref().subrows(0, mf - m))? * o_f.as_ref().subrows(m, mf - m);
-    let (b, d, x0) = input_matrices(a.as_ref(), c.as_ref(), &joint, mu, input_opts)?;
+    let rho = spectral_radius(a.as_ref())?;
+    let (b, d, x0, bd_route) = if rho >= 1.0 {
+        // The simulated regressors of step 2 grow like rho^k: the state-sequence route.
+        let (b, d) =
+            state_sequence_matrices(a.as_ref(), c.as_ref(), k_p.as_ref(), covariance.as_ref(), mu, input_opts)?;
+        (b, d, None, BdRoute::StateSequence)
+    } else {
+        let (b, d, x0) = input_matrices(a.as_ref(), c.as_ref(), &joint, mu, input_opts)?;
+        (b, d, x0, BdRoute::Simulation)
+    };
     Ok(InputRealization {
         a,
         b,
@@ -445,6 +512,7 @@ pub fn identify_deterministic(
             feedthrough: input_opts.feedthrough,
             initial_states: x0,
             excitation_rank,
+            bd_route,
         },
         samples,
         columns,
@@ -755,6 +823,66 @@ fn input_matrices(
             .collect()
     });
     Ok((b, d, x0))
+}
+
+/// `B, D` by the state-sequence regression (step 2 when `rho(A^) >= 1`; N4SID): with the
+/// state estimates `x^_k = K_p W-_k`, least squares of
+/// `t_k = [x^_{k+1} - A^ x^_k; y_k - C^ x^_k]` on `u_k`. Both targets have the same single
+/// regressor `u_k`, so the joint solve is the two separate ones. `t_k = M_0 zeta_k` and
+/// `u_k = E_u zeta_k` are linear in the window `zeta_k = [z_{k-p}; ...; z_k]`, so the normal
+/// equations are the window covariance's: `[B; D] = (M_0 Sigma E_u') (E_u Sigma E_u')^{-1}`,
+/// no simulation of `A^` and the same sums as the residual covariances of step 3, whose
+/// `trace Q + trace R` this choice minimises. Without feedthrough `D = 0` and only `B` is
+/// solved (the same regressor: its rows are unchanged).
+fn state_sequence_matrices(
+    a: MatRef<'_, f64>,
+    c: MatRef<'_, f64>,
+    kp: MatRef<'_, f64>,
+    covariance: MatRef<'_, f64>,
+    mu: usize,
+    opts: &InputOptions,
+) -> Result<(Mat<f64>, Mat<f64>)> {
+    let (n, m) = (a.nrows(), c.nrows());
+    let q = m + mu;
+    let pq = kp.ncols();
+    let width = pq + q;
+    let sigma = covariance.submatrix(0, 0, width, width);
+    // M_0 = [L_+ - A L_x; E_y - C L_x] (the M of step 3 without the B, D columns).
+    let mut m0 = Mat::<f64>::zeros(n + m, width);
+    let akp = a * kp;
+    let ckp = c * kp;
+    for j in 0..pq {
+        for i in 0..n {
+            m0[(i, q + j)] += kp[(i, j)];
+            m0[(i, j)] -= akp[(i, j)];
+        }
+        for i in 0..m {
+            m0[(n + i, j)] -= ckp[(i, j)];
+        }
+    }
+    for i in 0..m {
+        m0[(n + i, pq + mu + i)] += 1.0;
+    }
+    let suu = symmetrize(sigma.submatrix(pq, pq, mu, mu));
+    // (E_u Sigma M_0')': the cross covariance of u_k with the targets, m_u x (n + m).
+    let sut = sigma.submatrix(pq, 0, mu, width) * m0.transpose();
+    let llt = suu.llt(faer::Side::Lower).map_err(|_| Error::SingularCovariance {
+        what: "covariance of u_k in the state-sequence regression of B, D".into(),
+        rcond: 0.0,
+    })?;
+    let theta_t = llt.solve(&sut);
+    // Verify the solve: the normal equations' residual relative to their size.
+    let res = (&suu * &theta_t - &sut).norm_l2();
+    let scale = suu.norm_l2() * theta_t.norm_l2() + sut.norm_l2();
+    if res.is_nan() || res > 1e-9 * scale.max(f64::MIN_POSITIVE) {
+        return Err(Error::Verification {
+            what: "state-sequence least squares for B, D".into(),
+            detail: format!("normal-equation residual {res:e} relative to {scale:e}"),
+        });
+    }
+    let b = Mat::from_fn(n, mu, |r, l| theta_t[(l, r)]);
+    let d = Mat::from_fn(m, mu, |i, l| if opts.feedthrough { theta_t[(l, n + i)] } else { 0.0 });
+    Ok((b, d))
 }
 
 /// Step 3 of the module: `[[Q, S], [S', R]] = M Sigma_zeta M'` over the windows

@@ -261,3 +261,96 @@ fn bad_inputs_are_clear_errors() {
     assert!(e.is_input_error());
     assert!("linear".parse::<Detrend>().is_err());
 }
+
+/// An unstable truth: poles 1.02 and 0.5 (SISO, `D = 0.3`), `K` with `rho(A - K C) < 1`.
+fn unstable() -> InnovationsModel {
+    InnovationsModel::new(mat![[1.02, 0.1], [0.0, 0.5]], mat![[1.0, 1.0]], mat![[0.6], [0.1]], mat![[1.0]])
+        .unwrap()
+        .with_inputs(mat![[1.0], [1.0]], mat![[0.3]])
+        .unwrap()
+}
+
+/// `x+ = A x + B u + K e`, `y = C x + D u + e` from `x_0 = 0`, `e ~ N(0, sigma^2)`
+/// (written out here: the library's simulator is for stable systems).
+fn with_innovations(model: &InnovationsModel, u: MatRef<'_, f64>, sigma: f64, seed: u64) -> Mat<f64> {
+    let mut rng = StdRng::seed_from_u64(seed);
+    let (a, b, c, d, k) = (model.a(), model.b(), model.c(), model.d(), model.k());
+    let mut x = Mat::<f64>::zeros(model.n(), 1);
+    let mut y = Mat::zeros(u.nrows(), model.m());
+    for t in 0..u.nrows() {
+        let uk = u.row(t).transpose().as_mat().to_owned();
+        let e = Mat::from_fn(model.m(), 1, |_, _| {
+            let z: f64 = StandardNormal.sample(&mut rng);
+            sigma * z
+        });
+        let yt = c * &x + d * &uk + &e;
+        for i in 0..model.m() {
+            y[(t, i)] = yt[(i, 0)];
+        }
+        x = a * &x + b * &uk + k * &e;
+    }
+    y
+}
+
+#[test]
+fn an_unstable_truth_takes_the_state_sequence_route_and_recovers_the_input_response() {
+    // Noise-free data from x_0 = 0 over a short record (1.02^300 ~ 400): the PO-MOESP
+    // state estimate K_p W-_k is then the state in the basis of O^_f (exactly, up to
+    // rounding), so the state-sequence regression is exact and D, C A^k B come out to
+    // rounding; 1e-8 relative allows for the growth of the data and the condition of the
+    // window covariance (the stable test's bound is 1e-9; measured 8e-12 moesp, 3e-10
+    // identity, 4e-11 without feedthrough).
+    let truth = unstable();
+    let u = white(300, 1, 11);
+    let y = noise_free(&truth, u.as_ref(), &[0.0, 0.0]);
+    for weighting in [Weighting::Moesp, Weighting::Identity] {
+        let opts = IdentifyOptions { weighting, ..options(2, 4) };
+        let real = identify_deterministic(&[y.as_ref()], &[u.as_ref()], &opts, &InputOptions::default()).unwrap();
+        assert_eq!(real.report.bd_route, BdRoute::StateSequence);
+        assert!(spectral_radius(real.a.as_ref()).unwrap() >= 1.0);
+        let err = input_markov_error(&truth, real.a.as_ref(), real.b.as_ref(), real.c.as_ref(), real.d.as_ref());
+        assert!(err < 1e-8, "{weighting:?}: input Markov error {err:e}");
+        assert!(real.report.initial_states.is_none());
+    }
+    // Without feedthrough D is exactly 0 (the truth's D = 0 here) and B is still recovered.
+    let strictly_proper = unstable().with_inputs(mat![[1.0], [1.0]], mat![[0.0]]).unwrap();
+    let y = noise_free(&strictly_proper, u.as_ref(), &[0.0, 0.0]);
+    let io = InputOptions { feedthrough: false, ..InputOptions::default() };
+    let real = identify_deterministic(&[y.as_ref()], &[u.as_ref()], &options(2, 4), &io).unwrap();
+    assert_eq!(real.report.bd_route, BdRoute::StateSequence);
+    assert_eq!(real.d[(0, 0)], 0.0);
+    let err = input_markov_error(&strictly_proper, real.a.as_ref(), real.b.as_ref(), real.c.as_ref(), real.d.as_ref());
+    assert!(err < 1e-8, "no feedthrough: input Markov error {err:e}");
+}
+
+#[test]
+fn an_unstable_truth_with_noise_identifies_and_refines_with_the_route_recorded() {
+    // Low noise (sigma = 0.05 against a unit input): the whole pipeline (state-sequence B, D,
+    // the covariance route's K, R, the predictor's x_0, PEM) accepts the unstable model. The
+    // bound 0.01 on the relative input-response error is 4 sigma / sqrt(T) = 4 * 0.0025, the
+    // scale of a consistent estimate's error (measured 1.1e-3 unrefined, 2.4e-3 refined).
+    let truth = unstable();
+    let u = white(400, 1, 12);
+    let y = with_innovations(&truth, u.as_ref(), 0.05, 13);
+    for refine in [Refine::None, Refine::Pem] {
+        let opts = IdentifyOptions { refine, ..options(2, 4) };
+        let id = identify_with_inputs(&[y.as_ref()], &[u.as_ref()], &opts, &InputOptions::default()).unwrap();
+        let report = id.inputs.as_ref().unwrap();
+        assert_eq!(report.bd_route, BdRoute::StateSequence, "{refine:?}");
+        assert_eq!(report.initial_states.as_ref().unwrap().len(), 1);
+        let m = &id.model;
+        assert!(spectral_radius(m.closed_loop().as_ref()).unwrap() < 1.0, "{refine:?}");
+        let err = input_markov_error(&truth, m.a(), m.b(), m.c(), m.d());
+        assert!(err < 0.01, "{refine:?}: input Markov error {err:e}");
+    }
+}
+
+#[test]
+fn a_stable_truth_keeps_the_simulation_route() {
+    let truth = siso();
+    let u = white(400, 1, 3);
+    let y = noise_free(&truth, u.as_ref(), &[0.5, -0.2, 0.1]);
+    let real = identify_deterministic(&[y.as_ref()], &[u.as_ref()], &options(3, 6), &InputOptions::default()).unwrap();
+    assert_eq!(real.report.bd_route, BdRoute::Simulation);
+    assert!(real.report.initial_states.is_some());
+}

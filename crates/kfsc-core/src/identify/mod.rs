@@ -43,7 +43,7 @@ pub mod pem;
 
 pub use covariance::NoiseCovariances;
 pub use gaps::{identify_with_gaps, GapReport};
-pub use inputs::{identify_with_inputs, Detrend, InputOptions, InputReport};
+pub use inputs::{identify_with_inputs, BdRoute, Detrend, InputOptions, InputReport};
 pub use pem::{PemOptions, PemReport};
 
 /// The weighting `W` of the SVD step (D.2).
