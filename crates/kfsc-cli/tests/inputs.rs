@@ -128,3 +128,42 @@ fn bad_inputs_are_clear_errors() {
     std::fs::write(&no_table, SYSTEM).unwrap();
     bad(&kfsc(&["simulate", &no_table, "--samples", "10"]), 2, "no [input] table");
 }
+
+#[test]
+fn an_unstable_identified_model_records_the_state_sequence_route() {
+    // Data of x+ = A x + B u + K e, y = C x + D u + e with a pole at 1.02 (300 samples, a
+    // deterministic pseudo-random input and small noise): rho(A^) >= 1, so B, D come from
+    // the state-sequence regression and model.json says so; a stable model says "simulation".
+    let d = scratch("inputs_unstable");
+    let mut state = 12345u64;
+    let mut draw = || {
+        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+    };
+    let (mut x1, mut x2) = (0.0, 0.0);
+    let (mut ys, mut us) = (Vec::new(), Vec::new());
+    for _ in 0..300 {
+        let (u, e) = (2.0 * draw(), 0.02 * draw());
+        ys.push(x1 + x2 + 0.3 * u + e);
+        us.push(u);
+        (x1, x2) = (1.02 * x1 + 0.1 * x2 + u + 0.6 * e, 0.5 * x2 + u + 0.1 * e);
+    }
+    let (y, u) = (path(&d, "y.csv"), path(&d, "u.csv"));
+    write_csv(&y, &ys);
+    write_csv(&u, &us);
+    let model = path(&d, "model.json");
+    let args = ["identify", &y, "--inputs", &u, "--order", "2", "--past", "4", "--future", "4", "--detrend", "none"];
+    ok(&kfsc(&[&args[..], &["-o", &model]].concat()));
+    let doc: Value = serde_json::from_str(&std::fs::read_to_string(&model).unwrap()).unwrap();
+    assert_eq!(doc["inputs"]["bd_route"], "state_sequence", "{}", doc["inputs"]);
+    let d_hat = doc["D"][0][0].as_f64().unwrap();
+    assert!((d_hat - 0.3).abs() < 0.02, "D^ = {d_hat}");
+    ok(&kfsc(&["design", &model, "--method", "ce", "-o", &path(&d, "filter.json")]));
+
+    let spec = path(&d, "sys.toml");
+    std::fs::write(&spec, format!("{SYSTEM}\n[input]\nkind = \"white\"\ncovariance = [[1.0]]\n")).unwrap();
+    ok(&kfsc(&["simulate", &spec, "--samples", "2000", "--seed", "3", "-o", &y, "--inputs-out", &u]));
+    ok(&kfsc(&["identify", &y, "--inputs", &u, "--order", "3", "-o", &model]));
+    let doc: Value = serde_json::from_str(&std::fs::read_to_string(&model).unwrap()).unwrap();
+    assert_eq!(doc["inputs"]["bd_route"], "simulation", "{}", doc["inputs"]);
+}
