@@ -217,8 +217,8 @@ fn a_file_run_is_a_fixed_design_with_deterministic_input_error() {
     let one = run_all(&spec, 1);
     let two = run_all(&spec, 2);
     assert_eq!(without_timings(&one), without_timings(&two));
-    // At T = 500 an identified A^ can have rho >= 1, a failure of the least squares for B, D
-    // (as with a white input, docs/inputs.md): recorded in the row, left out of the statistics.
+    // A failed trial would be recorded in its row and left out of the statistics; an
+    // identified A^ with rho >= 1 no longer fails (B, D by the state-sequence route).
     let failed = one.iter().filter(|r| r.failure.is_some()).count();
     assert!(failed <= 1, "{failed} failed trials");
     for r in one.iter().filter(|r| r.failure.is_none() || r.samples > 500) {

@@ -71,8 +71,8 @@ fn perturbed(truth: &InnovationsModel, feedthrough: bool, seed: u64) -> (Problem
 }
 
 /// The starting model of identification with inputs (the covariance route, no refinement);
-/// `None` where the subspace step fails (at small `T` an occasional `A^` with
-/// `rho(A^) >= 1`, an error of the least squares for `B, D`).
+/// `None` where the subspace step fails (since `B, D` of an `A^` with `rho(A^) >= 1` come
+/// from the state-sequence route, no seed of the tests does).
 fn try_subspace(
     y: MatRef<'_, f64>,
     u: MatRef<'_, f64>,
