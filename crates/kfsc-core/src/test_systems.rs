@@ -39,3 +39,42 @@ pub fn random_siso(n: usize, seed: u64) -> InnovationsModel {
     }
     InnovationsModel::new(a, c, k, Mat::identity(1, 1)).unwrap()
 }
+
+/// SISO, 3 states, eigenvalues 0.8, -0.5, 0.3 with comparable residues (every mode well
+/// visible in the data) and `rho(A - K C) = 0.46`, one input, `D = 0.4` (the system of the
+/// identification-with-inputs tests and docs/inputs.md).
+pub fn siso_with_input() -> InnovationsModel {
+    InnovationsModel::new(
+        mat![[0.8, 0.2, 0.0], [0.0, -0.5, 0.0], [0.0, 0.0, 0.3]],
+        mat![[1.0, 1.0, 1.0]],
+        mat![[0.5], [-0.3], [0.1]],
+        mat![[1.0]],
+    )
+    .expect("valid")
+    .with_inputs(mat![[1.0], [1.0], [1.0]], mat![[0.4]])
+    .expect("valid")
+}
+
+/// Two outputs, two inputs, 3 states; `D = 0` when `feedthrough` is false.
+pub fn mimo_with_inputs(feedthrough: bool) -> InnovationsModel {
+    let d = if feedthrough { mat![[0.4, 0.0], [0.1, -0.2]] } else { Mat::zeros(2, 2) };
+    InnovationsModel::new(
+        mat![[0.7, 0.2, 0.0], [0.0, -0.5, 0.3], [0.0, 0.0, 0.3]],
+        mat![[1.0, 0.0, 1.0], [0.0, 1.0, 0.5]],
+        mat![[0.4, 0.1], [0.0, 0.3], [0.2, 0.0]],
+        mat![[1.0, 0.2], [0.2, 0.5]],
+    )
+    .expect("valid")
+    .with_inputs(mat![[1.0, 0.0], [0.5, 1.0], [-1.0, 0.3]], d)
+    .expect("valid")
+}
+
+/// A white unit-variance input (`t x mu`); its stream is offset from the simulator's noise
+/// seeds so that the input is never the noise itself.
+pub fn white_input(t: usize, mu: usize, seed: u64) -> Mat<f64> {
+    use rand::rngs::StdRng;
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, StandardNormal};
+    let mut rng = StdRng::seed_from_u64(seed ^ 0x5eed_0000_u64);
+    Mat::from_fn(t, mu, |_, _| StandardNormal.sample(&mut rng))
+}

@@ -10,38 +10,11 @@ use crate::identify::markov_parameters;
 use crate::model::SystemModel;
 use crate::simulate::simulate_with_inputs;
 
-/// SISO, 3 states, eigenvalues 0.8, -0.5, 0.3 with comparable residues (every mode well
-/// visible in the data) and rho(A - K C) = 0.46; D = 0.4.
-fn siso() -> InnovationsModel {
-    InnovationsModel::new(
-        mat![[0.8, 0.2, 0.0], [0.0, -0.5, 0.0], [0.0, 0.0, 0.3]],
-        mat![[1.0, 1.0, 1.0]],
-        mat![[0.5], [-0.3], [0.1]],
-        mat![[1.0]],
-    )
-    .unwrap()
-    .with_inputs(mat![[1.0], [1.0], [1.0]], mat![[0.4]])
-    .unwrap()
-}
+use crate::test_systems::{siso_with_input as siso, white_input as white};
 
-/// Two outputs, two inputs, 3 states.
+/// Two outputs, two inputs, 3 states, with feedthrough.
 fn mimo() -> InnovationsModel {
-    InnovationsModel::new(
-        mat![[0.7, 0.2, 0.0], [0.0, -0.5, 0.3], [0.0, 0.0, 0.3]],
-        mat![[1.0, 0.0, 1.0], [0.0, 1.0, 0.5]],
-        mat![[0.4, 0.1], [0.0, 0.3], [0.2, 0.0]],
-        mat![[1.0, 0.2], [0.2, 0.5]],
-    )
-    .unwrap()
-    .with_inputs(mat![[1.0, 0.0], [0.5, 1.0], [-1.0, 0.3]], mat![[0.4, 0.0], [0.1, -0.2]])
-    .unwrap()
-}
-
-/// A white unit-variance input; its stream is offset from the simulator's noise seeds so that
-/// the input is never the noise itself.
-fn white(t: usize, mu: usize, seed: u64) -> Mat<f64> {
-    let mut rng = StdRng::seed_from_u64(seed ^ 0x5eed_0000_u64);
-    Mat::from_fn(t, mu, |_, _| StandardNormal.sample(&mut rng))
+    crate::test_systems::mimo_with_inputs(true)
 }
 
 /// The noise-free response `x+ = A x + B u`, `y = C x + D u` from `x_0`.

@@ -2,10 +2,7 @@
 //! cost, the true model, `D = 0` held, agreement with the output-only recursions, and the
 //! input response after refinement.
 
-use faer::{mat, Mat, MatRef};
-use rand::rngs::StdRng;
-use rand::SeedableRng;
-use rand_distr::{Distribution, StandardNormal};
+use faer::{Mat, MatRef};
 
 use super::super::coords::Layout;
 use super::super::lagged::{self, Lagged};
@@ -15,37 +12,7 @@ use crate::identify::{identify_with_inputs, markov_parameters, IdentifyOptions, 
 use crate::model::{InnovationsModel, SystemModel};
 use crate::simulate::simulate_with_inputs;
 
-/// SISO, 3 states, `D = 0.4` (the system of the identification tests).
-fn siso() -> InnovationsModel {
-    InnovationsModel::new(
-        mat![[0.8, 0.2, 0.0], [0.0, -0.5, 0.0], [0.0, 0.0, 0.3]],
-        mat![[1.0, 1.0, 1.0]],
-        mat![[0.5], [-0.3], [0.1]],
-        mat![[1.0]],
-    )
-    .unwrap()
-    .with_inputs(mat![[1.0], [1.0], [1.0]], mat![[0.4]])
-    .unwrap()
-}
-
-/// Two outputs, two inputs, 3 states; `D = 0` when `feedthrough` is false.
-fn mimo(feedthrough: bool) -> InnovationsModel {
-    let d = if feedthrough { mat![[0.4, 0.0], [0.1, -0.2]] } else { Mat::zeros(2, 2) };
-    InnovationsModel::new(
-        mat![[0.7, 0.2, 0.0], [0.0, -0.5, 0.3], [0.0, 0.0, 0.3]],
-        mat![[1.0, 0.0, 1.0], [0.0, 1.0, 0.5]],
-        mat![[0.4, 0.1], [0.0, 0.3], [0.2, 0.0]],
-        mat![[1.0, 0.2], [0.2, 0.5]],
-    )
-    .unwrap()
-    .with_inputs(mat![[1.0, 0.0], [0.5, 1.0], [-1.0, 0.3]], d)
-    .unwrap()
-}
-
-fn white(t: usize, mu: usize, seed: u64) -> Mat<f64> {
-    let mut rng = StdRng::seed_from_u64(seed ^ 0x5eed_0000_u64);
-    Mat::from_fn(t, mu, |_, _| StandardNormal.sample(&mut rng))
-}
+use crate::test_systems::{mimo_with_inputs as mimo, siso_with_input as siso, white_input as white};
 
 fn data(truth: &InnovationsModel, t: usize, seed: u64) -> (Mat<f64>, Mat<f64>) {
     let u = white(t, truth.inputs(), seed);
