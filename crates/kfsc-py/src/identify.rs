@@ -277,6 +277,14 @@ impl PyIdentifiedModel {
         self.inner.inputs.as_ref().map(|r| array1(py, &r.u_mean))
     }
 
+    /// How ``B^, D^`` were estimated: ``"simulation"`` (least squares on the simulated
+    /// responses of ``(A^, C^)``) or ``"state_sequence"`` (on the estimated states, for an
+    /// ``A^`` with ``rho(A^) >= 1``); ``None`` without measured inputs.
+    #[getter]
+    fn bd_route(&self) -> Option<String> {
+        self.inner.inputs.as_ref().map(|r| r.bd_route.to_string())
+    }
+
     /// How ``order="auto"`` chose the order; ``None`` for a fixed order.
     #[getter]
     fn order_selection(&self) -> Option<PyOrderSelection> {

@@ -162,3 +162,26 @@ def test_as_good_as_nfoursid_on_the_same_data(system):
     # The optimal predictor's error is tr R.
     assert mse_ours < 1.08 * float(np.trace(truth.R)), mse_ours
     assert mse_ours < 1.01 * mse_theirs, (mse_ours, mse_theirs)
+
+
+def test_the_bd_route_is_reported() -> None:
+    # An unstable truth (poles 1.02 and 0.5, D = 0.3) over a short, low-noise record: B, D
+    # come from the estimated states (the simulated regressors of A^ would grow without
+    # bound), and the model says so; a stable truth takes the simulation route; output-only
+    # models have no input record.
+    unstable = kfsc.InnovationsModel(
+        [[1.02, 0.1], [0.0, 0.5]], [[1.0, 1.0]], [[0.6], [0.1]], [[0.0025]], B=[[1.0], [1.0]], D=[[0.3]]
+    )
+    u = np.random.default_rng(3).standard_normal((400, 1))
+    y = unstable.simulate(400, seed=4, allow_unstable=True, u=u)
+    ident = kfsc.identify(y, order=2, past=4, future=4, u=u)
+    assert ident.bd_route == "state_sequence"
+    assert abs(ident.D[0, 0] - 0.3) < 0.02
+    assert np.max(np.abs(np.linalg.eigvals(ident.A - ident.K @ ident.C))) < 1.0
+    stable = kfsc.InnovationsModel(
+        [[0.8, 0.1], [0.0, 0.5]], [[1.0, 1.0]], [[0.6], [0.1]], [[1.0]], B=[[1.0], [1.0]], D=[[0.3]]
+    )
+    u2 = np.random.default_rng(6).standard_normal((2000, 1))
+    assert kfsc.identify(stable.simulate(2000, seed=5, u=u2), order=2, u=u2).bd_route == "simulation"
+    output_only = kfsc.InnovationsModel([[0.8, 0.1], [0.0, 0.5]], [[1.0, 1.0]], [[0.6], [0.1]], [[1.0]])
+    assert kfsc.identify(output_only.simulate(2000, seed=5), order=2).bd_route is None
