@@ -103,7 +103,7 @@ pub const SWEEP_KEYS: [&str; 11] = [
 
 /// One value of a swept key: a number or a name (`"auto"`, `"identity"`, ...).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(untagged)]
+#[serde(untagged, expecting = "a number or a name (a string)")]
 pub enum SweepValue {
     /// A number (whole numbers where the key needs one).
     Number(f64),
@@ -135,7 +135,7 @@ pub type SweepPoint = BTreeMap<String, SweepValue>;
 
 /// `samples`: one sample length or a list.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(untagged)]
+#[serde(untagged, expecting = "a sample length (a whole number >= 1) or a list of them")]
 pub enum SamplesSpec {
     /// One length.
     One(usize),
@@ -239,7 +239,10 @@ pub struct DataSpec {
 
 /// One entry of `data.input_columns`: a 0-based column index or a header name.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(untagged)]
+#[serde(
+    untagged,
+    expecting = "a 0-based column index (a whole number >= 0) or a column name of the CSV's header (a string)"
+)]
 pub enum ColumnSpec {
     /// A 0-based column index.
     Index(usize),
@@ -590,7 +593,7 @@ fn one_sample() -> usize {
 
 /// The order key: a number or `"auto"`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(untagged)]
+#[serde(untagged, expecting = "a model order (a whole number >= 1) or \"auto\"")]
 pub enum OrderSpec {
     /// A fixed order.
     Fixed(usize),
@@ -644,7 +647,7 @@ impl Default for IdentificationSpec {
 
 /// The `regularization` key: a number or `"auto"`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(untagged)]
+#[serde(untagged, expecting = "a bound C (a number > 0) or \"auto\"")]
 pub enum RegularizationSpec {
     /// A fixed bound `C`.
     Value(f64),
