@@ -132,6 +132,9 @@ pub(crate) fn evaluate<'py>(
     } else if let Some(signal) = input_signal {
         let u = crate::convert::trajectory("input_signal", signal)?;
         kfsc_core::linalg::check_finite("input_signal", u.as_ref()).map_err(to_py)?;
+        if u.nrows() == 0 {
+            return Err(PyValueError::new_err("`input_signal` has 0 rows; expected shape (N, m_u) with N >= 1"));
+        }
         if u.ncols() != truth.inputs() {
             return Err(PyValueError::new_err(format!(
                 "`input_signal` has {} columns; the true system has {} measured inputs (shape (N, m_u))",

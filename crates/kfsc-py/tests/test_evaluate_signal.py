@@ -51,6 +51,8 @@ def test_bad_signals_are_named() -> None:
         kfsc.evaluate(truth, f, input_signal=np.ones((10, 2)))
     with pytest.raises(ValueError, match="input_signal"):
         kfsc.evaluate(truth, f, input_signal=np.array([[1.0], [np.nan]]))
+    with pytest.raises(ValueError, match="input_signal"):
+        kfsc.evaluate(truth, f, input_signal=np.zeros((0, 1)))
     with pytest.raises(ValueError, match="not both"):
         kfsc.evaluate(truth, f, input_signal=np.ones((10, 1)), input_covariance=[[1.0]])
     with pytest.raises(ValueError, match="input_signal"):
