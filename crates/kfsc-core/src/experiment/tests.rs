@@ -46,6 +46,7 @@ fn row(samples: usize, trial: usize, ce: f64, rob: f64, rho: f64) -> TrialRow {
         ce: Some(FilterError { j_state: ce, j_output: ce / 2.0 }),
         robust: Some(FilterError { j_state: rob, j_output: rob / 2.0 }),
         rho_a_minus_kc: Some(rho),
+        bd_route: None,
         rho_ce: Some(rho),
         ce_used_riccati: Some(false),
         robust_status: Some("solved".into()),

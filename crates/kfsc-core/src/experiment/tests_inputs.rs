@@ -44,6 +44,8 @@ fn a_white_input_run_gives_finite_j_falling_with_the_sample_length() {
             assert!(e.j_state.is_finite() && e.j_output.is_finite() && e.j_state > 0.0, "{r:?}");
         }
         assert_eq!(r.guarantees, None);
+        // Every row with an input says how B^, D^ were estimated.
+        assert!(matches!(r.bd_route.as_deref(), Some("simulation" | "state_sequence")), "{r:?}");
     }
     let rep = report(&rows, spec.experiment.condition_rho);
     let median = |s: &SampleStats, robust: bool| {

@@ -134,6 +134,11 @@ pub struct TrialRow {
     pub robust: Option<FilterError>,
     /// `rho(A^ - K^ C^)` of the identified model.
     pub rho_a_minus_kc: Option<f64>,
+    /// With a measured input, how `B^, D^` were estimated: `simulation` or `state_sequence`
+    /// (an identified `A^` with `rho(A^) >= 1`); absent without an input (and from the rows
+    /// of output-only runs, which keep their bytes).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bd_route: Option<String>,
     /// `rho(A^ - L_CE C^)`, the conditioning variable of Figure 3.
     pub rho_ce: Option<f64>,
     /// Whether the CE filter came from the Riccati equation.
@@ -215,6 +220,7 @@ pub fn run_trial_with_inputs(
         ce: None,
         robust: None,
         rho_a_minus_kc: None,
+        bd_route: None,
         rho_ce: None,
         ce_used_riccati: None,
         robust_status: None,
@@ -270,6 +276,7 @@ fn trial_stages(
     drop((y, u));
     row.timings.identify = clock.elapsed().as_secs_f64();
     row.rho_a_minus_kc = Some(id.model.rho_closed_loop().map_err(|e| ("identify", e))?);
+    row.bd_route = id.inputs.as_ref().map(|r| r.bd_route.to_string());
 
     let clock = Instant::now();
     let ce = design_ce(&id.model).map_err(|e| ("ce design", e));
