@@ -363,31 +363,8 @@ pub fn white_input(covariance: MatRef<'_, f64>, samples: usize, seed: u64) -> Re
 /// A pseudo-random binary sequence: each of `columns` inputs `+amplitude` or `-amplitude`
 /// with probability 1/2, redrawn every `period` samples.
 pub fn prbs_input(amplitude: f64, period: usize, columns: usize, samples: usize, seed: u64) -> Result<Mat<f64>> {
-    use rand::Rng;
-    if !(amplitude.is_finite() && amplitude > 0.0) {
-        return Err(Error::invalid("amplitude", amplitude, "a finite number > 0"));
-    }
-    if period == 0 {
-        return Err(Error::invalid("period", period, "a whole number of samples >= 1"));
-    }
-    if columns == 0 {
-        return Err(Error::invalid("columns", columns, "at least 1 input column"));
-    }
-    check_trajectory(samples, columns, "samples")?;
-    let mut rng = StdRng::seed_from_u64(seed);
-    let mut level = vec![amplitude; columns];
-    let mut u = Mat::zeros(samples, columns);
-    for k in 0..samples {
-        if k % period == 0 {
-            for l in level.iter_mut() {
-                *l = if rng.random::<bool>() { amplitude } else { -amplitude };
-            }
-        }
-        for (j, l) in level.iter().enumerate() {
-            u[(k, j)] = *l;
-        }
-    }
-    Ok(u)
+    check_prbs(amplitude, period, columns, samples)?;
+    Ok(binary_levels(amplitude, period, columns, samples, 0, &mut StdRng::seed_from_u64(seed)))
 }
 
 /// A stationary PRBS: [`prbs_input`]'s sequence with a uniformly random phase, so that the
@@ -405,6 +382,13 @@ pub fn stationary_prbs_input(
     seed: u64,
 ) -> Result<Mat<f64>> {
     use rand::Rng;
+    check_prbs(amplitude, period, columns, samples)?;
+    let mut rng = StdRng::seed_from_u64(seed);
+    let phase = rng.random_range(0..period);
+    Ok(binary_levels(amplitude, period, columns, samples, phase, &mut rng))
+}
+
+fn check_prbs(amplitude: f64, period: usize, columns: usize, samples: usize) -> Result<()> {
     if !(amplitude.is_finite() && amplitude > 0.0) {
         return Err(Error::invalid("amplitude", amplitude, "a finite number > 0"));
     }
@@ -414,10 +398,20 @@ pub fn stationary_prbs_input(
     if columns == 0 {
         return Err(Error::invalid("columns", columns, "at least 1 input column"));
     }
-    check_trajectory(samples, columns, "samples")?;
-    let mut rng = StdRng::seed_from_u64(seed);
-    // Sample k lies in the level of index floor((k + phase) / period).
-    let phase = rng.random_range(0..period);
+    check_trajectory(samples, columns, "samples")
+}
+
+/// The levels: sample `k` lies in the level of index `floor((k + phase) / period)`, each
+/// level's `columns` signs drawn from `rng` when it starts (at `k = 0` and at each edge).
+fn binary_levels(
+    amplitude: f64,
+    period: usize,
+    columns: usize,
+    samples: usize,
+    phase: usize,
+    rng: &mut StdRng,
+) -> Mat<f64> {
+    use rand::Rng;
     let mut level = vec![amplitude; columns];
     let mut u = Mat::zeros(samples, columns);
     for k in 0..samples {
@@ -430,7 +424,7 @@ pub fn stationary_prbs_input(
             u[(k, j)] = *l;
         }
     }
-    Ok(u)
+    u
 }
 
 #[cfg(test)]
