@@ -133,7 +133,8 @@ impl Predictor {
         crate::linalg::check_shape("y", y, y.nrows(), self.outputs(), "T x m")?;
         crate::linalg::check_finite("y", y)?;
         Ok(match self {
-            Predictor::Static(s) => run_static(s, y),
+            // No inputs: the input loop has no terms, so these are the output-only numbers.
+            Predictor::Static(s) => run_static_with_inputs(s, y, Mat::<f64>::zeros(y.nrows(), 0).as_ref()),
             Predictor::Fir(f) => fir_predict_state(&f.phi_v, y),
         })
     }
@@ -169,7 +170,8 @@ impl Predictor {
     }
 }
 
-/// `x~_{k+1} = (A - L C) x~_k + L y_k + (B - L D) u_k`, from `x~_0 = 0`.
+/// `x~_{k+1} = (A - L C) x~_k + L y_k + (B - L D) u_k`, from `x~_0 = 0`, without allocating
+/// per step (`m_u = 0`: the output-only predictor).
 fn run_static_with_inputs(s: &StaticPredictor, y: MatRef<'_, f64>, u: MatRef<'_, f64>) -> Mat<f64> {
     let closed = &s.a - &s.gain * &s.c;
     let input_gain = &s.b - &s.gain * &s.d;
@@ -191,32 +193,6 @@ fn run_static_with_inputs(s: &StaticPredictor, y: MatRef<'_, f64>, u: MatRef<'_,
             }
             for j in 0..mu {
                 acc += input_gain[(i, j)] * u[(k, j)];
-            }
-            next[i] = acc;
-        }
-        std::mem::swap(&mut x, &mut next);
-    }
-    out
-}
-
-/// `x~_{k+1} = (A - L C) x~_k + L y_k`, from `x~_0 = 0`, without allocating per step.
-fn run_static(s: &StaticPredictor, y: MatRef<'_, f64>) -> Mat<f64> {
-    let closed = &s.a - &s.gain * &s.c;
-    let (t, n, m) = (y.nrows(), s.a.nrows(), s.c.nrows());
-    let mut out = Mat::zeros(t, n);
-    let mut x = vec![0.0; n];
-    let mut next = vec![0.0; n];
-    for k in 0..t {
-        for i in 0..n {
-            out[(k, i)] = x[i];
-        }
-        for i in 0..n {
-            let mut acc = 0.0;
-            for j in 0..n {
-                acc += closed[(i, j)] * x[j];
-            }
-            for j in 0..m {
-                acc += s.gain[(i, j)] * y[(k, j)];
             }
             next[i] = acc;
         }
