@@ -376,6 +376,19 @@ pub fn evaluate_empirical(
     let aligned = &x_hat * s.transpose();
     let y_true = &x * truth.c().transpose();
     let y_hat = &x_hat * predictor.c().transpose();
+    Ok(empirical_scores(x.as_ref(), aligned.as_ref(), y_true.as_ref(), y_hat.as_ref(), burn_in))
+}
+
+/// The empirical `J_state`, `J_output`: root mean squares of `x - S x~` and `y_true - y^`
+/// over the rows past `burn_in`.
+fn empirical_scores(
+    x: MatRef<'_, f64>,
+    aligned: MatRef<'_, f64>,
+    y_true: MatRef<'_, f64>,
+    y_hat: MatRef<'_, f64>,
+    burn_in: usize,
+) -> Evaluation {
+    let samples = x.nrows();
     let count = (samples - burn_in) as f64;
     let mse = |p: MatRef<'_, f64>, q: MatRef<'_, f64>| {
         let mut acc = 0.0;
@@ -386,10 +399,10 @@ pub fn evaluate_empirical(
         }
         acc / count
     };
-    let j_state = mse(x.as_ref(), aligned.as_ref()).sqrt();
-    let j_output = mse(y_true.as_ref(), y_hat.as_ref()).sqrt();
+    let j_state = mse(x, aligned).sqrt();
+    let j_output = mse(y_true, y_hat).sqrt();
     let stable = j_state.is_finite() && j_output.is_finite();
-    Ok(Evaluation { j_state, j_output, stable, method: Method::Empirical })
+    Evaluation { j_state, j_output, stable, method: Method::Empirical }
 }
 
 /// `tr(E M E') = sum_i sum_{a,b} E_ia M_ab E_ib`, without a temporary.

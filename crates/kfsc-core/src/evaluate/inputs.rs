@@ -29,7 +29,7 @@
 use faer::Mat;
 use faer::MatRef;
 
-use super::{evaluate, Evaluation, Method};
+use super::{evaluate, Evaluation};
 use crate::error::{Error, Result};
 use crate::filter::{FirPredictor, Predictor, StaticPredictor};
 use crate::linalg::{check_finite, check_shape, check_symmetric, solve_left, symmetric_eigenvalues};
@@ -327,20 +327,10 @@ pub fn evaluate_empirical_with_inputs(
     let x_hat = predictor.predict_states_with_inputs(traj.outputs.as_ref(), u)?;
     let aligned = &x_hat * s.transpose();
     let y_true = &x * truth.c().transpose() + u * truth.d().transpose();
-    let y_hat = predictor.predict_outputs_with_inputs(traj.outputs.as_ref(), u)?;
-    let count = (samples - burn_in) as f64;
-    let mse = |p: MatRef<'_, f64>, q: MatRef<'_, f64>| {
-        let mut acc = 0.0;
-        for j in 0..p.ncols() {
-            for i in burn_in..samples {
-                acc += (p[(i, j)] - q[(i, j)]).powi(2);
-            }
-        }
-        acc / count
-    };
-    let j_state = mse(x.as_ref(), aligned.as_ref()).sqrt();
-    let j_output = mse(y_true.as_ref(), y_hat.as_ref()).sqrt();
-    Ok(Evaluation { j_state, j_output, stable: j_state.is_finite() && j_output.is_finite(), method: Method::Empirical })
+    // y^_k = C^ x~_k + D^ u_k from the states above (predict_outputs_with_inputs would run
+    // the predictor a second time).
+    let y_hat = &x_hat * predictor.c().transpose() + u * predictor.d().transpose();
+    Ok(super::empirical_scores(x.as_ref(), aligned.as_ref(), y_true.as_ref(), y_hat.as_ref(), burn_in))
 }
 
 #[cfg(test)]
