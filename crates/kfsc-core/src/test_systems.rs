@@ -78,3 +78,14 @@ pub fn white_input(t: usize, mu: usize, seed: u64) -> Mat<f64> {
     let mut rng = StdRng::seed_from_u64(seed ^ 0x5eed_0000_u64);
     Mat::from_fn(t, mu, |_, _| StandardNormal.sample(&mut rng))
 }
+
+/// The paper's system with a two-input `B` and a feedthrough (the evaluation-with-inputs
+/// tests).
+pub fn paper_with_inputs() -> InnovationsModel {
+    paper().with_inputs(mat![[1.0, 0.0], [0.5, -1.0], [0.2, 0.3]], mat![[0.3, -0.1]]).expect("valid")
+}
+
+/// [`paper_with_inputs`] with a wrong `B` and `D` (a model whose input response is off).
+pub fn paper_with_wrong_inputs() -> InnovationsModel {
+    paper().with_inputs(mat![[0.8, 0.1], [0.5, -1.0], [0.2, 0.3]], mat![[0.3, 0.0]]).expect("valid")
+}

@@ -338,15 +338,11 @@ mod tests {
     use super::*;
     use crate::filter::{design_ce, design_robust};
     use crate::sls::RobustOptions;
+    use crate::test_systems::paper_with_inputs as truth;
     use faer::mat;
     use rand::rngs::StdRng;
     use rand::SeedableRng;
     use rand_distr::{Distribution, StandardNormal};
-
-    /// The paper's system with a two-input B and a feedthrough.
-    fn truth() -> InnovationsModel {
-        crate::test_systems::paper().with_inputs(mat![[1.0, 0.0], [0.5, -1.0], [0.2, 0.3]], mat![[0.3, -0.1]]).unwrap()
-    }
 
     fn white(t: usize, scale: f64, seed: u64) -> Mat<f64> {
         let mut rng = StdRng::seed_from_u64(seed);

@@ -249,20 +249,8 @@ mod tests {
     use crate::filter::{design_ce, design_robust};
     use crate::simulate::stationary_prbs_input;
     use crate::sls::RobustOptions;
+    use crate::test_systems::{paper_with_inputs as truth, paper_with_wrong_inputs as wrong};
     use faer::mat;
-
-    /// The paper's system with a two-input B and a feedthrough (as in `super::inputs`' tests).
-    fn truth() -> InnovationsModel {
-        crate::test_systems::paper().with_inputs(mat![[1.0, 0.0], [0.5, -1.0], [0.2, 0.3]], mat![[0.3, -0.1]]).unwrap()
-    }
-
-    fn wrong() -> InnovationsModel {
-        let t = truth();
-        InnovationsModel::new(t.a().to_owned(), t.c().to_owned(), t.k().to_owned(), t.r().to_owned())
-            .unwrap()
-            .with_inputs(mat![[0.8, 0.1], [0.5, -1.0], [0.2, 0.3]], mat![[0.3, 0.0]])
-            .unwrap()
-    }
 
     fn filters(model: &InnovationsModel) -> Vec<Predictor> {
         vec![

@@ -104,19 +104,7 @@ mod tests {
     use crate::evaluate::inputs::{fir_impulse, static_joint};
     use crate::filter::{design_ce, design_robust};
     use crate::sls::RobustOptions;
-    use faer::mat;
-
-    fn truth() -> InnovationsModel {
-        crate::test_systems::paper().with_inputs(mat![[1.0, 0.0], [0.5, -1.0], [0.2, 0.3]], mat![[0.3, -0.1]]).unwrap()
-    }
-
-    fn wrong() -> InnovationsModel {
-        let t = truth();
-        InnovationsModel::new(t.a().to_owned(), t.c().to_owned(), t.k().to_owned(), t.r().to_owned())
-            .unwrap()
-            .with_inputs(mat![[0.8, 0.1], [0.5, -1.0], [0.2, 0.3]], mat![[0.3, 0.0]])
-            .unwrap()
-    }
+    use crate::test_systems::{paper_with_inputs as truth, paper_with_wrong_inputs as wrong};
 
     fn signal(rows: usize) -> Mat<f64> {
         Mat::from_fn(rows, 2, |k, j| ((k * (j + 2)) as f64 * 0.7).sin() + if j == 0 { 0.5 } else { -0.2 })
