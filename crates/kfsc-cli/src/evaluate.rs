@@ -78,16 +78,18 @@ fn evaluate_one(
         Basis::Model => "model (no O^_f in the file)",
         other => other.name(),
     };
-    if truth.inputs() == 0 {
-        let Evaluation { j_state, j_output, stable, method } = evaluate(truth, &predictor, s.as_ref()).map_err(core)?;
-        return Ok(json!({
+    let result = |e: Evaluation| {
+        json!({
             "kind": doc.kind(),
-            "j_state": number(j_state),
-            "j_output": number(j_output),
-            "stable": stable,
+            "j_state": number(e.j_state),
+            "j_output": number(e.j_output),
+            "stable": e.stable,
             "basis": basis,
-            "method": method.name(),
-        }));
+            "method": e.method.name(),
+        })
+    };
+    if truth.inputs() == 0 {
+        return Ok(result(evaluate(truth, &predictor, s.as_ref()).map_err(core)?));
     }
     let spec_origin = args.spec.display().to_string();
     let (evaluation, input) = match &spec.input {
@@ -113,15 +115,8 @@ fn evaluate_one(
             (e, "empirical (one simulated run)")
         }
     };
-    let Evaluation { j_state, j_output, stable, method } = evaluation;
-    Ok(json!({
-        "kind": doc.kind(),
-        "j_state": number(j_state),
-        "j_output": number(j_output),
-        "stable": stable,
-        "basis": basis,
-        "method": method.name(),
-        "input": input,
-        "evaluation": if input.starts_with("empirical") { "empirical" } else { "exact" },
-    }))
+    let mut out = result(evaluation);
+    out["input"] = json!(input);
+    out["evaluation"] = json!(if input.starts_with("empirical") { "empirical" } else { "exact" });
+    Ok(out)
 }
