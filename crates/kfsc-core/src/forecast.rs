@@ -51,6 +51,14 @@ pub fn forecast(model: &InnovationsModel, predictor: &Predictor, y: MatRef<'_, f
         return Err(Error::invalid("steps", steps, format!("an integer with 1 <= steps <= {MAX_STEPS}")));
     }
     crate::validate::check_pair(model, predictor)?;
+    if model.inputs() > 0 {
+        return Err(Error::invalid(
+            "filter",
+            format!("a filter whose model has {} measured input(s)", model.inputs()),
+            "an output-only filter: a forecast with inputs needs the future inputs, which forecasting does not take \
+             yet (docs/inputs.md)",
+        ));
+    }
     let (t, m) = (y.nrows(), model.m());
     crate::linalg::check_shape("y", y, t, m, &format!("T x {m} (one column per output)"))?;
     // One more (missing) row: its state row is x~_T, computed from y_0 .. y_{T-1} only.
@@ -109,6 +117,14 @@ mod tests {
             first.get_or_insert(fc);
         }
         (first.unwrap(), sums.into_iter().map(|s| s * (1.0 / reps as f64)).collect())
+    }
+
+    #[test]
+    fn a_filter_with_inputs_is_refused_not_forecast_without_them() {
+        let model = crate::test_systems::paper_with_inputs();
+        let ce = Predictor::Static(design_ce(&model).unwrap().predictor);
+        let e = forecast(&model, &ce, Mat::zeros(20, 1).as_ref(), 5).unwrap_err().to_string();
+        assert!(e.contains("measured input") && e.contains("future inputs"), "{e}");
     }
 
     #[test]
