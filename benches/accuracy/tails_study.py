@@ -127,7 +127,7 @@ def summary(rows, keys):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("mode", choices=["diagnose", "candidates", "lr", "mle", "kfold", "scipy"])
+    ap.add_argument("mode", choices=["diagnose", "candidates", "lr", "mle", "kfold", "scipy", "distance"])
     ap.add_argument("--peers", action="store_true")
     ap.add_argument("--first", type=int, default=0, help="first trial (kfold, scipy)")
     ap.add_argument("--folds", type=int, default=5)
@@ -148,6 +148,8 @@ def main():
         return kfold(a)
     if a.mode == "scipy":
         return scipy_variants(a)
+    if a.mode == "distance":
+        return distance(a)
     jobs = [(a.system, a.samples, t) for t in range(a.trials)]
     with Pool(a.jobs) as pool:
         rows = pool.map(diagnose_trial, jobs)
@@ -384,6 +386,58 @@ def scipy_variants(a):
     for k, name in (("J_cov", "cov"), ("J_pem", "pem (kfsc)"), ("J_scipy", "scipy pem, same bound"),
                     ("J_rho0", "scipy pem, rho <= rho_0"), ("J_x0", "scipy pem, x0 estimated")):
         show(name, [r[k] for r in rows])
+
+
+def whitened(truth, model):
+    """Both models with outputs whitened by the truth's innovation covariance, so that
+    J_output^2 is the excess error in likelihood units (per sample)."""
+    u = np.linalg.inv(np.linalg.cholesky(np.asarray(truth.R)))
+    ui = np.linalg.inv(u)
+    out = []
+    for x in (truth, model):
+        r = u @ np.asarray(x.R) @ u.T
+        out.append(kfsc.InnovationsModel(np.asarray(x.A), u @ np.asarray(x.C), np.asarray(x.K) @ ui, 0.5 * (r + r.T)))
+    return out
+
+
+def distance_trial(args):
+    system, samples, trial, peers = args
+    sim, truth = compare.truth_models(system)
+    n, m = truth.n, truth.m
+    y = sim.simulate(samples, seed_of(system, samples, trial))
+    cov = compare.fit_kfsc(y, n, "covariance", "none").model
+    pem_id = compare.fit_kfsc(y, n, "covariance", "pem")
+    pem, ref = pem_id.model, pem_id.refinement
+    counted = samples - 5
+    out = {"trial": trial, "J_cov": jout(truth, cov), "J_pem": jout(truth, pem), "rho_pem": pem.rho_closed_loop}
+    # In-sample gain of the refinement in likelihood units (V is normalised to start at m).
+    out["gain"] = counted * (ref["cost_before"] - ref["cost_after"])
+    # How far the refinement moved the predictor, in the same units: the excess error of
+    # each model's predictor when the other is the truth.
+    out["moved_cov"] = counted * jout(*whitened(cov, pem)) ** 2
+    out["moved_pem"] = counted * jout(*whitened(pem, cov)) ** 2
+    if peers:
+        out["J_nf5"] = jout(truth, compare.fit_nfoursid(y, n, 5))
+    return out
+
+
+def distance(a):
+    rows = rows_of(a, distance_trial, (a.peers,))
+    J = lambda k: np.array([r[k] for r in rows])
+    jc, jp, gain = J("J_cov"), J("J_pem"), J("gain")
+    moved = J("moved_cov")
+    ratio = moved / np.maximum(gain, 1e-12)
+    show("cov", jc)
+    show("pem", jp)
+    if "J_nf5" in rows[0]:
+        show("nf5", J("J_nf5"))
+    worse = jp > 1.2 * jc
+    print(f"  gain quantiles {np.round(np.quantile(gain, [.1, .5, .9]), 2)}; moved {np.round(np.quantile(moved, [.1, .5, .9]), 2)}")
+    print(f"  ratio moved/gain quantiles {np.round(np.quantile(ratio, [.1, .5, .9, .95]), 2)}")
+    print(f"  ratio where pem > 1.2 cov ({worse.sum()}): {np.round(np.quantile(ratio[worse], [.1, .5, .9]), 2) if worse.any() else '-'}")
+    for kappa in (1.5, 2, 3, 5):
+        pick = ratio <= kappa
+        show(f"moved/gain <= {kappa} ({pick.mean():.2f})", np.where(pick, jp, jc))
 
 
 if __name__ == "__main__":
