@@ -208,6 +208,15 @@ pub fn run(args: &IdentifyArgs) -> CliResult<()> {
             r.log_det_after,
             if r.converged { "" } else { " (stopped at the iteration cap)" }
         );
+        if let Some(check) = r.check.filter(|c| !c.accepted) {
+            eprintln!(
+                "kfsc: kept the unrefined model: the refined predictor would add {:.3} (likelihood units) \
+                 to the error under it, for an in-sample gain of {:.3} (more than {}x)",
+                check.shift,
+                check.gain,
+                kfsc_core::identify::SHIFT_RATIO
+            );
+        }
     }
     write_output(args.output.as_ref(), &json_text(&ModelDoc::from_identified(&id)))
 }

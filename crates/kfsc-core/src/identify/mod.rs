@@ -44,7 +44,8 @@ pub mod pem;
 pub use covariance::NoiseCovariances;
 pub use gaps::{identify_with_gaps, GapReport};
 pub use inputs::{identify_with_inputs, BdRoute, Detrend, InputOptions, InputReport};
-pub use pem::{PemOptions, PemReport};
+pub use pem::consistency::SHIFT_RATIO;
+pub use pem::{ConsistencyCheck, PemOptions, PemReport};
 
 /// The weighting `W` of the SVD step (D.2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -545,6 +546,11 @@ pub fn identify(trajectories: &[MatRef<'_, f64>], opts: &IdentifyOptions) -> Res
 /// Prediction-error refinement of an identified model ([`pem::refine`]), from a stable
 /// predictor: the model's own when `rho(A^ - K^ C^) < 1`, else the CE filter's gain (the
 /// stabilizing solution of (4), Lemma 5), which only Algorithm 1's route can need.
+///
+/// The result is checked for consistency ([`ConsistencyCheck`]): when the refined predictor,
+/// judged with the start model as the truth, is worse by more than
+/// [`SHIFT_RATIO`] times the in-sample gain, the start model is returned
+/// (the report's `check` says so).
 pub fn refine_identified(
     trajectories: &[MatRef<'_, f64>],
     id: IdentifiedModel,
@@ -561,7 +567,19 @@ pub fn refine_identified(
             id.model.r().to_owned(),
         )?
     };
-    let (model, report) = pem::refine(trajectories, &start, options)?;
+    let (model, mut report) = pem::refine(trajectories, &start, options)?;
+    let counted = trajectories.iter().map(|y| y.nrows().saturating_sub(options.burn_in)).sum();
+    report.check = pem::consistency::check(&start, &model, counted, &report)?;
+    if report.check.is_some_and(|c| !c.accepted) {
+        // The move is not worth what the start model says it costs: keep the start (with the
+        // identification's own O^_f when the start is its model).
+        let observability = if start == id.model {
+            id.observability.clone()
+        } else {
+            crate::linalg::observability_matrix(start.a(), start.c(), id.future)
+        };
+        return Ok(IdentifiedModel { model: start, observability, refinement: Some(report), ..id });
+    }
     let observability = crate::linalg::observability_matrix(model.a(), model.c(), id.future);
     Ok(IdentifiedModel { model, observability, refinement: Some(report), ..id })
 }

@@ -93,12 +93,14 @@ use crate::error::{Error, Result};
 use crate::linalg::{check_finite, symmetrize};
 use crate::model::InnovationsModel;
 
+pub(crate) mod consistency;
 mod coords;
 mod inputs;
 mod lagged;
 mod lagged_inputs;
 mod recursion;
 
+pub use consistency::ConsistencyCheck;
 #[cfg(test)]
 use coords::ddlc_basis;
 use coords::{pack, unpack};
@@ -157,6 +159,11 @@ pub struct PemReport {
     /// Whether the loop stopped by the tolerance or for want of a descent step (rather than
     /// at the iteration cap).
     pub converged: bool,
+    /// The consistency check of [`crate::identify::refine_identified`] ([`ConsistencyCheck`]):
+    /// `None` from [`refine`] itself, with measured inputs, and when the start model has
+    /// `rho(A) >= 1`. When it did not accept the result, the identification returned the
+    /// start model (the costs above are still the refinement's).
+    pub check: Option<ConsistencyCheck>,
 }
 
 /// Refines `start` (with `rho(A - K C) < 1`) by minimising the prediction error over the
@@ -342,6 +349,7 @@ fn refine_general(
         log_det_before,
         log_det_after,
         converged: state.converged,
+        check: None,
     };
     Ok((model, report))
 }
