@@ -6,7 +6,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
 use kfsc_core::identify::{
-    identify_with_inputs, Detrend, InputOptions, InputReport, OrderSelection, PemReport, Refine,
+    identify_with_inputs, ConsistencyCheck, Detrend, InputOptions, InputReport, OrderSelection, PemReport, Refine,
 };
 use kfsc_core::{IdentifiedModel, IdentifyOptions, InnovationsModel, Weighting};
 
@@ -245,8 +245,12 @@ impl PyIdentifiedModel {
 
     /// The prediction-error refinement's report (``refine="pem"``), a dict with
     /// ``iterations``, ``iteration_cap``, ``evaluations``, ``cost_before``, ``cost_after``
-    /// (the weighted mean square ``V``), ``log_det_before``, ``log_det_after`` and
-    /// ``converged``; ``None`` without refinement.
+    /// (the weighted mean square ``V``), ``log_det_before``, ``log_det_after``,
+    /// ``converged``, and the consistency check's ``gain`` (``N (V_before - V_after)``),
+    /// ``shift`` (the refined predictor's excess error, in the same units, were the start
+    /// model the truth) and ``accepted`` (``shift <= 2 gain``; if ``False`` the model is the
+    /// unrefined start) — these three ``None`` where the check does not apply (with inputs,
+    /// or an unstable start ``A``); ``None`` without refinement.
     #[getter]
     fn refinement<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, pyo3::types::PyDict>>> {
         self.inner.refinement.as_ref().map(|r| refinement_dict(py, r)).transpose()
@@ -313,6 +317,7 @@ impl PyIdentifiedModel {
                     (r.initial_states.clone(), r.excitation_rank, r.bd_route.to_string()),
                 )
             }),
+            id.refinement.as_ref().and_then(|r| r.check).map(|c| (c.gain, c.shift, c.accepted)),
         );
         let restore = py.import("kfsc._kfsc")?.getattr("_restore_identified_model")?;
         (restore, state).into_pyobject(py)
@@ -401,12 +406,17 @@ fn refinement_dict<'py>(py: Python<'py>, r: &PemReport) -> PyResult<Bound<'py, p
     d.set_item("log_det_before", r.log_det_before)?;
     d.set_item("log_det_after", r.log_det_after)?;
     d.set_item("converged", r.converged)?;
+    d.set_item("gain", r.check.map(|c| c.gain))?;
+    d.set_item("shift", r.check.map(|c| c.shift))?;
+    d.set_item("accepted", r.check.map(|c| c.accepted))?;
     Ok(d)
 }
 
 /// Rebuilds an `IdentifiedModel` from the state `__reduce__` gives (pickling only).
 #[pyfunction]
 #[pyo3(name = "_restore_identified_model")]
+#[pyo3(signature = (matrices, singular_values, observability, settings, selection, extras, inputs, check = None))]
+#[allow(clippy::too_many_arguments)]
 fn restore_identified_model(
     matrices: Matrices<'_>,
     singular_values: Vec<f64>,
@@ -415,6 +425,7 @@ fn restore_identified_model(
     selection: Selection,
     extras: Extras,
     inputs: Option<InputState<'_>>,
+    check: Option<(f64, f64, bool)>,
 ) -> PyResult<PyIdentifiedModel> {
     let (a, c, k, r) = matrices;
     let model = InnovationsModel::new(
@@ -469,6 +480,8 @@ fn restore_identified_model(
             log_det_before: r.5,
             log_det_after: r.6,
             converged: r.7,
+            // Older pickles have no check (the state had seven entries).
+            check: check.map(|(gain, shift, accepted)| ConsistencyCheck { gain, shift, accepted }),
         }),
         inputs,
     };

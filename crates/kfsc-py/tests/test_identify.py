@@ -78,3 +78,22 @@ def test_data_errors() -> None:
         kfsc.identify(np.zeros((100, 0)), order=1)
     with pytest.raises(ValueError, match="too few samples"):
         kfsc.identify(np.zeros((0, 1)), order=1)
+
+
+def test_refinement_reports_its_consistency_check(paper: kfsc.InnovationsModel, paper_id: kfsc.IdentifiedModel) -> None:
+    r = paper_id.refinement
+    assert r is not None and r["accepted"] is True
+    # N counts the samples after the refinement's burn-in (`past` = 5).
+    assert r["gain"] == pytest.approx((3000 - 5) * (r["cost_before"] - r["cost_after"]), rel=1e-12)
+    assert 0.0 < r["shift"] <= 2.0 * r["gain"]
+    assert pickle.loads(pickle.dumps(paper_id)).refinement == r
+    # A trial where the refinement moves a near-cancelled pole-zero pair (docs/accuracy.md): the
+    # start model prices the move far above its in-sample gain, and the start is kept.
+    y = paper.simulate(500, seed=736_870_936)
+    kept, start = kfsc.identify(y, 3), kfsc.identify(y, 3, refine="none")
+    assert kept.refinement["accepted"] is False and kept.refinement["shift"] > 2.0 * kept.refinement["gain"]
+    assert np.array_equal(kept.A, start.A) and np.array_equal(kept.K, start.K) and np.array_equal(kept.R, start.R)
+    # No check with measured inputs: its keys are there, as None.
+    u = np.random.default_rng(3).standard_normal((500, 1))
+    with_u = kfsc.identify(paper.simulate(500, seed=1), 3, u=u).refinement
+    assert with_u is not None and (with_u["gain"], with_u["shift"], with_u["accepted"]) == (None, None, None)

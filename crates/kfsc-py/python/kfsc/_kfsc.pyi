@@ -230,6 +230,9 @@ class _Refinement(TypedDict):
     log_det_before: float
     log_det_after: float
     converged: bool
+    gain: float | None
+    shift: float | None
+    accepted: bool | None
 
 class _Evaluation(TypedDict):
     j_state: float
@@ -292,6 +295,7 @@ def _restore_identified_model(
         tuple[Sequence[Sequence[float]] | None, int],
     ]
     | None,
+    check: tuple[float, float, bool] | None = None,
 ) -> IdentifiedModel: ...
 
 # Validation on held-out data and forecasting (issue 15).
