@@ -412,6 +412,9 @@ def distance_trial(args):
     out = {"trial": trial, "J_cov": jout(truth, cov), "J_pem": jout(truth, pem), "rho_pem": pem.rho_closed_loop}
     # In-sample gain of the refinement in likelihood units (V is normalised to start at m).
     out["gain"] = counted * (ref["cost_before"] - ref["cost_after"])
+    # The library's own check (None where it does not apply).
+    out["accepted"] = ref.get("accepted")
+    out["lib_shift"] = ref.get("shift")
     # How far the refinement moved the predictor, in the same units: the excess error of
     # each model's predictor when the other is the truth.
     out["moved_cov"] = counted * jout(*whitened(cov, pem)) ** 2
@@ -435,6 +438,8 @@ def distance(a):
     print(f"  gain quantiles {np.round(np.quantile(gain, [.1, .5, .9]), 2)}; moved {np.round(np.quantile(moved, [.1, .5, .9]), 2)}")
     print(f"  ratio moved/gain quantiles {np.round(np.quantile(ratio, [.1, .5, .9, .95]), 2)}")
     print(f"  ratio where pem > 1.2 cov ({worse.sum()}): {np.round(np.quantile(ratio[worse], [.1, .5, .9]), 2) if worse.any() else '-'}")
+    # J_pem is the library's default, which applies its own check (kappa = SHIFT_RATIO = 2):
+    # the rows below are meaningful for kappa <= 2 only (a rejected trial's PEM model is gone).
     for kappa in (1.5, 2, 3, 5):
         pick = ratio <= kappa
         show(f"moved/gain <= {kappa} ({pick.mean():.2f})", np.where(pick, jp, jc))
