@@ -40,11 +40,13 @@
 //! it is truncated earlier, at `||U C F^L||_F x_rms <= 1e-5 sqrt(m)`: a perturbation far
 //! smaller than the second-order terms the Gauss-Newton matrix leaves out anyway.
 
+use std::cell::{Ref, RefCell};
+
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatRef, Par};
 
 use super::coords::{unpack, Layout};
-use super::lagged_inputs::joint_lagged_products;
+use super::lagged_inputs::joint_samples;
 use super::recursion::Problem;
 use super::Linearisation;
 use crate::linalg::symmetrize;
@@ -62,8 +64,9 @@ pub(super) struct Lagged {
     pub(super) lags: usize,
     /// Lags at which the form is exact (`T_max - 1`).
     pub(super) exact_lags: usize,
-    /// With inputs, the lagged products of `[u_t; y_t]` ([`super::lagged_inputs`]).
-    pub(super) sigma: Mat<f64>,
+    /// `Sigma`, materialised only as far as an evaluation has needed (at most `lags`); with
+    /// inputs, the lagged products of `[u_t; y_t]` ([`super::lagged_inputs`]).
+    products: RefCell<Products>,
     pub(super) cost_tail: f64,
     pub(super) hessian_tail: f64,
     /// The layout of `theta` (`mu = 0` without inputs).
@@ -113,9 +116,33 @@ impl Lagged {
         let (n, m) = (problem.n, problem.m);
         let exact_lags = problem.data.iter().map(|y| y.len() / m).max().unwrap_or(1).saturating_sub(1).max(1);
         let (cost_tail, hessian_tail) = Self::tails(x_rms, m);
-        let sigma =
-            if problem.layout.mu > 0 { joint_lagged_products(problem, lags) } else { lagged_products(problem, lags) };
-        Self { n, m, lags, exact_lags, sigma, cost_tail, hessian_tail, layout: problem.layout }
+        let products = if problem.layout.mu > 0 {
+            Products::new(&joint_samples(problem), m + problem.layout.mu, problem.burn_in, problem.counted)
+        } else {
+            Products::new(&problem.data, m, problem.burn_in, problem.counted)
+        };
+        Self {
+            n,
+            m,
+            lags,
+            exact_lags,
+            products: RefCell::new(products),
+            cost_tail,
+            hessian_tail,
+            layout: problem.layout,
+        }
+    }
+
+    /// Raises the lags held to `lags` (the products materialised so far are kept).
+    pub(super) fn grow(&mut self, lags: usize) {
+        self.lags = lags;
+    }
+
+    /// `Sigma` holding at least `lags <= self.lags` lags (its leading `(lags + 1) q` block).
+    pub(super) fn sigma(&self, lags: usize) -> Ref<'_, Mat<f64>> {
+        debug_assert!(lags <= self.lags);
+        self.products.borrow_mut().extend(lags);
+        Ref::map(self.products.borrow(), |p| &p.sigma)
     }
 
     /// `V_L(theta)`; `None` if `theta` needs more lags than `sigma` holds.
@@ -246,7 +273,8 @@ impl Lagged {
         }
         let lags = lags?;
         let used = (lags + 1) * m;
-        let sigma = self.sigma.as_ref().submatrix(0, 0, used, used);
+        let held = self.sigma(lags);
+        let sigma = held.as_ref().submatrix(0, 0, used, used);
         let uh = MatRef::from_row_major_slice(&uh, m, width).subcols(0, used);
         // Bt = Sigma (U H)' (used x m); V_L = <U H, Bt'>.
         let mut bt = Mat::<f64>::zeros(used, m);
@@ -280,86 +308,129 @@ const CHUNK: usize = 4096;
 
 /// `Sigma = (1/N) sum_t z_t z_t'` over the counted samples of every trajectory
 /// (`z_t = [y_t; ...; y_{t-lags}]`, zero before the record), `(lags + 1) m` square.
+#[cfg(test)]
 pub(super) fn lagged_products(problem: &Problem, lags: usize) -> Mat<f64> {
-    lagged_products_of(&problem.data, problem.m, problem.burn_in, problem.counted, lags)
+    let mut products = Products::new(&problem.data, problem.m, problem.burn_in, problem.counted);
+    products.extend(lags);
+    products.sigma
 }
 
-/// [`lagged_products`] of any row-major data of `m` entries per sample (with inputs, the
-/// joint samples `[u_t; y_t]` of [`super::lagged_inputs`]).
-pub(super) fn lagged_products_of(data: &[Vec<f64>], m: usize, b: usize, counted: usize, lags: usize) -> Mat<f64> {
-    let width = (lags + 1) * m;
-    // Row-major sums; only the blocks on and above the diagonal are filled, then mirrored.
-    let mut sigma = vec![0.0; width * width];
-    let mut local = vec![0.0; width * width];
-    for y in data {
-        let len = y.len() / m;
-        if len <= b {
-            continue;
-        }
-        // Output-major copy, so that the lagged products are dot products of slices.
-        let cols: Vec<Vec<f64>> = (0..m).map(|a| (0..len).map(|t| y[t * m + a]).collect()).collect();
-        // First block row: Sigma_{0, delta} = sum_{t=b}^{len-1} y_t y_{t-delta}', summed over
-        // chunks of CHUNK samples with every lag per chunk, so that a chunk's outputs (and
-        // the lagged ones) stay in cache: one pass over the data rather than one per lag.
-        for delta in 0..=lags {
-            for r in 0..m {
-                for s in 0..m {
-                    local[r * width + delta * m + s] = 0.0;
+/// The lagged products of row-major data of `q` entries per sample (with inputs, the joint
+/// samples `[u_t; y_t]` of [`super::lagged_inputs`]), materialised a block column at a time:
+/// extending them to more lags computes only the new blocks, each by the same operations as
+/// a build at once, so the numbers do not depend on how the lags were reached.
+struct Products {
+    q: usize,
+    burn_in: usize,
+    scale: f64,
+    /// Output-major copy of each trajectory longer than the burn-in (`q` series).
+    cols: Vec<Vec<Vec<f64>>>,
+    /// Per trajectory, its own (unnormalised) blocks `(i, filled)`, `i = 0 ..= filled`, each
+    /// `q x q` row-major: where the shift recursion continues from.
+    frontier: Vec<Vec<f64>>,
+    /// Lags materialised (`None`: none yet).
+    filled: Option<usize>,
+    /// The normalised sums, `(filled + 1) q` square.
+    sigma: Mat<f64>,
+}
+
+impl Products {
+    fn new(data: &[Vec<f64>], q: usize, burn_in: usize, counted: usize) -> Self {
+        let cols: Vec<Vec<Vec<f64>>> = data
+            .iter()
+            .filter(|y| y.len() / q > burn_in)
+            .map(|y| {
+                let len = y.len() / q;
+                (0..q).map(|a| (0..len).map(|t| y[t * q + a]).collect()).collect()
+            })
+            .collect();
+        let frontier = vec![Vec::new(); cols.len()];
+        Self { q, burn_in, scale: 1.0 / counted as f64, cols, frontier, filled: None, sigma: Mat::zeros(0, 0) }
+    }
+
+    /// Materialises the blocks up to `lags` lags.
+    ///
+    /// First block row: `Sigma_{0, delta} = sum_{t=b}^{len-1} y_t y_{t-delta}'`, summed over
+    /// chunks of CHUNK samples with every new lag per chunk, so that a chunk's outputs (and
+    /// the lagged ones) stay in cache. Then, block column by block column,
+    /// `Sigma_{i, i+delta} = Sigma_{i-1, i-1+delta} + y_{b-i} y_{b-i-delta}' - y_{len-i} y_{len-i-delta}'`
+    /// (terms before the record are zero); the blocks below the diagonal are the mirror.
+    fn extend(&mut self, lags: usize) {
+        let start = match self.filled {
+            Some(f) if f >= lags => return,
+            Some(f) => f + 1,
+            None => 0,
+        };
+        let (q, b) = (self.q, self.burn_in);
+        let qq = q * q;
+        let width = (lags + 1) * q;
+        self.sigma.resize_with(width, width, |_, _| 0.0);
+        let mut first = vec![0.0; (lags + 1 - start) * qq];
+        for (cols, frontier) in self.cols.iter().zip(self.frontier.iter_mut()) {
+            let len = cols[0].len();
+            first.iter_mut().for_each(|v| *v = 0.0);
+            for c0 in (b..len).step_by(CHUNK) {
+                let c1 = (c0 + CHUNK).min(len);
+                for delta in start..=lags {
+                    let lo = c0.max(delta);
+                    if lo >= c1 {
+                        continue;
+                    }
+                    for r in 0..q {
+                        for s in 0..q {
+                            first[((delta - start) * q + r) * q + s] +=
+                                dot(&cols[r][lo..c1], &cols[s][lo - delta..c1 - delta]);
+                        }
+                    }
                 }
             }
-        }
-        for c0 in (b..len).step_by(CHUNK) {
-            let c1 = (c0 + CHUNK).min(len);
-            for delta in 0..=lags {
-                let lo = c0.max(delta);
-                if lo >= c1 {
-                    continue;
+            let mut prev = std::mem::take(frontier);
+            for j in start..=lags {
+                let mut cur = vec![0.0; (j + 1) * qq];
+                cur[..qq].copy_from_slice(&first[(j - start) * qq..(j - start + 1) * qq]);
+                for i in 1..=j {
+                    let delta = j - i;
+                    let head = (b >= i + delta).then(|| (b - i, b - i - delta));
+                    let tail = (len >= i + delta).then(|| (len - i, len - i - delta));
+                    for r in 0..q {
+                        for s in 0..q {
+                            let mut v = prev[((i - 1) * q + r) * q + s];
+                            if let Some((u, w)) = head {
+                                v += cols[r][u] * cols[s][w];
+                            }
+                            if let Some((u, w)) = tail {
+                                v -= cols[r][u] * cols[s][w];
+                            }
+                            cur[(i * q + r) * q + s] = v;
+                        }
+                    }
                 }
-                for r in 0..m {
-                    for s in 0..m {
-                        local[r * width + delta * m + s] += dot(&cols[r][lo..c1], &cols[s][lo - delta..c1 - delta]);
+                for i in 0..=j {
+                    for r in 0..q {
+                        for s in 0..q {
+                            self.sigma[(i * q + r, j * q + s)] += cur[(i * q + r) * q + s];
+                        }
+                    }
+                }
+                prev = cur;
+            }
+            *frontier = prev;
+        }
+        for j in start..=lags {
+            for i in 0..=j {
+                for r in 0..q {
+                    for s in 0..q {
+                        let v = self.sigma[(i * q + r, j * q + s)] * self.scale;
+                        self.sigma[(i * q + r, j * q + s)] = v;
+                        if i < j {
+                            self.sigma[(j * q + s, i * q + r)] = v;
+                        }
                     }
                 }
             }
         }
-        // Sigma_{i, i+delta} = Sigma_{i-1, i-1+delta} + y_{b-i} y_{b-i-delta}' - y_{len-i} y_{len-i-delta}'
-        // (terms before the record are zero).
-        for i in 1..=lags {
-            for delta in 0..=lags - i {
-                let head = (b >= i + delta).then(|| (b - i, b - i - delta));
-                let tail = (len >= i + delta).then(|| (len - i, len - i - delta));
-                for r in 0..m {
-                    let (to, from) =
-                        ((i * m + r) * width + (i + delta) * m, ((i - 1) * m + r) * width + (i - 1 + delta) * m);
-                    for s in 0..m {
-                        let mut v = local[from + s];
-                        if let Some((u, w)) = head {
-                            v += y[u * m + r] * y[w * m + s];
-                        }
-                        if let Some((u, w)) = tail {
-                            v -= y[u * m + r] * y[w * m + s];
-                        }
-                        local[to + s] = v;
-                    }
-                }
-            }
-        }
-        for (acc, v) in sigma.iter_mut().zip(&local) {
-            *acc += v;
-        }
+        self.filled = Some(lags);
     }
-    let scale = 1.0 / counted as f64;
-    for bi in 0..=lags {
-        for bj in 0..bi {
-            for r in 0..m {
-                for s in 0..m {
-                    sigma[(bi * m + r) * width + bj * m + s] = sigma[(bj * m + s) * width + bi * m + r];
-                }
-            }
-        }
-    }
-    sigma.iter_mut().for_each(|v| *v *= scale);
-    MatRef::from_row_major_slice(&sigma, width, width).to_owned()
 }
 
 /// `a' b` with eight partial sums, so that the compiler can keep them in vector registers (a

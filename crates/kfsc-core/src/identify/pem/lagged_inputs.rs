@@ -20,15 +20,16 @@ use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatRef, Par};
 
 use super::coords::unpack;
-use super::lagged::{lagged_products_of, Lagged};
+use super::lagged::Lagged;
 use super::recursion::Problem;
 use super::Linearisation;
 use crate::linalg::symmetrize;
 
-/// `Sigma` of the joint samples `[u_t; y_t]` for `lags` lags, `(lags + 1) (m_u + m)` square.
-pub(super) fn joint_lagged_products(problem: &Problem, lags: usize) -> Mat<f64> {
+/// The joint samples `[u_t; y_t]` of each trajectory, row-major (`m_u + m` entries a sample),
+/// whose lagged products are `Sigma`.
+pub(super) fn joint_samples(problem: &Problem) -> Vec<Vec<f64>> {
     let (m, mu) = (problem.m, problem.layout.mu);
-    let joint: Vec<Vec<f64>> = problem
+    problem
         .data
         .iter()
         .zip(&problem.inputs)
@@ -40,8 +41,7 @@ pub(super) fn joint_lagged_products(problem: &Problem, lags: usize) -> Mat<f64> 
             }
             w
         })
-        .collect();
-    lagged_products_of(&joint, m + mu, problem.burn_in, problem.counted, lags)
+        .collect()
 }
 
 impl Lagged {
@@ -169,7 +169,8 @@ impl Lagged {
         }
         let lags = lags?;
         let used = (lags + 1) * q;
-        let sigma = self.sigma.as_ref().submatrix(0, 0, used, used);
+        let held = self.sigma(lags);
+        let sigma = held.as_ref().submatrix(0, 0, used, used);
         let uh = MatRef::from_row_major_slice(&uh, m, width).subcols(0, used);
         let mut bt = Mat::<f64>::zeros(used, m);
         matmul(bt.as_mut(), Accum::Replace, sigma, uh.transpose(), 1.0, Par::Seq);

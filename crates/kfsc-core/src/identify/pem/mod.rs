@@ -429,7 +429,11 @@ impl<'a> Evaluator<'a> {
         match self.lags_needed(theta) {
             Some(need) if need <= held => true,
             Some(need) if grow => {
-                self.lagged = Some(Lagged::new(self.problem, (need + need / 2).min(self.lag_cap), self.x_rms));
+                // The products materialised so far are kept: the extension computes only the
+                // new blocks, the same numbers as a rebuild.
+                if let Some(l) = self.lagged.as_mut() {
+                    l.grow((need + need / 2).min(self.lag_cap));
+                }
                 true
             }
             _ => false,
