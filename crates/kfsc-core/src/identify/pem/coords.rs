@@ -30,18 +30,28 @@ pub(super) fn unpack(theta: &[f64], n: usize, m: usize) -> (Mat<f64>, Mat<f64>, 
 /// The tangent space of the similarity orbit `(T^{-1} A T, C T, T^{-1} K)` at `theta`: the
 /// `P x n^2` matrix whose column `(i, j)` is `(A E_ij - E_ij A, C E_ij, -E_ij K)` packed.
 pub(super) fn similarity_tangent(theta: &[f64], n: usize, m: usize) -> Mat<f64> {
-    let (a, c, k) = unpack(theta, n, m);
+    let (oc, ok) = (n * n, n * n + m * n);
+    let (a, c, k) = (
+        |r: usize, s: usize| theta[r * n + s],
+        |r: usize, s: usize| theta[oc + r * n + s],
+        |r: usize, s: usize| theta[ok + r * m + s],
+    );
     let mut tangent = Mat::<f64>::zeros(theta.len(), n * n);
     for i in 0..n {
         for j in 0..n {
-            // A E_ij puts A[:, i] in column j; E_ij A puts A[j, :] in row i.
-            let da = Mat::from_fn(n, n, |r, s| {
-                (if s == j { a[(r, i)] } else { 0.0 }) - if r == i { a[(j, s)] } else { 0.0 }
-            });
-            let dc = Mat::from_fn(m, n, |r, s| if s == j { c[(r, i)] } else { 0.0 });
-            let dk = Mat::from_fn(n, m, |r, s| if r == i { -k[(j, s)] } else { 0.0 });
-            for (p, v) in pack(da.as_ref(), dc.as_ref(), dk.as_ref()).into_iter().enumerate() {
-                tangent[(p, i * n + j)] = v;
+            // A E_ij puts A[:, i] in column j; E_ij A puts A[j, :] in row i (entries written
+            // in place, the same expressions as a packed (dA, dC, dK)).
+            let mut col = tangent.col_mut(i * n + j);
+            for r in 0..n {
+                for s in 0..n {
+                    col[r * n + s] = (if s == j { a(r, i) } else { 0.0 }) - if r == i { a(j, s) } else { 0.0 };
+                }
+            }
+            for r in 0..m {
+                col[oc + r * n + j] = c(r, i);
+            }
+            for s in 0..m {
+                col[ok + i * m + s] = -k(j, s);
             }
         }
     }
@@ -59,12 +69,27 @@ pub(super) fn ddlc_basis(theta: &[f64], n: usize, m: usize) -> Result<Mat<f64>> 
 /// An orthonormal basis of the orthogonal complement of the column space of `tangent`
 /// (`np x n^2`), from its SVD.
 fn complement(tangent: Mat<f64>, np: usize) -> Result<Mat<f64>> {
-    let svd =
-        tangent.svd().map_err(|_| Error::Decomposition { what: "SVD of the similarity tangent space (PEM)".into() })?;
-    let sv = svd.S().column_vector();
+    use faer::dyn_stack::{MemBuffer, MemStack};
+    use faer::linalg::svd::{svd, svd_scratch, ComputeSvdVectors};
+    // The full U of the SVD (what `Mat::svd` computes) without V, which is not needed.
+    let (rows, cols) = tangent.shape();
+    let par = faer::get_global_parallelism();
+    let mut u = Mat::<f64>::zeros(rows, rows);
+    let mut s = faer::diag::Diag::<f64>::zeros(rows.min(cols));
+    let mut buffer = MemBuffer::new(svd_scratch::<f64>(
+        rows,
+        cols,
+        ComputeSvdVectors::Full,
+        ComputeSvdVectors::No,
+        par,
+        Default::default(),
+    ));
+    svd(tangent.as_ref(), s.as_mut(), Some(u.as_mut()), None, par, MemStack::new(&mut buffer), Default::default())
+        .map_err(|_| Error::Decomposition { what: "SVD of the similarity tangent space (PEM)".into() })?;
+    let sv = s.column_vector();
     let top = if sv.nrows() > 0 { sv[0] } else { 0.0 };
     let rank = (0..sv.nrows()).filter(|&p| sv[p] > 1e-10 * top).count();
-    Ok(svd.U().subcols(rank, np - rank).to_owned())
+    Ok(u.subcols(rank, np - rank).to_owned())
 }
 
 /// The layout of `theta` with measured inputs: `[vec_r A; vec_r C; vec_r K; vec_r B; vec_r D]`,
