@@ -139,10 +139,10 @@ impl Lagged {
     }
 
     /// `Sigma` holding at least `lags <= self.lags` lags (its leading `(lags + 1) q` block).
-    pub(super) fn sigma(&self, lags: usize) -> Ref<'_, Mat<f64>> {
+    pub(super) fn sigma(&self, lags: usize) -> Ref<'_, Products> {
         debug_assert!(lags <= self.lags);
-        self.products.borrow_mut().extend(lags);
-        Ref::map(self.products.borrow(), |p| &p.sigma)
+        self.products.borrow_mut().extend(lags, self.lags);
+        self.products.borrow()
     }
 
     /// `V_L(theta)`; `None` if `theta` needs more lags than `sigma` holds.
@@ -274,7 +274,7 @@ impl Lagged {
         let lags = lags?;
         let used = (lags + 1) * m;
         let held = self.sigma(lags);
-        let sigma = held.as_ref().submatrix(0, 0, used, used);
+        let sigma = held.view(used);
         let uh = MatRef::from_row_major_slice(&uh, m, width).subcols(0, used);
         // Bt = Sigma (U H)' (used x m); V_L = <U H, Bt'>.
         let mut bt = Mat::<f64>::zeros(used, m);
@@ -311,15 +311,15 @@ const CHUNK: usize = 4096;
 #[cfg(test)]
 pub(super) fn lagged_products(problem: &Problem, lags: usize) -> Mat<f64> {
     let mut products = Products::new(&problem.data, problem.m, problem.burn_in, problem.counted);
-    products.extend(lags);
-    products.sigma
+    products.extend(lags, lags);
+    products.view((lags + 1) * problem.m).to_owned()
 }
 
 /// The lagged products of row-major data of `q` entries per sample (with inputs, the joint
 /// samples `[u_t; y_t]` of [`super::lagged_inputs`]), materialised a block column at a time:
 /// extending them to more lags computes only the new blocks, each by the same operations as
 /// a build at once, so the numbers do not depend on how the lags were reached.
-struct Products {
+pub(super) struct Products {
     q: usize,
     burn_in: usize,
     scale: f64,
@@ -330,8 +330,13 @@ struct Products {
     frontier: Vec<Vec<f64>>,
     /// Lags materialised (`None`: none yet).
     filled: Option<usize>,
-    /// The normalised sums, `(filled + 1) q` square.
-    sigma: Mat<f64>,
+    /// Scratch of [`Self::extend`]: the new first-row blocks, a trajectory's new block column.
+    first: Vec<f64>,
+    column: Vec<f64>,
+    /// The normalised sums, `(filled + 1) q` square, column-major with columns `stride`
+    /// apart (room for the lags the caller may ask for, so that new columns are appended).
+    sigma: Vec<f64>,
+    stride: usize,
 }
 
 impl Products {
@@ -345,17 +350,35 @@ impl Products {
             })
             .collect();
         let frontier = vec![Vec::new(); cols.len()];
-        Self { q, burn_in, scale: 1.0 / counted as f64, cols, frontier, filled: None, sigma: Mat::zeros(0, 0) }
+        Self {
+            q,
+            burn_in,
+            scale: 1.0 / counted as f64,
+            cols,
+            frontier,
+            filled: None,
+            first: Vec::new(),
+            column: Vec::new(),
+            sigma: Vec::new(),
+            stride: 0,
+        }
     }
 
-    /// Materialises the blocks up to `lags` lags.
+    /// The leading `used x used` block of `Sigma` (`used <= (filled + 1) q`).
+    pub(super) fn view(&self, used: usize) -> MatRef<'_, f64> {
+        debug_assert!(self.filled.is_some_and(|f| used <= (f + 1) * self.q));
+        MatRef::from_column_major_slice_with_stride(&self.sigma, used, used, self.stride)
+    }
+
+    /// Materialises the blocks up to `lags` lags; `held` (at least `lags`) is the most the
+    /// caller may ask for, the room reserved.
     ///
     /// First block row: `Sigma_{0, delta} = sum_{t=b}^{len-1} y_t y_{t-delta}'`, summed over
     /// chunks of CHUNK samples with every new lag per chunk, so that a chunk's outputs (and
     /// the lagged ones) stay in cache. Then, block column by block column,
     /// `Sigma_{i, i+delta} = Sigma_{i-1, i-1+delta} + y_{b-i} y_{b-i-delta}' - y_{len-i} y_{len-i-delta}'`
     /// (terms before the record are zero); the blocks below the diagonal are the mirror.
-    fn extend(&mut self, lags: usize) {
+    fn extend(&mut self, lags: usize, held: usize) {
         let start = match self.filled {
             Some(f) if f >= lags => return,
             Some(f) => f + 1,
@@ -364,11 +387,25 @@ impl Products {
         let (q, b) = (self.q, self.burn_in);
         let qq = q * q;
         let width = (lags + 1) * q;
-        self.sigma.resize_with(width, width, |_, _| 0.0);
-        let mut first = vec![0.0; (lags + 1 - start) * qq];
+        if width > self.stride {
+            // Wider columns: the blocks so far are moved once.
+            let stride = (held.max(lags) + 1) * q;
+            let old = self.filled.map_or(0, |f| (f + 1) * q);
+            let mut wider = vec![0.0; stride * old];
+            for col in 0..old {
+                wider[col * stride..col * stride + old]
+                    .copy_from_slice(&self.sigma[col * self.stride..col * self.stride + old]);
+            }
+            self.sigma = wider;
+            self.stride = stride;
+        }
+        let ld = self.stride;
+        self.sigma.resize(ld * width, 0.0);
+        let (first, cur, sigma) = (&mut self.first, &mut self.column, &mut self.sigma);
+        first.clear();
+        first.resize((lags + 1 - start) * qq, 0.0);
         for (cols, frontier) in self.cols.iter().zip(self.frontier.iter_mut()) {
             let len = cols[0].len();
-            first.iter_mut().for_each(|v| *v = 0.0);
             for c0 in (b..len).step_by(CHUNK) {
                 let c1 = (c0 + CHUNK).min(len);
                 for delta in start..=lags {
@@ -384,47 +421,53 @@ impl Products {
                     }
                 }
             }
-            let mut prev = std::mem::take(frontier);
+            // `frontier` holds the blocks (i, j - 1), `cur` receives (i, j), i = 0 ..= j. Block
+            // (i, j) adds y_{b-i} y_{b-j}' if b >= j and subtracts y_{len-i} y_{len-j}' if
+            // len >= j (each in that order, as one expression per entry).
             for j in start..=lags {
-                let mut cur = vec![0.0; (j + 1) * qq];
+                cur.clear();
+                cur.resize((j + 1) * qq, 0.0);
                 cur[..qq].copy_from_slice(&first[(j - start) * qq..(j - start + 1) * qq]);
-                for i in 1..=j {
-                    let delta = j - i;
-                    let head = (b >= i + delta).then(|| (b - i, b - i - delta));
-                    let tail = (len >= i + delta).then(|| (len - i, len - i - delta));
-                    for r in 0..q {
-                        for s in 0..q {
-                            let mut v = prev[((i - 1) * q + r) * q + s];
-                            if let Some((u, w)) = head {
-                                v += cols[r][u] * cols[s][w];
+                first[(j - start) * qq..(j - start + 1) * qq].iter_mut().for_each(|v| *v = 0.0);
+                // (j = 0 has no shifted blocks.)
+                let (head, tail) = (j > 0 && b >= j, j > 0 && len >= j);
+                for r in 0..q {
+                    let yr = &cols[r];
+                    for s in 0..q {
+                        let ys = &cols[s];
+                        let (hs, ts) = (if head { ys[b - j] } else { 0.0 }, if tail { ys[len - j] } else { 0.0 });
+                        for i in 1..=j {
+                            let mut v = frontier[((i - 1) * q + r) * q + s];
+                            if head {
+                                v += yr[b - i] * hs;
                             }
-                            if let Some((u, w)) = tail {
-                                v -= cols[r][u] * cols[s][w];
+                            if tail {
+                                v -= yr[len - i] * ts;
                             }
                             cur[(i * q + r) * q + s] = v;
                         }
                     }
                 }
                 for i in 0..=j {
-                    for r in 0..q {
-                        for s in 0..q {
-                            self.sigma[(i * q + r, j * q + s)] += cur[(i * q + r) * q + s];
+                    for s in 0..q {
+                        let col = &mut sigma[(j * q + s) * ld + i * q..(j * q + s) * ld + (i + 1) * q];
+                        for (r, acc) in col.iter_mut().enumerate() {
+                            *acc += cur[(i * q + r) * q + s];
                         }
                     }
                 }
-                prev = cur;
+                std::mem::swap(frontier, cur);
             }
-            *frontier = prev;
         }
+        let scale = self.scale;
         for j in start..=lags {
-            for i in 0..=j {
-                for r in 0..q {
-                    for s in 0..q {
-                        let v = self.sigma[(i * q + r, j * q + s)] * self.scale;
-                        self.sigma[(i * q + r, j * q + s)] = v;
-                        if i < j {
-                            self.sigma[(j * q + s, i * q + r)] = v;
-                        }
+            for s in 0..q {
+                let c = j * q + s;
+                for row in 0..(j + 1) * q {
+                    let v = sigma[c * ld + row] * scale;
+                    sigma[c * ld + row] = v;
+                    if row < j * q {
+                        sigma[row * ld + c] = v;
                     }
                 }
             }

@@ -170,7 +170,7 @@ impl Lagged {
         let lags = lags?;
         let used = (lags + 1) * q;
         let held = self.sigma(lags);
-        let sigma = held.as_ref().submatrix(0, 0, used, used);
+        let sigma = held.view(used);
         let uh = MatRef::from_row_major_slice(&uh, m, width).subcols(0, used);
         let mut bt = Mat::<f64>::zeros(used, m);
         matmul(bt.as_mut(), Accum::Replace, sigma, uh.transpose(), 1.0, Par::Seq);
