@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Runs every test of the project from a fresh checkout: toolchain checks, formatting and
-# lints, the Rust tests (release profile, shared with `cargo run --release` and the
+# Runs every test of the project from a fresh checkout: toolchain checks, formatting,
+# lints and the API docs, the Rust tests (release profile, shared with `cargo run --release` and the
 # benches), the benches' compilation, then the Python extension in its own virtual
 # environment and its pytest suite.
 set -euo pipefail
@@ -22,6 +22,8 @@ python3 -c 'import sys; sys.exit(0 if sys.version_info >= (3, 9) else "Python >=
 step "format and lints"
 cargo fmt --all -- --check
 cargo clippy --workspace --all-targets --release -- -D warnings
+# The API docs build without warnings (broken or private intra-doc links among them).
+RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --quiet
 
 step "Rust tests"
 cargo test --workspace --release

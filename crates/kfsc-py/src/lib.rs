@@ -2,11 +2,12 @@
 //! kfsc-core that convert arguments, release the GIL around the core's work and map its
 //! errors. No algorithm lives here.
 //!
-//! Files: [`convert`] (numpy and Python arguments to the core's types and back),
-//! [`errors`] (the exception classes and the mapping of `kfsc_core::Error`), and one
-//! wrapper file per part of the pipeline: [`model`], [`identify`], [`riccati`],
-//! [`filter`], [`evaluate`]. The pure-Python package (`python/kfsc/`) re-exports the names
-//! and carries the type stubs.
+//! Files: `convert.rs` (numpy and Python arguments to the core's types and back),
+//! `errors.rs` (the exception classes and the mapping of `kfsc_core::Error`),
+//! `timing.rs` (a core routine timed alone, for the binding-overhead benchmark), and one
+//! wrapper file per part of the pipeline: `model.rs`, `identify.rs`,
+//! `riccati.rs`, `filter.rs`, `evaluate.rs`, `validate.rs`, `forecast.rs`, `run.rs`. The
+//! pure-Python package (`python/kfsc/`) re-exports the names and carries the type stubs.
 
 use pyo3::prelude::*;
 

@@ -38,7 +38,7 @@
 //! the full parametrisation (the gradient is orthogonal to the orbit anyway).
 //!
 //! Gradient and Gauss-Newton matrix come from the directional sensitivity recursions (exact,
-//! not finite differences, [`recursion`]): with `F = A - K C`, a direction
+//! not finite differences, `pem/recursion.rs`): with `F = A - K C`, a direction
 //! `q = (dA, dC, dK)` (a column of `Q`) and `xi = d x^ / d s_q`,
 //!
 //! ```text
@@ -49,7 +49,7 @@
 //! one pass over the data, about `N (d n (2 n + 3 m) + d^2 m)` flops (the full
 //! parametrisation's `P = n^2 + 2 n m` directions would cost `N (P n (n + m) + P^2 m)`).
 //! Where it is cheaper, the same cost and derivatives come instead from the quadratic form of
-//! [`lagged`]: `e_t` is a linear filter `y_t - sum_k h_k y_{t-k}` of the past outputs, so with
+//! `pem/lagged.rs`: `e_t` is a linear filter `y_t - sum_k h_k y_{t-k}` of the past outputs, so with
 //! the exact lagged sample products of the data, computed once, an iteration costs
 //! `O(L d m n (n + m) + (d + 1) m (L m)^2)` for `L` lags, independent of `T`. The truncation
 //! at `L` is chosen per model for a relative error of `V` of about `2e-10`, and the result's
@@ -78,13 +78,13 @@
 //! `T = 500` with the same distribution of `J_output` (docs/accuracy.md, "Tails at small
 //! T").
 //!
-//! With measured inputs ([`refine_with_inputs`], [`inputs`]) the predictor is
+//! With measured inputs ([`refine_with_inputs`], `pem/inputs.rs`) the predictor is
 //! `x^_{k+1} = (A - K C) x^_k + (B - K D) u_k + K y_k`, `e_k = y_k - C x^_k - D u_k`, over
 //! `theta = (A, C, K, B, D)` (`D` not a parameter without feedthrough, so it stays 0), the
 //! orbit's tangent `(A X - X A, C X, -X K, -X B, 0)`, `d = 2 n m + n m_u (+ m m_u)`, and the
 //! same loop, stability rule and work cap; the lagged form over the joint samples `[u; y]`
-//! ([`lagged_inputs`]) where it is the cheaper. The output-only path (`m_u = 0`) is
-//! unchanged: it never enters [`inputs`] or [`lagged_inputs`].
+//! (`pem/lagged_inputs.rs`) where it is the cheaper. The output-only path (`m_u = 0`) is
+//! unchanged: it never enters `pem/inputs.rs` or `pem/lagged_inputs.rs`.
 
 use faer::linalg::solvers::Solve;
 use faer::{Mat, MatRef};
@@ -184,9 +184,9 @@ pub fn refine(
 }
 
 /// [`refine`] for a model with measured inputs (`start` with `B`, `D`; `u_i` the `T_i x m_u`
-/// inputs that drove the outputs `y_i`): the predictor of [`inputs`] over
+/// inputs that drove the outputs `y_i`): the predictor of `pem/inputs.rs` over
 /// `theta = (A, C, K, B, D)`, with `D` held at 0 unless `feedthrough`; the lagged form of
-/// [`lagged_inputs`] where it is the cheaper, as without inputs.
+/// `pem/lagged_inputs.rs` where it is the cheaper, as without inputs.
 pub fn refine_with_inputs(
     trajectories: &[MatRef<'_, f64>],
     inputs: &[MatRef<'_, f64>],
