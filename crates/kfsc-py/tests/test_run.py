@@ -83,6 +83,16 @@ def test_spec_errors_raise_spec_error(tmp_path: Path) -> None:
         kfsc.run(42)  # type: ignore[arg-type]
 
 
+def test_a_recorded_data_spec_is_refused_with_what_to_use_instead(tmp_path: Path) -> None:
+    data = Path(__file__).resolve().parents[3] / "examples" / "data-inputs.toml"
+    out = tmp_path / "out"
+    with pytest.raises(kfsc.SpecError, match=r"\[data\].*kfsc run FILE.*kfsc.identify.*kfsc.validate"):
+        kfsc.run(data, out=out)
+    assert not out.exists()
+    with pytest.raises(kfsc.SpecError, match=r"\[data\]"):
+        kfsc.run({"data": {"path": "y.csv"}, "identification": {"order": 2}})
+
+
 def test_unstable_errors_become_math_inf() -> None:
     system = {"A": [[1.0]], "C": [[1.0]], "K": [[0.5]], "R": [[1.0]]}
     spec = {"system": system, "identification": {"order": 1}}

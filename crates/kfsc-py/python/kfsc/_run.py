@@ -194,7 +194,8 @@ def run(
     Raises
     ------
     SpecError
-        The spec is invalid (the message names the key), or over the memory budget.
+        The spec is invalid (the message names the key), or over the memory budget; or it
+        is a spec on recorded data (``[data]``), which the CLI runs (``kfsc run FILE``).
     TypeError
         ``samples``, ``trials``, ``seed`` or ``threads`` of the wrong type (``"1000"``).
     ValueError
@@ -205,6 +206,13 @@ def run(
         ``Ctrl-C`` during a local run stops it after the trials in flight.
     """
     spec_dict = _load(spec)
+    if "data" in spec_dict:
+        raise _kfsc.SpecError(
+            "[data]: a spec on recorded data is run by the CLI (`kfsc run FILE`, docs/run.md, "
+            "\"Recorded data\"); kfsc.run is the Monte Carlo experiment on a [system]. In Python, fit "
+            "the training part of the recording with kfsc.identify and score the filter on the rest "
+            "with kfsc.validate (docs/validation.md)"
+        )
     signal = _attach(spec_dict, _base(spec))
     if out is not None:
         _claim(Path(out), force)
