@@ -113,7 +113,17 @@ pub fn fnv1a(text: &str) -> String {
 pub fn plan(spec: &Spec) -> Result<Plan> {
     spec.validate()?;
     if spec.system.is_none() {
-        return Err(Error::invalid("system", "missing", "a [system] to simulate (the Monte Carlo experiment)"));
+        let recorded = if spec.data.is_some() {
+            "; a spec on recorded data ([data]) is run by the CLI, `kfsc run FILE`, and in Python by \
+             kfsc.identify on the training rows and kfsc.validate on the rest"
+        } else {
+            ""
+        };
+        return Err(Error::invalid(
+            "system",
+            "missing",
+            format!("a [system] to simulate (the Monte Carlo experiment){recorded}"),
+        ));
     }
     let points = spec.sweep_points();
     let samples = sorted_lengths(spec);

@@ -206,13 +206,6 @@ def run(
         ``Ctrl-C`` during a local run stops it after the trials in flight.
     """
     spec_dict = _load(spec)
-    if "data" in spec_dict:
-        raise _kfsc.SpecError(
-            "[data]: a spec on recorded data is run by the CLI (`kfsc run FILE`, docs/run.md, "
-            "\"Recorded data\"); kfsc.run is the Monte Carlo experiment on a [system]. In Python, fit "
-            "the training part of the recording with kfsc.identify and score the filter on the rest "
-            "with kfsc.validate (docs/validation.md)"
-        )
     signal = _attach(spec_dict, _base(spec))
     if out is not None:
         _claim(Path(out), force)
