@@ -13,12 +13,22 @@
 //! (the innovations after `T` are independent of the data and of the state error at `T`).
 //! `Sigma` is the stationary error covariance: for a record ending in a long gap of missing
 //! entries the true error at `T` is larger than it says.
+//!
+//! With measured inputs ([`forecast_with_inputs`]: `x+ = A x + B u + K e`, `y = C x + D u + e`)
+//! the state after the data comes from the outputs and the inputs `u_0 .. u_{T-1}`, and the
+//! future inputs `u_T .. u_{T+h-1}`, known, move the mean only:
+//!
+//! ```text
+//! y^_{T+i} = C x^_{T+i} + D u_{T+i},   x^_{T+i+1} = A x^_{T+i} + B u_{T+i},   x^_T = x~_T
+//! ```
+//!
+//! with the same covariances.
 
 use faer::{Mat, MatRef};
 
 use crate::error::{Error, Result};
 use crate::filter::Predictor;
-use crate::filter_missing::predict_states_missing;
+use crate::filter_missing::{predict_states_missing, predict_states_missing_with_inputs};
 use crate::linalg::symmetrize;
 use crate::model::InnovationsModel;
 use crate::validate::predicted_error;
@@ -43,20 +53,19 @@ pub struct Forecast {
 /// The `steps`-step forecast after `y` (`T x m`, NaN = missing) of `predictor`, designed on
 /// `model` (module docs).
 ///
-/// Errors with [`Error::InvalidOption`] unless `1 <= steps <= MAX_STEPS`, and as
+/// Errors with [`Error::InvalidOption`] unless `1 <= steps <= MAX_STEPS` or when the model
+/// has measured inputs (use [`forecast_with_inputs`]), and as
 /// [`crate::filter_missing::predict_states_missing`] and
 /// [`crate::validate::predicted_error`] do.
 pub fn forecast(model: &InnovationsModel, predictor: &Predictor, y: MatRef<'_, f64>, steps: usize) -> Result<Forecast> {
-    if steps == 0 || steps > MAX_STEPS {
-        return Err(Error::invalid("steps", steps, format!("an integer with 1 <= steps <= {MAX_STEPS}")));
-    }
+    check_steps(steps)?;
     crate::validate::check_pair(model, predictor)?;
     if model.inputs() > 0 {
         return Err(Error::invalid(
             "filter",
             format!("a filter whose model has {} measured input(s)", model.inputs()),
-            "an output-only filter: a forecast with inputs needs the future inputs, which forecasting does not take \
-             yet (docs/inputs.md)",
+            "an output-only filter: a forecast with inputs needs the past and the future inputs \
+             (forecast_with_inputs; docs/inputs.md)",
         ));
     }
     let (t, m) = (y.nrows(), model.m());
@@ -64,8 +73,65 @@ pub fn forecast(model: &InnovationsModel, predictor: &Predictor, y: MatRef<'_, f
     // One more (missing) row: its state row is x~_T, computed from y_0 .. y_{T-1} only.
     let padded = Mat::from_fn(t + 1, m, |i, j| if i < t { y[(i, j)] } else { f64::NAN });
     let states = predict_states_missing(model, predictor, padded.as_ref())?;
-    let n = model.n();
-    let mut x = Mat::from_fn(n, 1, |i, _| states[(t, i)]);
+    propagate(model, predictor, states.as_ref().row(t).transpose(), Mat::<f64>::zeros(steps, 0).as_ref())
+}
+
+/// The forecast of a filter on a model with measured inputs (module docs): after outputs `y`
+/// (`T x m`, NaN = missing) driven by the inputs `u` (`T x m_u`, complete), over the future
+/// inputs `future` (`h x m_u`, complete; `h = future.nrows()` steps).
+///
+/// Errors with [`Error::InvalidOption`] unless `1 <= h <= MAX_STEPS` or when the model has
+/// no input (use [`forecast`]), with [`Error::Shape`] or [`Error::NonFinite`] for `u` or
+/// `future` of the wrong shape or with a non-finite entry, and as
+/// [`crate::filter_missing::predict_states_missing_with_inputs`] and
+/// [`crate::validate::predicted_error`] do.
+pub fn forecast_with_inputs(
+    model: &InnovationsModel,
+    predictor: &Predictor,
+    y: MatRef<'_, f64>,
+    u: MatRef<'_, f64>,
+    future: MatRef<'_, f64>,
+) -> Result<Forecast> {
+    let steps = future.nrows();
+    check_steps(steps)?;
+    crate::validate::check_pair(model, predictor)?;
+    let mu = model.inputs();
+    if mu == 0 {
+        return Err(Error::invalid(
+            "filter",
+            "a filter whose model has no measured input",
+            "a filter on a model with inputs (an output-only filter is forecast by forecast, without inputs)",
+        ));
+    }
+    let (t, m) = (y.nrows(), model.m());
+    crate::linalg::check_shape("y", y, t, m, &format!("T x {m} (one column per output)"))?;
+    crate::linalg::check_shape("u", u, t, mu, &format!("{t} x {mu} (a row per row of y)"))?;
+    crate::linalg::check_shape("future inputs", future, steps, mu, &format!("h x {mu} (a row per step)"))?;
+    crate::linalg::check_finite("future inputs", future)?;
+    // As without inputs, one more (missing) output row; its input row (u_T, the first future
+    // input) enters only the prediction of y_T, not x~_T.
+    let padded = Mat::from_fn(t + 1, m, |i, j| if i < t { y[(i, j)] } else { f64::NAN });
+    let u_padded = Mat::from_fn(t + 1, mu, |i, j| if i < t { u[(i, j)] } else { future[(0, j)] });
+    let states = predict_states_missing_with_inputs(model, predictor, padded.as_ref(), u_padded.as_ref())?;
+    propagate(model, predictor, states.as_ref().row(t).transpose(), future)
+}
+
+fn check_steps(steps: usize) -> Result<()> {
+    if steps == 0 || steps > MAX_STEPS {
+        return Err(Error::invalid("steps", steps, format!("an integer with 1 <= steps <= {MAX_STEPS}")));
+    }
+    Ok(())
+}
+
+/// Mean and covariances from `x~_T` over `future` (`h x m_u`; `h x 0` without inputs).
+fn propagate(
+    model: &InnovationsModel,
+    predictor: &Predictor,
+    state: faer::ColRef<'_, f64>,
+    future: MatRef<'_, f64>,
+) -> Result<Forecast> {
+    let (n, m, steps) = (model.n(), model.m(), future.nrows());
+    let mut x = Mat::from_fn(n, 1, |i, _| state[i]);
     let state = (0..n).map(|i| x[(i, 0)]).collect();
     let (a, c, k, r) = (model.a(), model.c(), model.k(), model.r());
     let krk = symmetrize((k * r * k.transpose()).as_ref());
@@ -74,7 +140,11 @@ pub fn forecast(model: &InnovationsModel, predictor: &Predictor, y: MatRef<'_, f
     let mut std = Mat::zeros(steps, m);
     let mut covariance = Vec::with_capacity(steps);
     for i in 0..steps {
-        let yi = c * &x;
+        let ui = future.row(i).transpose().as_mat();
+        let mut yi = c * &x;
+        if future.ncols() > 0 {
+            yi += model.d() * ui;
+        }
         let cov = symmetrize((c * &p * c.transpose() + r).as_ref());
         for j in 0..m {
             mean[(i, j)] = yi[(j, 0)];
@@ -82,6 +152,9 @@ pub fn forecast(model: &InnovationsModel, predictor: &Predictor, y: MatRef<'_, f
         }
         covariance.push(cov);
         x = a * &x;
+        if future.ncols() > 0 {
+            x += model.b() * ui;
+        }
         p = symmetrize((a * &p * a.transpose() + &krk).as_ref());
     }
     Ok(Forecast { mean, covariance, std, state })
@@ -124,7 +197,117 @@ mod tests {
         let model = crate::test_systems::paper_with_inputs();
         let ce = Predictor::Static(design_ce(&model).unwrap().predictor);
         let e = forecast(&model, &ce, Mat::zeros(20, 1).as_ref(), 5).unwrap_err().to_string();
-        assert!(e.contains("measured input") && e.contains("future inputs"), "{e}");
+        assert!(e.contains("measured input") && e.contains("forecast_with_inputs"), "{e}");
+        // And the converse: an output-only filter has no inputs to forecast with.
+        let truth = paper();
+        let f = Predictor::Static(design_ce(&truth).unwrap().predictor);
+        let (y, u, fut) = (Mat::zeros(20, 1), Mat::zeros(20, 2), Mat::zeros(5, 2));
+        let e = forecast_with_inputs(&truth, &f, y.as_ref(), u.as_ref(), fut.as_ref()).unwrap_err().to_string();
+        assert!(e.contains("no measured input"), "{e}");
+    }
+
+    /// Outputs of `truth` (with inputs) over `t + h` steps driven by white inputs of seed `seed`
+    /// for the first `t` steps and, for the last `h`, the fixed inputs `2 (-1)^j` (input `j`),
+    /// so that a forecast that ignored them would be biased.
+    fn with_inputs_run(truth: &InnovationsModel, t: usize, h: usize, seed: u64) -> (Mat<f64>, Mat<f64>) {
+        let mut u = crate::simulate::white_input(Mat::<f64>::identity(2, 2).as_ref(), t + h, seed + 1).unwrap();
+        for i in t..t + h {
+            for j in 0..2 {
+                u[(i, j)] = if j % 2 == 0 { 2.0 } else { -2.0 };
+            }
+        }
+        let system = crate::model::SystemModel::Innovations(truth.clone());
+        let y = crate::simulate::simulate_with_inputs(&system, u.as_ref(), seed, false).unwrap().outputs;
+        (y, u)
+    }
+
+    #[test]
+    fn with_inputs_the_mean_follows_the_model_over_the_future_inputs() {
+        let truth = crate::test_systems::paper_with_inputs();
+        let f = Predictor::Static(design_ce(&truth).unwrap().predictor);
+        let (y, u) = with_inputs_run(&truth, 120, 6, 31);
+        let (past, fut) = (u.as_ref().subrows(0, 100), u.as_ref().subrows(100, 6));
+        let fc = forecast_with_inputs(&truth, &f, y.as_ref().subrows(0, 100), past, fut).unwrap();
+        // x~_T = A x~_{T-1} + B u_{T-1} + K (y_{T-1} - C x~_{T-1} - D u_{T-1}), then the model.
+        let states = f.predict_states_with_inputs(y.as_ref().subrows(0, 100), past).unwrap();
+        let last = Mat::from_fn(3, 1, |i, _| states[(99, i)]);
+        let u_last = past.row(99).transpose().as_mat().to_owned();
+        let innov = y[(99, 0)] - (truth.c() * &last + truth.d() * &u_last)[(0, 0)];
+        let mut x = truth.a() * &last + truth.b() * &u_last + truth.k() * innov;
+        for i in 0..6 {
+            let ui = fut.row(i).transpose().as_mat().to_owned();
+            let want = (truth.c() * &x + truth.d() * &ui)[(0, 0)];
+            assert!(
+                (want - fc.mean[(i, 0)]).abs() < 1e-12 * (1.0 + want.abs()),
+                "step {i}: {want} vs {}",
+                fc.mean[(i, 0)]
+            );
+            x = truth.a() * &x + truth.b() * &ui;
+        }
+        // The covariances are the output-only model's: the future inputs are known.
+        let f0 = Predictor::Static(design_ce(&paper()).unwrap().predictor);
+        let fc0 = forecast(&paper(), &f0, y.as_ref().subrows(0, 100), 6).unwrap();
+        for (a, b) in fc.covariance.iter().zip(&fc0.covariance) {
+            assert!((a[(0, 0)] - b[(0, 0)]).abs() < 1e-12 * b[(0, 0)]);
+        }
+    }
+
+    #[test]
+    fn with_inputs_the_errors_are_unbiased_with_the_model_covariance() {
+        // Monte Carlo over independent runs, each with its own inputs: the forecast errors
+        // have mean zero (the future inputs' effect is in the mean) and the model's variance.
+        let truth = crate::test_systems::paper_with_inputs();
+        let f = Predictor::Static(design_ce(&truth).unwrap().predictor);
+        let (t, h, reps) = (200, 8, 3000u64);
+        let mut sum = vec![0.0; h];
+        let mut sq = vec![0.0; h];
+        let mut first = None;
+        for rep in 0..reps {
+            let (y, u) = with_inputs_run(&truth, t, h, 7000 + 2 * rep);
+            let fc = forecast_with_inputs(
+                &truth,
+                &f,
+                y.as_ref().subrows(0, t),
+                u.as_ref().subrows(0, t),
+                u.as_ref().subrows(t, h),
+            )
+            .unwrap();
+            for i in 0..h {
+                let e = y[(t + i, 0)] - fc.mean[(i, 0)];
+                sum[i] += e;
+                sq[i] += e * e;
+            }
+            first.get_or_insert(fc);
+        }
+        let fc = first.unwrap();
+        for i in 0..h {
+            let var = fc.covariance[i][(0, 0)];
+            let mean = sum[i] / reps as f64;
+            let second = sq[i] / reps as f64;
+            // 4 sampling sd of a mean and of a Gaussian second moment (sd sqrt(2) var / sqrt(N)).
+            assert!(mean.abs() < 4.0 * (var / reps as f64).sqrt(), "step {i}: mean error {mean}, var {var}");
+            assert!(
+                (second - var).abs() < 4.0 * 2f64.sqrt() * var / (reps as f64).sqrt(),
+                "step {i}: {second} vs {var}"
+            );
+        }
+    }
+
+    #[test]
+    fn with_inputs_bad_shapes_and_values_are_errors_naming_them() {
+        let truth = crate::test_systems::paper_with_inputs();
+        let f = Predictor::Static(design_ce(&truth).unwrap().predictor);
+        let y = Mat::<f64>::zeros(20, 1);
+        let call = |u: Mat<f64>, fut: Mat<f64>| {
+            forecast_with_inputs(&truth, &f, y.as_ref(), u.as_ref(), fut.as_ref()).unwrap_err().to_string()
+        };
+        let e = call(Mat::zeros(19, 2), Mat::zeros(3, 2));
+        assert!(e.contains("u:") || e.contains("`u`"), "{e}");
+        assert!(call(Mat::zeros(20, 2), Mat::zeros(3, 1)).contains("future inputs"));
+        assert!(call(Mat::zeros(20, 2), Mat::zeros(0, 2)).contains("steps"));
+        let mut bad = Mat::<f64>::zeros(3, 2);
+        bad[(1, 0)] = f64::NAN;
+        assert!(call(Mat::zeros(20, 2), bad).contains("future inputs"));
     }
 
     #[test]

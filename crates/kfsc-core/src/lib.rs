@@ -74,7 +74,7 @@ pub mod validate;
 pub use error::{Error, Result};
 pub use evaluate::{evaluate, Evaluation};
 pub use filter::{CeFilter, FirPredictor, Predictor, RobustFilter, StaticPredictor};
-pub use forecast::{forecast, Forecast};
+pub use forecast::{forecast, forecast_with_inputs, Forecast};
 pub use identify::{identify, IdentifiedModel, IdentifyOptions, Order, Weighting};
 pub use model::{InnovationsModel, NoiseModel, SystemModel};
 pub use validate::{validate, ValidateOptions, Validation};
