@@ -32,6 +32,7 @@ use serde_json::json;
 
 use crate::error::{CliError, CliResult};
 use crate::files::{json_text, write_output};
+use crate::filter::centred;
 use crate::run::Loaded;
 use record::InputSource;
 
@@ -46,11 +47,6 @@ fn mse(y: MatRef<'_, f64>, y_hat: MatRef<'_, f64>, from: usize) -> Vec<f64> {
 /// The mean of each column over the first `rows` rows.
 fn column_means(x: MatRef<'_, f64>, rows: usize) -> Vec<f64> {
     (0..x.ncols()).map(|j| (0..rows).map(|k| x[(k, j)]).sum::<f64>() / rows as f64).collect()
-}
-
-/// `x` with `mean` subtracted from each column.
-fn centred(x: MatRef<'_, f64>, mean: &[f64]) -> Mat<f64> {
-    Mat::from_fn(x.nrows(), x.ncols(), |k, j| x[(k, j)] - mean[j])
 }
 
 /// The measured input of a recording, with the options it is identified with.

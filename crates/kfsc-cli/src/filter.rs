@@ -100,6 +100,7 @@ pub fn run(args: &FilterArgs) -> CliResult<()> {
     write_csv(args.output.as_ref(), y_hat.as_ref())
 }
 
-fn centred(x: MatRef<'_, f64>, mean: &[f64]) -> Mat<f64> {
+/// `x` less its column means `mean` (a row per time step).
+pub fn centred(x: MatRef<'_, f64>, mean: &[f64]) -> Mat<f64> {
     Mat::from_fn(x.nrows(), x.ncols(), |k, j| x[(k, j)] - mean[j])
 }

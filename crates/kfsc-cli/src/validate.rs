@@ -55,16 +55,11 @@ pub struct ValidateArgs {
     pub out: Option<PathBuf>,
 }
 
-/// The model and predictor of the filter chosen from a filter file.
-pub fn load_filter(path: &Path, kind: Option<KindArg>) -> CliResult<(InnovationsModel, Predictor)> {
-    let (model, predictor, _) = load_filter_with_means(path, kind)?;
-    Ok((model, predictor))
-}
-
 /// `(y_mean, u_mean)` recorded by identification with inputs (`None` without).
 pub type Means = Option<(Vec<f64>, Vec<f64>)>;
 
-/// [`load_filter`] with the means the model records.
+/// The model and predictor of the filter chosen from a filter file, with the means the
+/// model records.
 pub fn load_filter_with_means(path: &Path, kind: Option<KindArg>) -> CliResult<(InnovationsModel, Predictor, Means)> {
     let origin = path.display().to_string();
     let file = read_filters(path)?;
@@ -101,19 +96,26 @@ pub fn load_data(path: &Path, outputs: usize, filter: &Path) -> CliResult<faer::
     Ok(y)
 }
 
-/// The inputs of `--inputs` checked against the model and the data (`T x 0` without).
-fn load_inputs(path: Option<&Path>, model: &InnovationsModel, rows: usize, args: &ValidateArgs) -> CliResult<Mat<f64>> {
+/// The inputs of `--inputs` checked against the model (of the filter file `filter`) and the
+/// data (`rows` rows of the file `data`); `T x 0` without.
+pub fn load_inputs(
+    path: Option<&Path>,
+    model: &InnovationsModel,
+    rows: usize,
+    filter: &Path,
+    data: &Path,
+) -> CliResult<Mat<f64>> {
     let mu = model.inputs();
     match (path, mu) {
         (None, 0) => Ok(Mat::zeros(rows, 0)),
         (None, _) => Err(CliError::input(format!(
             "{}: the filter's model has {mu} measured inputs; pass them with --inputs u.csv",
-            args.filter.display()
+            filter.display()
         ))),
         (Some(p), 0) => Err(CliError::input(format!(
             "--inputs {}: the filter in {} was designed on a model without inputs",
             p.display(),
-            args.filter.display()
+            filter.display()
         ))),
         (Some(p), _) => {
             let u = read_csv(p)?;
@@ -123,7 +125,7 @@ fn load_inputs(path: Option<&Path>, model: &InnovationsModel, rows: usize, args:
                     p.display(),
                     u.nrows(),
                     u.ncols(),
-                    args.data.display()
+                    data.display()
                 )));
             }
             Ok(u)
@@ -134,7 +136,7 @@ fn load_inputs(path: Option<&Path>, model: &InnovationsModel, rows: usize, args:
 pub fn run(args: &ValidateArgs) -> CliResult<()> {
     let (model, predictor, means) = load_filter_with_means(&args.filter, args.kind)?;
     let y = load_data(&args.data, model.m(), &args.filter)?;
-    let u = load_inputs(args.inputs.as_deref(), &model, y.nrows(), args)?;
+    let u = load_inputs(args.inputs.as_deref(), &model, y.nrows(), &args.filter, &args.data)?;
     let opts = ValidateOptions { lags: args.lags, horizon: args.horizon, skip: args.skip };
     // Centred as `kfsc filter` does; the innovations and fit percent do not change under a
     // common shift of y and y^, so the figures below use the centred data too.

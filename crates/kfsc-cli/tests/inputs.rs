@@ -180,3 +180,57 @@ fn an_unstable_identified_model_records_the_state_sequence_route() {
     let doc: Value = serde_json::from_str(&std::fs::read_to_string(&model).unwrap()).unwrap();
     assert_eq!(doc["inputs"]["bd_route"], "simulation", "{}", doc["inputs"]);
 }
+
+#[test]
+fn forecast_with_inputs_starts_where_the_filter_ends_and_needs_the_future_inputs() {
+    let d = scratch("inputs_forecast");
+    let spec = path(&d, "sys.toml");
+    std::fs::write(&spec, format!("{SYSTEM}\n[input]\nkind = \"white\"\ncovariance = [[1.0]]\n")).unwrap();
+    let (y, u) = (path(&d, "y.csv"), path(&d, "u.csv"));
+    ok(&kfsc(&["simulate", &spec, "--samples", "3006", "--seed", "5", "-o", &y, "--inputs-out", &u]));
+    // Shifted by constants, so that the recorded means matter.
+    let (ys, us) = (
+        read_csv(&y).iter().map(|v| v + 5.0).collect::<Vec<_>>(),
+        read_csv(&u).iter().map(|v| v - 2.0).collect::<Vec<_>>(),
+    );
+    let t = 3000;
+    let file = |name: &str, v: &[f64]| {
+        let p = path(&d, name);
+        write_csv(&p, v);
+        p
+    };
+    let (y_all, u_all) = (file("y_all.csv", &ys), file("u_all.csv", &us));
+    let (y_head, u_head, u_next) =
+        (file("y_head.csv", &ys[..t]), file("u_head.csv", &us[..t]), file("u_next.csv", &us[t..]));
+    let (y_one, u_one) = (file("y_one.csv", &ys[..=t]), file("u_one.csv", &us[..=t]));
+    let (model, filters) = (path(&d, "model.json"), path(&d, "filter.json"));
+    ok(&kfsc(&["identify", &y_all, "--inputs", &u_all, "--order", "3", "--past", "8", "--future", "8", "-o", &model]));
+    ok(&kfsc(&["design", &model, "--method", "ce", "-o", &filters]));
+    let text = ok(&kfsc(&["forecast", &filters, &y_head, "--inputs", &u_head, "--future-inputs", &u_next]));
+    let rows: Vec<Vec<f64>> =
+        text.lines().skip(1).map(|l| l.split(',').map(|f| f.parse().unwrap()).collect()).collect();
+    assert_eq!(rows.len(), 6, "h = the future inputs' rows");
+    // Step 1 is the filter's one-step prediction of y_T from y_0 .. y_{T-1} and u_0 .. u_T.
+    let yhat = path(&d, "yhat.csv");
+    ok(&kfsc(&["filter", &filters, &y_one, "--inputs", &u_one, "-o", &yhat]));
+    let want = read_csv(&yhat)[t];
+    assert!((rows[0][1] - want).abs() < 1e-9 * (1.0 + want.abs()), "forecast {} vs filter {want}", rows[0][1]);
+    // The future inputs move the mean: other inputs, another forecast (same bands).
+    let u_other = file("u_other.csv", &us[t..].iter().map(|v| v + 3.0).collect::<Vec<_>>());
+    let other = ok(&kfsc(&["forecast", &filters, &y_head, "--inputs", &u_head, "--future-inputs", &u_other]));
+    let o: Vec<Vec<f64>> = other.lines().skip(1).map(|l| l.split(',').map(|f| f.parse().unwrap()).collect()).collect();
+    assert!((o[0][1] - rows[0][1]).abs() > 0.1 && (o[0][2] - rows[0][2]).abs() < 1e-12, "{:?} vs {:?}", o[0], rows[0]);
+    // Bad input.
+    bad(&kfsc(&["forecast", &filters, &y_head, "--inputs", &u_head, "--steps", "6"]), 2, "--future-inputs");
+    bad(&kfsc(&["forecast", &filters, &y_head, "--future-inputs", &u_next]), 2, "pass them with --inputs");
+    bad(
+        &kfsc(&["forecast", &filters, &y_head, "--inputs", &u_head, "--future-inputs", &u_next, "--steps", "4"]),
+        2,
+        "expected 4 x 1",
+    );
+    bad(
+        &kfsc(&["forecast", &filters, &y_head, "--inputs", &u_one, "--future-inputs", &u_next]),
+        2,
+        "expected 3000 x 1",
+    );
+}

@@ -131,6 +131,17 @@ fn forecast_csv_has_the_bands_and_bad_steps_are_input_errors() {
         let out = kfsc(&["forecast", &filter, &test, bad[0], bad[1]]);
         assert_eq!(out.status.code(), Some(2), "{bad:?}");
     }
+    for (args, needle) in
+        [(vec!["--steps", "3", "--future-inputs", test.as_str()], "without inputs"), (vec![], "--steps: required")]
+    {
+        let out = kfsc(&[&["forecast", filter.as_str(), test.as_str()][..], &args[..]].concat());
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        assert!(
+            String::from_utf8_lossy(&out.stderr).contains(needle),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
     let out = kfsc(&["validate", &filter, &test, "--lags", "0"]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("lags"));
