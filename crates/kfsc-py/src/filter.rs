@@ -426,14 +426,16 @@ impl PyFilter {
         self.solution().map(|s| s.regularization)
     }
 
-    /// The ``steps``-step forecast after outputs ``y``: ``kfsc.forecast(self, y, steps)``.
-    #[pyo3(signature = (y, steps))]
+    /// The forecast after outputs ``y``: ``kfsc.forecast(self, y, steps, u, u_future)``.
+    #[pyo3(signature = (y, steps = None, u = None, u_future = None))]
     fn forecast<'py>(
         slf: &Bound<'py, Self>,
         y: &Bound<'py, PyAny>,
-        steps: &Bound<'py, PyAny>,
+        steps: Option<&Bound<'py, PyAny>>,
+        u: Option<&Bound<'py, PyAny>>,
+        u_future: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
-        crate::forecast::forecast(slf.py(), slf, y, steps)
+        crate::forecast::forecast(slf.py(), slf, y, steps, u, u_future)
     }
 
     fn __repr__(&self) -> String {

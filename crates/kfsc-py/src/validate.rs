@@ -137,18 +137,35 @@ pub(crate) fn validate<'py>(
 ) -> PyResult<Bound<'py, PyAny>> {
     let f = filter.get();
     let y = trajectory_with_gaps("y", y, f.predictor.outputs())?;
+    let (y, u) = centred_with_inputs(f, y, u)?;
+    let defaults = ValidateOptions::default();
+    let opts = ValidateOptions {
+        lags: lags.map_or(Ok(defaults.lags), |v| count("lags", v, 1))?,
+        horizon: horizon.map_or(Ok(defaults.horizon), |v| count("horizon", v, 1))?,
+        skip: skip.map_or(Ok(defaults.skip), |v| count("skip", v, 0))?,
+    };
+    let v = core_call(py, || validate_with_inputs(&f.source.model, &f.predictor, y.as_ref(), u.as_ref(), &opts))?;
+    to_python(py, &to_json(&v))
+}
+
+/// `y` and the inputs `u` of a call on `f` (required exactly when `f`'s model has inputs,
+/// `T x m_u` and complete), less the means its model records (``detrend="mean"``); `u` is
+/// `T x 0` without inputs.
+pub(crate) fn centred_with_inputs(
+    f: &PyFilter,
+    y: Mat<f64>,
+    u: Option<&Bound<'_, PyAny>>,
+) -> PyResult<(Mat<f64>, Mat<f64>)> {
     let (m, mu) = (f.predictor.outputs(), f.predictor.inputs());
-    let (y, u) = match (u, mu) {
+    match (u, mu) {
         (None, 0) => {
             let rows = y.nrows();
-            (y, Mat::zeros(rows, 0))
+            Ok((y, Mat::zeros(rows, 0)))
         }
-        (None, _) => {
-            return Err(PyValueError::new_err(format!(
-                "this filter's model has {mu} measured inputs: pass `u` with shape (T, {mu})"
-            )))
-        }
-        (Some(_), 0) => return Err(PyValueError::new_err("`u` was given but this filter's model has no input")),
+        (None, _) => Err(PyValueError::new_err(format!(
+            "this filter's model has {mu} measured inputs: pass `u` with shape (T, {mu})"
+        ))),
+        (Some(_), 0) => Err(PyValueError::new_err("`u` was given but this filter's model has no input")),
         (Some(u), _) => {
             let u = trajectory("u", u)?;
             if u.ncols() != mu || u.nrows() != y.nrows() {
@@ -159,19 +176,17 @@ pub(crate) fn validate<'py>(
                     u.ncols()
                 )));
             }
-            let (y_mean, u_mean) = f.source.means.clone().unwrap_or_else(|| (vec![0.0; m], vec![0.0; mu]));
-            (
+            let (y_mean, u_mean) = input_means(f);
+            Ok((
                 Mat::from_fn(y.nrows(), m, |k, j| y[(k, j)] - y_mean[j]),
                 Mat::from_fn(u.nrows(), mu, |k, j| u[(k, j)] - u_mean[j]),
-            )
+            ))
         }
-    };
-    let defaults = ValidateOptions::default();
-    let opts = ValidateOptions {
-        lags: lags.map_or(Ok(defaults.lags), |v| count("lags", v, 1))?,
-        horizon: horizon.map_or(Ok(defaults.horizon), |v| count("horizon", v, 1))?,
-        skip: skip.map_or(Ok(defaults.skip), |v| count("skip", v, 0))?,
-    };
-    let v = core_call(py, || validate_with_inputs(&f.source.model, &f.predictor, y.as_ref(), u.as_ref(), &opts))?;
-    to_python(py, &to_json(&v))
+    }
+}
+
+/// `(y_mean, u_mean)` recorded with `f`'s model (zeros when none were).
+pub(crate) fn input_means(f: &PyFilter) -> (Vec<f64>, Vec<f64>) {
+    let (m, mu) = (f.predictor.outputs(), f.predictor.inputs());
+    f.source.means.clone().unwrap_or_else(|| (vec![0.0; m], vec![0.0; mu]))
 }

@@ -185,3 +185,47 @@ def test_the_bd_route_is_reported() -> None:
     assert kfsc.identify(stable.simulate(2000, seed=5, u=u2), order=2, u=u2).bd_route == "simulation"
     output_only = kfsc.InnovationsModel([[0.8, 0.1], [0.0, 0.5]], [[1.0, 1.0]], [[0.6], [0.1]], [[1.0]])
     assert kfsc.identify(output_only.simulate(2000, seed=5), order=2).bd_route is None
+
+
+def test_forecast_with_inputs_follows_the_model_over_the_future_inputs():
+    truth, y, u = data(MIMO, 600, 7)
+    f = kfsc.ce_filter(truth)
+    t, h = 500, 6
+    fc = kfsc.forecast(f, y[:t], u=u[:t], u_future=u[t : t + h])
+    assert fc["mean"].shape == (h, 2) and fc["covariance"].shape == (h, 2, 2)
+    # Independently, in numpy: the predictor x+ = A x + B u + G (y - C x - D u) from x = 0
+    # with the filter's gain G, then the model without innovations over the future inputs.
+    a, b, c, d = (np.asarray(truth.A), np.asarray(truth.B), np.asarray(truth.C), np.asarray(truth.D))
+    g = np.asarray(f.gain)
+    x = np.zeros(3)
+    for k in range(t):
+        x = a @ x + b @ u[k] + g @ (y[k] - c @ x - d @ u[k])
+    np.testing.assert_allclose(fc["state"], x, rtol=1e-10, atol=1e-10)
+    for i in range(h):
+        np.testing.assert_allclose(fc["mean"][i], c @ x + d @ u[t + i], rtol=1e-10, atol=1e-10)
+        x = a @ x + b @ u[t + i]
+    # The bands are the output-only model's: the future inputs are known.
+    plain = kfsc.InnovationsModel(A=truth.A, C=truth.C, K=truth.K, R=truth.R)
+    np.testing.assert_allclose(fc["covariance"], kfsc.forecast(kfsc.ce_filter(plain), y[:t], h)["covariance"], rtol=1e-12)
+    np.testing.assert_allclose(f.forecast(y[:t], u=u[:t], u_future=u[t : t + h])["mean"], fc["mean"])
+
+
+def test_forecast_with_inputs_applies_the_means_and_needs_the_future_inputs():
+    truth, y, u = data(SISO, 3006, 4)
+    ident = kfsc.identify(y[:3000] + 2.0, order=3, past=8, future=8, u=u[:3000] + 5.0, detrend="mean")
+    plain = kfsc.identify(y[:3000], order=3, past=8, future=8, u=u[:3000], detrend="mean")
+    shifted = kfsc.forecast(kfsc.ce_filter(ident), y[:3000] + 2.0, u=u[:3000] + 5.0, u_future=u[3000:] + 5.0)
+    base = kfsc.forecast(kfsc.ce_filter(plain), y[:3000], u=u[:3000], u_future=u[3000:])
+    np.testing.assert_allclose(shifted["mean"] - 2.0, base["mean"], atol=1e-6)
+    f = kfsc.ce_filter(ident)
+    with pytest.raises(ValueError, match="u_future"):
+        kfsc.forecast(f, y[:3000], 6, u=u[:3000])
+    with pytest.raises(ValueError, match="pass `u`"):
+        kfsc.forecast(f, y[:3000], u_future=u[3000:])
+    with pytest.raises(ValueError, match=r"`u_future` must have shape \(4, 1\)"):
+        kfsc.forecast(f, y[:3000], 4, u=u[:3000], u_future=u[3000:])
+    output_only = kfsc.ce_filter(kfsc.InnovationsModel(A=truth.A, C=truth.C, K=truth.K, R=truth.R))
+    with pytest.raises(ValueError, match="no input"):
+        kfsc.forecast(output_only, y[:3000], 6, u_future=u[3000:])
+    with pytest.raises(TypeError, match="steps"):
+        kfsc.forecast(output_only, y[:3000])

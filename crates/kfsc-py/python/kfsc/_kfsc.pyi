@@ -191,7 +191,13 @@ class DareSolution:
 @final
 class Filter:
     def predict(self, y: ArrayLike, u: ArrayLike | None = None) -> _Float2D: ...
-    def forecast(self, y: ArrayLike, steps: int) -> _Forecast: ...
+    def forecast(
+        self,
+        y: ArrayLike,
+        steps: int | None = None,
+        u: ArrayLike | None = None,
+        u_future: ArrayLike | None = None,
+    ) -> _Forecast: ...
     @property
     def kind(self) -> Literal["ce", "robust"]: ...
     @property
@@ -352,7 +358,13 @@ def validate(
     horizon: int = 5,
     skip: int = 0,
 ) -> _Validation: ...
-def forecast(filter: Filter, y: ArrayLike, steps: int) -> _Forecast: ...
+def forecast(
+    filter: Filter,
+    y: ArrayLike,
+    steps: int | None = None,
+    u: ArrayLike | None = None,
+    u_future: ArrayLike | None = None,
+) -> _Forecast: ...
 
 # The core routine's time alone on a call's arguments (benches/peers/compare.py).
 def _core_time(routine: str, args: tuple[object, ...], reps: int) -> float: ...
