@@ -144,6 +144,14 @@ fn an_address_space_limit_is_the_budget() {
     fails(&out, 2, &["KFSC_MEMORY_LIMIT", "1.5 MiB"]);
     let out = kfsc_with(&["simulate", &paper(), "--samples", "20"], &[("KFSC_MEMORY_LIMIT", "lots")]);
     fails(&out, 2, &["KFSC_MEMORY_LIMIT"]);
+    // A forecast's covariances count too: a million steps is refused up front under 10 MB.
+    let d = scratch("forecast_budget");
+    let (y, m) = model(&d);
+    let f = d.join("filter.json");
+    ok(&kfsc(&["design", s(&m), "--method", "ce", "-o", s(&f)]));
+    let out = kfsc_with(&["forecast", s(&f), s(&y), "--steps", "1000000"], &[("KFSC_MEMORY_LIMIT", "10M")]);
+    fails(&out, 2, &["steps", "forecast of 1000000 steps", "KFSC_MEMORY_LIMIT"]);
+    ok(&kfsc_with(&["forecast", s(&f), s(&y), "--steps", "1000"], &[("KFSC_MEMORY_LIMIT", "10M")]));
 }
 
 /// Reads one line of a verb's stdout and closes the pipe.

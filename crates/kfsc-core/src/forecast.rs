@@ -54,11 +54,12 @@ pub struct Forecast {
 /// `model` (module docs).
 ///
 /// Errors with [`Error::InvalidOption`] unless `1 <= steps <= MAX_STEPS` or when the model
-/// has measured inputs (use [`forecast_with_inputs`]), and as
+/// has measured inputs, with [`Error::OverBudget`] when the forecast's `steps` covariances
+/// would not fit the memory budget ([`crate::budget`]) (use [`forecast_with_inputs`]), and as
 /// [`crate::filter_missing::predict_states_missing`] and
 /// [`crate::validate::predicted_error`] do.
 pub fn forecast(model: &InnovationsModel, predictor: &Predictor, y: MatRef<'_, f64>, steps: usize) -> Result<Forecast> {
-    check_steps(steps)?;
+    check_steps(steps, model.m())?;
     crate::validate::check_pair(model, predictor)?;
     if model.inputs() > 0 {
         return Err(Error::invalid(
@@ -93,7 +94,7 @@ pub fn forecast_with_inputs(
     future: MatRef<'_, f64>,
 ) -> Result<Forecast> {
     let steps = future.nrows();
-    check_steps(steps)?;
+    check_steps(steps, model.m())?;
     crate::validate::check_pair(model, predictor)?;
     let mu = model.inputs();
     if mu == 0 {
@@ -116,11 +117,20 @@ pub fn forecast_with_inputs(
     propagate(model, predictor, states.as_ref().row(t).transpose(), future)
 }
 
-fn check_steps(steps: usize) -> Result<()> {
+/// `1 <= steps <= MAX_STEPS`, and the forecast's memory within the budget: per step an
+/// `m x m` covariance, the mean and the band (with a matrix header), counted twice for the
+/// copy a caller makes of it (the CLI's text, Python's arrays).
+fn check_steps(steps: usize, m: usize) -> Result<()> {
     if steps == 0 || steps > MAX_STEPS {
         return Err(Error::invalid("steps", steps, format!("an integer with 1 <= steps <= {MAX_STEPS}")));
     }
-    Ok(())
+    let per_step = m.checked_mul(m).and_then(|mm| mm.checked_add(2 * m + 8));
+    let bytes = per_step.and_then(|b| (b as u64).checked_mul(16)).and_then(|b| b.checked_mul(steps as u64));
+    crate::budget::check_bytes(
+        &format!("a forecast of {steps} steps x {m} outputs (a covariance per step)"),
+        bytes,
+        "steps",
+    )
 }
 
 /// Mean and covariances from `x~_T` over `future` (`h x m_u`; `h x 0` without inputs).
