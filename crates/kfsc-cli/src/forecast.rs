@@ -54,7 +54,7 @@ pub fn run(args: &ForecastArgs) -> CliResult<()> {
     let (model, predictor, means) = load_filter_with_means(&args.filter, args.kind)?;
     let y = load_data(&args.data, model.m(), &args.filter)?;
     let mu = model.inputs();
-    let mut fc = if mu == 0 {
+    let fc = if mu == 0 {
         if let Some(p) = args.future_inputs.as_ref().or(args.inputs.as_ref()) {
             return Err(CliError::input(format!(
                 "{}: the filter in {} was designed on a model without inputs",
@@ -83,19 +83,14 @@ pub fn run(args: &ForecastArgs) -> CliResult<()> {
                 future.ncols()
             )));
         }
-        let (y_mean, u_mean) = means.clone().unwrap_or_else(|| (vec![0.0; model.m()], vec![0.0; mu]));
+        let (y_mean, u_mean) = means.unwrap_or_else(|| (vec![0.0; model.m()], vec![0.0; mu]));
         let (yc, uc, fc) =
             (centred(y.as_ref(), &y_mean), centred(u.as_ref(), &u_mean), centred(future.as_ref(), &u_mean));
-        forecast_with_inputs(&model, &predictor, yc.as_ref(), uc.as_ref(), fc.as_ref())
-            .map_err(|e| CliError::core(format!("{}, {}", args.data.display(), path.display()), e))?
+        let mut fc = forecast_with_inputs(&model, &predictor, yc.as_ref(), uc.as_ref(), fc.as_ref())
+            .map_err(|e| CliError::core(format!("{}, {}", args.data.display(), path.display()), e))?;
+        fc.add_mean(&y_mean);
+        fc
     };
-    if let (Some((y_mean, _)), true) = (&means, mu > 0) {
-        for i in 0..fc.mean.nrows() {
-            for (j, v) in y_mean.iter().enumerate() {
-                fc.mean[(i, j)] += v;
-            }
-        }
-    }
     let m = model.m();
     let mut text = String::from("step");
     for j in 0..m {

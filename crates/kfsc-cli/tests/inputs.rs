@@ -16,6 +16,13 @@ B = [[1.0], [1.0], [1.0]]
 D = [[0.4]]
 "#;
 
+/// [`SYSTEM`] driven by a unit white input, written to `d/sys.toml`.
+fn white_input_spec(d: &std::path::Path) -> String {
+    let spec = path(d, "sys.toml");
+    std::fs::write(&spec, format!("{SYSTEM}\n[input]\nkind = \"white\"\ncovariance = [[1.0]]\n")).unwrap();
+    spec
+}
+
 fn read_csv(p: &str) -> Vec<f64> {
     std::fs::read_to_string(p).unwrap().lines().map(|l| l.trim().parse::<f64>().unwrap()).collect()
 }
@@ -27,8 +34,7 @@ fn write_csv(p: &str, v: &[f64]) {
 #[test]
 fn the_pipeline_runs_with_inputs_and_applies_the_recorded_means() {
     let d = scratch("inputs_pipeline");
-    let spec = path(&d, "sys.toml");
-    std::fs::write(&spec, format!("{SYSTEM}\n[input]\nkind = \"white\"\ncovariance = [[1.0]]\n")).unwrap();
+    let spec = white_input_spec(&d);
     let (y, u) = (path(&d, "y.csv"), path(&d, "u.csv"));
     ok(&kfsc(&["simulate", &spec, "--samples", "20000", "--seed", "3", "-o", &y, "--inputs-out", &u]));
     let model = path(&d, "model.json");
@@ -114,8 +120,7 @@ fn the_exact_model_has_zero_error_and_a_prbs_input_is_evaluated_exactly_or_on_re
 #[test]
 fn bad_inputs_are_clear_errors() {
     let d = scratch("inputs_bad");
-    let spec = path(&d, "sys.toml");
-    std::fs::write(&spec, format!("{SYSTEM}\n[input]\nkind = \"white\"\ncovariance = [[1.0]]\n")).unwrap();
+    let spec = white_input_spec(&d);
     let (y, u) = (path(&d, "y.csv"), path(&d, "u.csv"));
     ok(&kfsc(&["simulate", &spec, "--samples", "3000", "-o", &y, "--inputs-out", &u]));
     bad(&kfsc(&["identify", &y, "--inputs", &u, &u, "--order", "3"]), 2, "2 input files for 1 output files");
@@ -173,8 +178,7 @@ fn an_unstable_identified_model_records_the_state_sequence_route() {
     assert!((d_hat - 0.3).abs() < 0.02, "D^ = {d_hat}");
     ok(&kfsc(&["design", &model, "--method", "ce", "-o", &path(&d, "filter.json")]));
 
-    let spec = path(&d, "sys.toml");
-    std::fs::write(&spec, format!("{SYSTEM}\n[input]\nkind = \"white\"\ncovariance = [[1.0]]\n")).unwrap();
+    let spec = white_input_spec(&d);
     ok(&kfsc(&["simulate", &spec, "--samples", "2000", "--seed", "3", "-o", &y, "--inputs-out", &u]));
     ok(&kfsc(&["identify", &y, "--inputs", &u, "--order", "3", "-o", &model]));
     let doc: Value = serde_json::from_str(&std::fs::read_to_string(&model).unwrap()).unwrap();
@@ -184,8 +188,7 @@ fn an_unstable_identified_model_records_the_state_sequence_route() {
 #[test]
 fn forecast_with_inputs_starts_where_the_filter_ends_and_needs_the_future_inputs() {
     let d = scratch("inputs_forecast");
-    let spec = path(&d, "sys.toml");
-    std::fs::write(&spec, format!("{SYSTEM}\n[input]\nkind = \"white\"\ncovariance = [[1.0]]\n")).unwrap();
+    let spec = white_input_spec(&d);
     let (y, u) = (path(&d, "y.csv"), path(&d, "u.csv"));
     ok(&kfsc(&["simulate", &spec, "--samples", "3006", "--seed", "5", "-o", &y, "--inputs-out", &u]));
     // Shifted by constants, so that the recorded means matter.

@@ -28,7 +28,7 @@ use faer::{Mat, MatRef};
 
 use crate::error::{Error, Result};
 use crate::filter::Predictor;
-use crate::filter_missing::{predict_states_missing, predict_states_missing_with_inputs};
+use crate::filter_missing::predict_states_missing_with_inputs;
 use crate::linalg::symmetrize;
 use crate::model::InnovationsModel;
 use crate::validate::predicted_error;
@@ -50,12 +50,24 @@ pub struct Forecast {
     pub state: Vec<f64>,
 }
 
+impl Forecast {
+    /// Adds `y_mean` to every step's mean: the forecast of data that were centred by the
+    /// means identification recorded (`detrend = "mean"`), back in the data's units.
+    pub fn add_mean(&mut self, y_mean: &[f64]) {
+        for i in 0..self.mean.nrows() {
+            for (j, v) in y_mean.iter().enumerate() {
+                self.mean[(i, j)] += v;
+            }
+        }
+    }
+}
+
 /// The `steps`-step forecast after `y` (`T x m`, NaN = missing) of `predictor`, designed on
 /// `model` (module docs).
 ///
 /// Errors with [`Error::InvalidOption`] unless `1 <= steps <= MAX_STEPS` or when the model
-/// has measured inputs, with [`Error::OverBudget`] when the forecast's `steps` covariances
-/// would not fit the memory budget ([`crate::budget`]) (use [`forecast_with_inputs`]), and as
+/// has measured inputs (use [`forecast_with_inputs`]), with [`Error::OverBudget`] when the
+/// forecast's `steps` covariances would not fit the memory budget ([`crate::budget`]), and as
 /// [`crate::filter_missing::predict_states_missing`] and
 /// [`crate::validate::predicted_error`] do.
 pub fn forecast(model: &InnovationsModel, predictor: &Predictor, y: MatRef<'_, f64>, steps: usize) -> Result<Forecast> {
@@ -71,10 +83,7 @@ pub fn forecast(model: &InnovationsModel, predictor: &Predictor, y: MatRef<'_, f
     }
     let (t, m) = (y.nrows(), model.m());
     crate::linalg::check_shape("y", y, t, m, &format!("T x {m} (one column per output)"))?;
-    // One more (missing) row: its state row is x~_T, computed from y_0 .. y_{T-1} only.
-    let padded = Mat::from_fn(t + 1, m, |i, j| if i < t { y[(i, j)] } else { f64::NAN });
-    let states = predict_states_missing(model, predictor, padded.as_ref())?;
-    propagate(model, predictor, states.as_ref().row(t).transpose(), Mat::<f64>::zeros(steps, 0).as_ref())
+    after_data(model, predictor, y, Mat::<f64>::zeros(t, 0).as_ref(), Mat::<f64>::zeros(steps, 0).as_ref())
 }
 
 /// The forecast of a filter on a model with measured inputs (module docs): after outputs `y`
@@ -109,12 +118,7 @@ pub fn forecast_with_inputs(
     crate::linalg::check_shape("u", u, t, mu, &format!("{t} x {mu} (a row per row of y)"))?;
     crate::linalg::check_shape("future inputs", future, steps, mu, &format!("h x {mu} (a row per step)"))?;
     crate::linalg::check_finite("future inputs", future)?;
-    // As without inputs, one more (missing) output row; its input row (u_T, the first future
-    // input) enters only the prediction of y_T, not x~_T.
-    let padded = Mat::from_fn(t + 1, m, |i, j| if i < t { y[(i, j)] } else { f64::NAN });
-    let u_padded = Mat::from_fn(t + 1, mu, |i, j| if i < t { u[(i, j)] } else { future[(0, j)] });
-    let states = predict_states_missing_with_inputs(model, predictor, padded.as_ref(), u_padded.as_ref())?;
-    propagate(model, predictor, states.as_ref().row(t).transpose(), future)
+    after_data(model, predictor, y, u, future)
 }
 
 /// `1 <= steps <= MAX_STEPS`, and the forecast's memory within the budget: per step an
@@ -133,38 +137,41 @@ fn check_steps(steps: usize, m: usize) -> Result<()> {
     )
 }
 
-/// Mean and covariances from `x~_T` over `future` (`h x m_u`; `h x 0` without inputs).
-fn propagate(
+/// The forecast over `future` (`h x m_u`; `h x 0` without inputs) after `y` and `u`
+/// (`T x m_u`), both checked by the caller.
+fn after_data(
     model: &InnovationsModel,
     predictor: &Predictor,
-    state: faer::ColRef<'_, f64>,
+    y: MatRef<'_, f64>,
+    u: MatRef<'_, f64>,
     future: MatRef<'_, f64>,
 ) -> Result<Forecast> {
-    let (n, m, steps) = (model.n(), model.m(), future.nrows());
+    let (t, n, m, mu, steps) = (y.nrows(), model.n(), model.m(), model.inputs(), future.nrows());
+    // One more (missing) output row: its state row is x~_T, from y_0 .. y_{T-1} and
+    // u_0 .. u_{T-1}; its input row (u_T, the first future input) enters only the
+    // prediction of y_T.
+    let padded = Mat::from_fn(t + 1, m, |i, j| if i < t { y[(i, j)] } else { f64::NAN });
+    let u_padded = Mat::from_fn(t + 1, mu, |i, j| if i < t { u[(i, j)] } else { future[(0, j)] });
+    let states = predict_states_missing_with_inputs(model, predictor, padded.as_ref(), u_padded.as_ref())?;
+    let state: Vec<f64> = (0..n).map(|i| states[(t, i)]).collect();
     let mut x = Mat::from_fn(n, 1, |i, _| state[i]);
-    let state = (0..n).map(|i| x[(i, 0)]).collect();
-    let (a, c, k, r) = (model.a(), model.c(), model.k(), model.r());
+    let (a, b, c, d, k, r) = (model.a(), model.b(), model.c(), model.d(), model.k(), model.r());
     let krk = symmetrize((k * r * k.transpose()).as_ref());
     let mut p = predicted_error(model, predictor)?.state;
     let mut mean = Mat::zeros(steps, m);
     let mut std = Mat::zeros(steps, m);
     let mut covariance = Vec::with_capacity(steps);
     for i in 0..steps {
+        // (Without inputs B and D have no columns and `ui` no rows: their product is zero.)
         let ui = future.row(i).transpose().as_mat();
-        let mut yi = c * &x;
-        if future.ncols() > 0 {
-            yi += model.d() * ui;
-        }
+        let yi = c * &x + d * ui;
         let cov = symmetrize((c * &p * c.transpose() + r).as_ref());
         for j in 0..m {
             mean[(i, j)] = yi[(j, 0)];
             std[(i, j)] = cov[(j, j)].max(0.0).sqrt();
         }
         covariance.push(cov);
-        x = a * &x;
-        if future.ncols() > 0 {
-            x += model.b() * ui;
-        }
+        x = a * &x + b * ui;
         p = symmetrize((a * &p * a.transpose() + &krk).as_ref());
     }
     Ok(Forecast { mean, covariance, std, state })

@@ -83,11 +83,7 @@ pub(crate) fn forecast<'py>(
         let mut fc = core_call(py, || {
             kfsc_core::forecast_with_inputs(&f.source.model, &f.predictor, y.as_ref(), u.as_ref(), future.as_ref())
         })?;
-        for i in 0..fc.mean.nrows() {
-            for (j, v) in y_mean.iter().enumerate() {
-                fc.mean[(i, j)] += v;
-            }
-        }
+        fc.add_mean(&y_mean);
         fc
     };
     let out = PyDict::new(py);
