@@ -166,6 +166,19 @@ fn after_data(
         let ui = future.row(i).transpose().as_mat();
         let yi = c * &x + d * ui;
         let cov = symmetrize((c * &p * c.transpose() + r).as_ref());
+        if !(0..m).all(|j| yi[(j, 0)].is_finite() && (0..m).all(|l| cov[(j, l)].is_finite())) {
+            // An unstable model's forecast grows as rho(A)^i: past some step it is not a
+            // number, and its band would come out as 0 (NaN.max(0)); refuse, with where.
+            let rho = model.rho_a()?;
+            return Err(Error::invalid(
+                "steps",
+                steps,
+                format!(
+                    "at most {i} for this model: rho(A) = {rho:.6}, and its forecast overflows f64 at step {}",
+                    i + 1
+                ),
+            ));
+        }
         for j in 0..m {
             mean[(i, j)] = yi[(j, 0)];
             std[(i, j)] = cov[(j, j)].max(0.0).sqrt();
@@ -362,6 +375,19 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn an_unstable_model_s_overflowing_forecast_is_an_error_naming_the_step() {
+        let model =
+            InnovationsModel::new(mat![[1.2, 0.0], [0.0, 0.5]], mat![[1.0, 1.0]], mat![[0.9], [0.1]], mat![[1.0]])
+                .unwrap();
+        let f = Predictor::Static(design_ce(&model).unwrap().predictor);
+        let y = simulate_innovations(&paper(), 50, 3, false).unwrap().outputs;
+        let fc = forecast(&model, &f, y.as_ref(), 100).unwrap();
+        assert!(fc.mean.col(0).iter().chain(fc.std.col(0).iter()).all(|v| v.is_finite()));
+        let e = forecast(&model, &f, y.as_ref(), 5000).unwrap_err().to_string();
+        assert!(e.contains("`steps` = 5000") && e.contains("rho(A) = 1.2") && e.contains("overflows"), "{e}");
     }
 
     #[test]
