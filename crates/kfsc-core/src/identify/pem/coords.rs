@@ -67,29 +67,22 @@ pub(super) fn ddlc_basis(theta: &[f64], n: usize, m: usize) -> Result<Mat<f64>> 
 }
 
 /// An orthonormal basis of the orthogonal complement of the column space of `tangent`
-/// (`np x n^2`), from its SVD.
+/// (`np x n^2`): the trailing columns of the full `Q` of its column-pivoted QR
+/// decomposition, after the numerical rank (the pivoted `|R_ii|`, which decrease, above
+/// `1e-10 |R_00|`; the test the SVD's singular values had, at a fraction of its cost).
+///
+/// Any orthonormal basis of the complement spans the same steps; which one is used only
+/// orients the coordinates in which the Marquardt damping is diagonal.
 fn complement(tangent: Mat<f64>, np: usize) -> Result<Mat<f64>> {
-    use faer::dyn_stack::{MemBuffer, MemStack};
-    use faer::linalg::svd::{svd, svd_scratch, ComputeSvdVectors};
-    // The full U of the SVD (what `Mat::svd` computes) without V, which is not needed.
-    let (rows, cols) = tangent.shape();
-    let par = faer::get_global_parallelism();
-    let mut u = Mat::<f64>::zeros(rows, rows);
-    let mut s = faer::diag::Diag::<f64>::zeros(rows.min(cols));
-    let mut buffer = MemBuffer::new(svd_scratch::<f64>(
-        rows,
-        cols,
-        ComputeSvdVectors::Full,
-        ComputeSvdVectors::No,
-        par,
-        Default::default(),
-    ));
-    svd(tangent.as_ref(), s.as_mut(), Some(u.as_mut()), None, par, MemStack::new(&mut buffer), Default::default())
-        .map_err(|_| Error::Decomposition { what: "SVD of the similarity tangent space (PEM)".into() })?;
-    let sv = s.column_vector();
-    let top = if sv.nrows() > 0 { sv[0] } else { 0.0 };
-    let rank = (0..sv.nrows()).filter(|&p| sv[p] > 1e-10 * top).count();
-    Ok(u.subcols(rank, np - rank).to_owned())
+    let qr = tangent.col_piv_qr();
+    let r = qr.R();
+    let diag = r.nrows().min(r.ncols());
+    let top = if diag > 0 { r[(0, 0)].abs() } else { 0.0 };
+    if !top.is_finite() {
+        return Err(Error::Decomposition { what: "QR of the similarity tangent space (PEM)".into() });
+    }
+    let rank = (0..diag).take_while(|&p| r[(p, p)].abs() > 1e-10 * top).count();
+    Ok(qr.compute_Q().subcols(rank, np - rank).to_owned())
 }
 
 /// The layout of `theta` with measured inputs: `[vec_r A; vec_r C; vec_r K; vec_r B; vec_r D]`,

@@ -32,7 +32,7 @@
 //!
 //! Each linearisation therefore works in data-driven local coordinates (DDLC, McKelvey,
 //! Helmersson & Ribarits 2004): `theta + Q s` with `Q` (`P x d`) an orthonormal basis of that
-//! tangent space's orthogonal complement (from an SVD), `d = 2 n m` for a minimal model. The
+//! tangent space's orthogonal complement (from a column-pivoted QR), `d = 2 n m` for a minimal model. The
 //! steps then never move along the orbit, the Gauss-Newton matrix is `d x d` and regular
 //! rather than `P x P` with an `n^2`-dimensional null space, and the minimisers are those of
 //! the full parametrisation (the gradient is orthogonal to the orbit anyway).

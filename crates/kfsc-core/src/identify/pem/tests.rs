@@ -98,6 +98,27 @@ fn the_ddlc_step_is_orthogonal_to_the_similarity_tangent_space() {
     }
 }
 
+/// A non-minimal model (a second state that the output never sees and the innovations never
+/// drive) has a rank-deficient similarity tangent: the complement is larger than `2 n m`, of
+/// the dimension the tangent's singular values give (an independent rank), and still
+/// orthonormal and orthogonal to the tangent.
+#[test]
+fn the_ddlc_basis_of_a_non_minimal_model_has_the_dimension_of_the_complement() {
+    let (n, m) = (2, 1);
+    let theta = pack(mat![[0.8, 0.0], [0.0, 0.5]].as_ref(), mat![[1.0, 0.0]].as_ref(), mat![[0.4], [0.0]].as_ref());
+    let np = theta.len();
+    let tangent = similarity_tangent(&theta, n, m);
+    let sv = tangent.singular_values().unwrap();
+    let rank = sv.iter().filter(|&&s| s > 1e-10 * sv[0]).count();
+    assert!(rank < n * n, "the example must be rank-deficient (rank {rank})");
+    let basis = ddlc_basis(&theta, n, m).unwrap();
+    assert_eq!(basis.ncols(), np - rank);
+    assert!(basis.ncols() > 2 * n * m);
+    let gram = basis.transpose() * &basis;
+    assert!((&gram - Mat::<f64>::identity(np - rank, np - rank)).norm_max() < 1e-12);
+    assert!((tangent.transpose() * &basis).norm_max() < 1e-12 * tangent.norm_max());
+}
+
 #[test]
 fn the_cost_never_increases() {
     let truth = paper();
