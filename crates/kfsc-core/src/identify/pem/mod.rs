@@ -422,39 +422,41 @@ impl<'a> Evaluator<'a> {
         lagged::lags_needed(theta, self.whiten, n, m, tail, longest.saturating_sub(1).max(1), self.lag_cap)
     }
 
-    /// Makes `sigma` hold the lags `theta` needs, rebuilding it larger if `grow`; `false` if
-    /// it does not (or the lagged form is off).
-    fn prepare(&mut self, theta: &[f64], grow: bool) -> bool {
+    /// Makes `sigma` hold the lags `theta` needs, raising what it may hold if fewer (the
+    /// products materialised so far are kept: the extension computes only the new blocks,
+    /// the same numbers as a rebuild); `false` if `theta` needs more than `lag_cap` (or the
+    /// lagged form is off).
+    fn prepare(&mut self, theta: &[f64]) -> bool {
         let Some(held) = self.lagged.as_ref().map(|l| l.lags) else { return false };
         match self.lags_needed(theta) {
-            Some(need) if need <= held => true,
-            Some(need) if grow => {
-                // The products materialised so far are kept: the extension computes only the
-                // new blocks, the same numbers as a rebuild.
-                if let Some(l) = self.lagged.as_mut() {
-                    l.grow((need + need / 2).min(self.lag_cap));
+            Some(need) => {
+                if need > held {
+                    if let Some(l) = self.lagged.as_mut() {
+                        l.grow((need + need / 2).min(self.lag_cap));
+                    }
                 }
                 true
             }
-            _ => false,
+            None => false,
         }
     }
 
     /// `V(theta)`. A trial point beyond the lags held (a longer memory, often a step that
     /// will be rejected) is costed by the exact recursion, one `O(T n (n + m))` pass, rather
     /// than by rebuilding `Sigma`; the linearisation at an accepted such point rebuilds it
-    /// (or, beyond `lag_cap`, leaves the lagged form).
+    /// (or, beyond `lag_cap`, leaves the lagged form). The lagged cost finds the lags `theta`
+    /// needs as it goes and declines (`None`) past those held, at the price of the test
+    /// [`Self::prepare`] would make; a linearisation, which carries the `d` directions
+    /// along, is prepared first.
     fn cost(&mut self, theta: &[f64]) -> Result<f64> {
-        if self.prepare(theta, false) {
-            if let Some(v) = self.lagged.as_ref().and_then(|l| l.cost(theta, self.whiten)) {
-                return Ok(v);
-            }
+        if let Some(v) = self.lagged.as_ref().and_then(|l| l.cost(theta, self.whiten)) {
+            return Ok(v);
         }
         Ok(self.problem.cost(theta, self.whiten))
     }
 
     fn linearise(&mut self, theta: &[f64], basis: MatRef<'_, f64>) -> Result<Linearisation> {
-        if self.prepare(theta, true) {
+        if self.prepare(theta) {
             if let Some(lin) = self.lagged.as_ref().and_then(|l| l.linearise(theta, self.whiten, basis)) {
                 return Ok(lin);
             }
