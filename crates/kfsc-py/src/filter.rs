@@ -10,7 +10,7 @@ use kfsc_core::filter::{design_ce, design_robust, CeFilter, RobustFilter};
 use kfsc_core::sls::{InfeasiblePolicy, RobustOptions, SlsSolver, SolveStatus};
 use kfsc_core::{InnovationsModel, Predictor};
 
-use crate::convert::{array2, array3, count, real, trajectory, trajectory_view};
+use crate::convert::{array2, array3, count, real, trajectory_view};
 use crate::errors::{core_call, core_call_sized, to_py};
 use crate::identify::PyIdentifiedModel;
 use crate::model::PyInnovationsModel;
@@ -277,9 +277,8 @@ impl PyFilter {
             Predictor::Static(_) => 2.0 * n * (n + 2.0 * mf),
             Predictor::Fir(f) => 2.0 * f.phi_v.len() as f64 * n * mf,
         };
-        let mu = self.predictor.inputs();
         let model = &self.source.model;
-        let out = match (u, mu) {
+        let out = match (u, self.predictor.inputs()) {
             (None, 0) if !kfsc_core::filter_missing::has_missing(y) => {
                 core_call_sized(py, per_step * y.nrows() as f64, || self.predictor.predict_outputs(y))?
             }
@@ -287,27 +286,11 @@ impl PyFilter {
                 let x = core_call(py, || kfsc_core::filter_missing::predict_states_missing(model, &self.predictor, y))?;
                 x * self.predictor.c().transpose()
             }
-            (None, _) => {
-                return Err(PyValueError::new_err(format!(
-                    "this filter's model has {mu} measured inputs: pass `u` with shape (T, {mu})"
-                )))
-            }
-            (Some(_), 0) => {
-                return Err(PyValueError::new_err("`u` was given but this filter's model has no input"));
-            }
-            (Some(u), _) => {
-                let u = trajectory("u", u)?;
-                let (y_mean, u_mean) = self.source.means.clone().unwrap_or_else(|| (vec![0.0; m], vec![0.0; mu]));
-                if u.ncols() != mu || u.nrows() != y.nrows() {
-                    return Err(PyValueError::new_err(format!(
-                        "`u` must have shape ({}, {mu}), got ({}, {})",
-                        y.nrows(),
-                        u.nrows(),
-                        u.ncols()
-                    )));
-                }
-                let yc = Mat::from_fn(y.nrows(), m, |k, j| y[(k, j)] - y_mean[j]);
-                let uc = Mat::from_fn(u.nrows(), mu, |k, j| u[(k, j)] - u_mean[j]);
+            _ => {
+                // The same checks of `u` and the same recorded means as `validate` and
+                // `forecast`.
+                let (yc, uc) = crate::validate::centred_with_inputs(self, y.to_owned(), u)?;
+                let (y_mean, _) = crate::validate::input_means(self);
                 let pred = core_call(py, || {
                     kfsc_core::filter_missing::predict_outputs_missing_with_inputs(
                         model,
