@@ -57,7 +57,10 @@
 //!
 //! The loop is Levenberg-Marquardt: `(H + mu D) s = -grad V` with `D` the diagonal of
 //! `H` (floored at `1e-12` of its largest entry), and the step `Q s`; `mu` follows the gain
-//! ratio of the actual to the predicted decrease (Nielsen 1999). A step is taken only
+//! ratio of the actual to the predicted decrease (Nielsen 1999). When that ratio is outside
+//! `[0.75, 1.25]` the step's length is corrected once: the minimiser `a` of the parabola
+//! through `V`, the slope `g' s` and the trial `V(theta + s)` (within `[0.1, 4]`) is costed
+//! and kept if lower. A step is taken only
 //! when `V` decreases and
 //! `rho(A - K C) <= max(rho_0, 1 - 10 / T_min)` (`rho_0` the start's, `T_min` the shortest
 //! trajectory): stable, with a memory well inside the record, since a nearly cancelled
@@ -519,8 +522,26 @@ fn run_lm(state: &mut Loop, eval: &mut Evaluator<'_>, iteration_cap: usize, stop
                     let trial = eval.cost(&candidate)?;
                     state.evaluations += 1;
                     if trial < state.cost {
+                        let gain = (state.cost - trial)
+                            / predicted_decrease(&lin, basis.as_ref(), &step).max(f64::MIN_POSITIVE);
+                        let (mut candidate, mut trial) = (candidate, trial);
+                        // The Gauss-Newton model misjudged this step's length (PEM's residuals
+                        // are not small, so `H` leaves out curvature): try the minimiser of
+                        // the parabola through V(0), its slope and V(1) along the step.
+                        let length = (!(GAIN_TRUSTED.0..=GAIN_TRUSTED.1).contains(&gain))
+                            .then(|| step_length(state.cost, trial, slope_along(&lin, basis.as_ref(), &step)))
+                            .flatten();
+                        if let Some(alpha) = length {
+                            let other: Vec<f64> = state.theta.iter().zip(&step).map(|(t, s)| t + alpha * s).collect();
+                            if other.iter().all(|v| v.is_finite()) && eval.problem.spectral_radius(&other)? <= rho_max {
+                                let v = eval.cost(&other)?;
+                                state.evaluations += 1;
+                                if v < trial {
+                                    (candidate, trial) = (other, v);
+                                }
+                            }
+                        }
                         let decrease = state.cost - trial;
-                        let gain = decrease / predicted_decrease(&lin, basis.as_ref(), &step).max(f64::MIN_POSITIVE);
                         state.theta = candidate;
                         state.cost = trial;
                         state.iterations += 1;
@@ -568,6 +589,21 @@ fn lm_step(lin: &Linearisation, basis: MatRef<'_, f64>, lambda: f64) -> Option<V
     let s = llt.solve(Mat::from_fn(d, 1, |i, _| -lin.gradient[i]).as_ref());
     let full = basis * &s;
     Some((0..basis.nrows()).map(|p| full[(p, 0)]).collect())
+}
+
+/// Gain ratios within which an accepted step's length is taken as it is.
+const GAIN_TRUSTED: (f64, f64) = (0.75, 1.25);
+
+/// The minimiser of the parabola `V(a) = cost + a slope + a^2 c / 2` with `V(1) = trial`,
+/// within `[0.1, 4]`; `None` unless the parabola is convex and the step a descent direction.
+fn step_length(cost: f64, trial: f64, slope: f64) -> Option<f64> {
+    let curvature = 2.0 * (trial - cost - slope);
+    (slope < 0.0 && curvature > 0.0 && curvature.is_finite()).then(|| (-slope / curvature).clamp(0.1, 4.0))
+}
+
+/// `g' s` for the full-coordinate step `step = Q s`.
+fn slope_along(lin: &Linearisation, basis: MatRef<'_, f64>, step: &[f64]) -> f64 {
+    (0..basis.ncols()).map(|q| lin.gradient[q] * (0..basis.nrows()).map(|p| basis[(p, q)] * step[p]).sum::<f64>()).sum()
 }
 
 /// The decrease `-(g' s + s' H s / 2)` the Gauss-Newton model predicts for the full-coordinate

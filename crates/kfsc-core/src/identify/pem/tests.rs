@@ -119,6 +119,23 @@ fn the_ddlc_basis_of_a_non_minimal_model_has_the_dimension_of_the_complement() {
     assert!((tangent.transpose() * &basis).norm_max() < 1e-12 * tangent.norm_max());
 }
 
+/// On an exact parabola the step-length correction lands on its minimiser (the defining
+/// identity), clamped to `[0.1, 4]`; an ascent direction or a concave profile gives none.
+#[test]
+fn the_step_length_is_the_minimiser_of_the_parabola_through_the_trial() {
+    for (slope, curvature) in [(-2.0, 4.0), (-1.0, 0.7), (-3.0, 2.5), (-0.01, 3.0)] {
+        let parabola = |a: f64| 5.0 + a * slope + 0.5 * a * a * curvature;
+        let alpha = step_length(parabola(0.0), parabola(1.0), slope).unwrap();
+        let exact: f64 = -slope / curvature;
+        assert!((alpha - exact.clamp(0.1, 4.0)).abs() < 1e-12, "slope {slope}, curvature {curvature}: {alpha}");
+        if (0.1..=4.0).contains(&exact) {
+            assert!(parabola(alpha) <= parabola(alpha + 1e-6) && parabola(alpha) <= parabola(alpha - 1e-6));
+        }
+    }
+    assert_eq!(step_length(5.0, 6.0, 1.0), None);
+    assert_eq!(step_length(5.0, 3.0, -1.0), None);
+}
+
 #[test]
 fn the_cost_never_increases() {
     let truth = paper();
