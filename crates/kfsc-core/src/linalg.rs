@@ -124,7 +124,8 @@ pub fn symmetric_function(m: MatRef<'_, f64>, what: &str, f: impl Fn(f64) -> f64
     if n > 0 && !well_conditioned {
         return Err(Error::SingularCovariance {
             what: what.to_string(),
-            rcond: if max > 0.0 { min / max } else { 0.0 },
+            // An eigenvalue rounded below zero is a singular matrix, not a negative ratio.
+            rcond: if max > 0.0 { (min / max).max(0.0) } else { 0.0 },
         });
     }
     let mut scaled = u.to_owned();

@@ -917,6 +917,14 @@ mod tests {
         assert!(matches!(identify(&[short.as_ref()], &opts).unwrap_err(), Error::TooFewSamples { .. }));
         let zero = Mat::<f64>::zeros(100, 1);
         assert!(matches!(identify(&[zero.as_ref()], &opts).unwrap_err(), Error::SingularCovariance { .. }));
+        // A pure sinusoid (rank 2 windows): its smallest eigenvalue comes out of the solver a
+        // rounding error below zero, which the message must not report as a negative
+        // reciprocal condition number.
+        let sine = Mat::from_fn(500, 1, |k, _| (0.3 * k as f64).sin());
+        match identify(&[sine.as_ref()], &opts).unwrap_err() {
+            Error::SingularCovariance { rcond, .. } => assert!((0.0..1e-12).contains(&rcond), "rcond {rcond:e}"),
+            other => panic!("expected SingularCovariance, got {other}"),
+        }
         let mut nan = y.clone();
         nan[(10, 0)] = f64::NAN;
         assert!(matches!(identify(&[nan.as_ref()], &opts).unwrap_err(), Error::NonFinite { .. }));
