@@ -79,7 +79,9 @@
 //! against the refined model's own expected excess error (about `d` units, Akaike's FPE); on
 //! fresh seeds of the accuracy benchmark's systems this stop halves the evaluations at
 //! `T = 500` with the same distribution of `J_output` (docs/accuracy.md, "Tails at small
-//! T").
+//! T"). After an accepted step of trusted length the statistical threshold is also applied
+//! to an estimate of the next prediction, `|1 - gain| pred_step + (pred_full - pred_step)`,
+//! which saves the confirming linearisation (docs/method-notes.md).
 //!
 //! With measured inputs ([`refine_with_inputs`], `pem/inputs.rs`) the predictor is
 //! `x^_{k+1} = (A - K C) x^_k + (B - K D) u_k + K y_k`, `e_k = y_k - C x^_k - D u_k`, over
@@ -491,6 +493,12 @@ impl Stop {
     fn gain_left_small(&self, predicted: f64, cost: f64) -> bool {
         predicted <= self.relative * cost || predicted <= self.absolute
     }
+
+    /// An estimate of what is left to gain after an accepted step, without a new
+    /// linearisation: only the statistical threshold (zero, so never, in the numerical mode).
+    fn left_small(&self, estimate: f64) -> bool {
+        estimate < self.absolute
+    }
 }
 
 /// Levenberg-Marquardt from `state` until the tolerance, the cap or no descent step.
@@ -509,8 +517,10 @@ fn run_lm(state: &mut Loop, eval: &mut Evaluator<'_>, iteration_cap: usize, stop
     let mut grow = 2.0;
     'outer: while state.iterations < iteration_cap {
         // The undamped Gauss-Newton model's decrease bounds what is left to gain.
+        let mut pred_full = f64::INFINITY;
         if let Some(full) = lm_step(&lin, basis.as_ref(), 0.0) {
-            if stop.gain_left_small(predicted_decrease(&lin, basis.as_ref(), &full), state.cost) {
+            pred_full = predicted_decrease(&lin, basis.as_ref(), &full);
+            if stop.gain_left_small(pred_full, state.cost) {
                 state.converged = true;
                 break 'outer;
             }
@@ -522,8 +532,8 @@ fn run_lm(state: &mut Loop, eval: &mut Evaluator<'_>, iteration_cap: usize, stop
                     let trial = eval.cost(&candidate)?;
                     state.evaluations += 1;
                     if trial < state.cost {
-                        let gain = (state.cost - trial)
-                            / predicted_decrease(&lin, basis.as_ref(), &step).max(f64::MIN_POSITIVE);
+                        let pred_step = predicted_decrease(&lin, basis.as_ref(), &step);
+                        let gain = (state.cost - trial) / pred_step.max(f64::MIN_POSITIVE);
                         let (mut candidate, mut trial) = (candidate, trial);
                         // The Gauss-Newton model misjudged this step's length (PEM's residuals
                         // are not small, so `H` leaves out curvature): try the minimiser of
@@ -548,6 +558,16 @@ fn run_lm(state: &mut Loop, eval: &mut Evaluator<'_>, iteration_cap: usize, stop
                         lambda = (lambda * (1.0 / 3.0f64).max(1.0 - (2.0 * gain - 1.0).powi(3))).max(1e-12);
                         grow = 2.0;
                         if stop.step_small(decrease, trial) {
+                            state.converged = true;
+                            break 'outer;
+                        }
+                        // A step of trusted length (no correction needed) leaves about what the
+                        // model missed of its own prediction plus what the damping held back
+                        // of the undamped one; below the statistical threshold the next
+                        // linearisation would only confirm the stop, so it is not made.
+                        if length.is_none()
+                            && stop.left_small((1.0 - gain).abs() * pred_step + (pred_full - pred_step).max(0.0))
+                        {
                             state.converged = true;
                             break 'outer;
                         }
