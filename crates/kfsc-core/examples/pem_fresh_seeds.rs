@@ -1,0 +1,118 @@
+//! PEM on fresh seeds: the study behind the loop's step-length correction and its stop
+//! without the confirming linearisation (docs/method-notes.md, "Step length" and "Stop").
+//!
+//! ```text
+//! cargo run --release -p kfsc-core --example pem_fresh_seeds -- SYSTEM T TRIALS [CAP [STAT]]
+//! cargo run --release -p kfsc-core --example pem_fresh_seeds -- SYSTEM T TRIALS --fits
+//! ```
+//!
+//! `SYSTEM` is one of docs/accuracy.md's `paper`, `noise2x4`, `arma22`; trial `i` is
+//! simulated with seed `7_000_000 + i`, off every seed of `benches/accuracy` (whose seeds are
+//! CRC-32 values of names). The first form identifies with the library defaults (covariance
+//! route, `p = f = 5`), refines with [`PemOptions`] (`CAP` accepted steps, default 30;
+//! `STAT` the statistical tolerance, default 0.03) and prints the median, 95th percentile and
+//! maximum of the CE filter's exact `J_output`, and the mean accepted steps. The second only
+//! runs the fits (identification, then refinement), for an instruction count of the
+//! refinement: `valgrind --tool=callgrind --toggle-collect='*refine_identified*' ...`.
+
+use faer::Mat;
+use kfsc_core::filter::design_ce;
+use kfsc_core::identify::pem::PemOptions;
+use kfsc_core::identify::{identify, refine_identified, IdentifyOptions, Order, Refine};
+use kfsc_core::simulate::{simulate_innovations, simulate_noise};
+use kfsc_core::{evaluate, InnovationsModel, NoiseModel, Predictor};
+
+fn mat(rows: &[&[f64]]) -> Mat<f64> {
+    Mat::from_fn(rows.len(), rows[0].len(), |i, j| rows[i][j])
+}
+
+/// The true innovations model, and the noise-form model it is simulated from (if any).
+fn system(name: &str) -> Option<(InnovationsModel, Option<NoiseModel>)> {
+    Some(match name {
+        "paper" => (
+            InnovationsModel::new(
+                mat(&[&[0.8, 1.0, 0.0], &[0.0, 0.9, 1.0], &[0.0, 0.0, 0.9]]),
+                mat(&[&[1.0, 0.0, 0.0]]),
+                mat(&[&[1.5320], &[0.9401], &[0.1923]]),
+                mat(&[&[10.6414]]),
+            )
+            .ok()?,
+            None,
+        ),
+        "noise2x4" => {
+            let noise = NoiseModel::new(
+                mat(&[&[0.9, 0.3, 0.0, 0.0], &[-0.3, 0.9, 0.0, 0.0], &[0.0, 0.0, 0.6, 0.0], &[0.0, 0.0, 0.0, -0.7]]),
+                mat(&[&[1.0, 0.0, 1.0, 0.5], &[0.0, 1.0, 0.5, 1.0]]),
+                mat(&[&[0.2, 0.0, 0.0, 0.0], &[0.0, 0.2, 0.0, 0.0], &[0.0, 0.0, 0.5, 0.0], &[0.0, 0.0, 0.0, 0.3]]),
+                mat(&[&[0.5, 0.1], &[0.1, 0.8]]),
+                None,
+            )
+            .ok()?;
+            (noise.to_innovations().ok()?, Some(noise))
+        }
+        "arma22" => (
+            InnovationsModel::new(
+                mat(&[&[1.48, 1.0], &[-0.49, 0.0]]),
+                mat(&[&[1.0, 0.0]]),
+                mat(&[&[1.18], &[-0.67]]),
+                mat(&[&[1.0]]),
+            )
+            .ok()?,
+            None,
+        ),
+        _ => return None,
+    })
+}
+
+/// Linear interpolation between order statistics (numpy's default).
+fn quantile(sorted: &[f64], p: f64) -> f64 {
+    let x = p * (sorted.len() - 1) as f64;
+    let (lo, hi) = (x.floor() as usize, x.ceil() as usize);
+    sorted[lo] + (sorted[hi] - sorted[lo]) * (x - lo as f64)
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let usage = "usage: pem_fresh_seeds SYSTEM T TRIALS [CAP [STAT] | --fits]";
+    let [name, samples, trials, rest @ ..] = args.as_slice() else { return Err(usage.into()) };
+    let (truth, noise) = system(name).ok_or(format!("SYSTEM: expected paper, noise2x4 or arma22, got {name:?}"))?;
+    let samples: usize = samples.parse()?;
+    let trials: u64 = trials.parse()?;
+    let fits_only = rest.first().is_some_and(|a| a == "--fits");
+    let cap = if fits_only { 30 } else { rest.first().map_or(Ok(30), |c| c.parse())? };
+    let stat = if fits_only { 0.03 } else { rest.get(1).map_or(Ok(0.03), |s| s.parse())? };
+    let n = truth.n();
+    let options = IdentifyOptions { refine: Refine::None, ..IdentifyOptions::with_order(Order::Fixed(n)) };
+    // identify() refines with burn_in = p; the same here.
+    let pem =
+        PemOptions { max_iterations: cap, statistical_tolerance: stat, burn_in: options.past, ..PemOptions::default() };
+    let (mut j_output, mut steps) = (Vec::new(), 0usize);
+    for trial in 0..trials {
+        let seed = 7_000_000 + trial;
+        let y = match &noise {
+            Some(model) => simulate_noise(model, samples, seed, false)?.outputs,
+            None => simulate_innovations(&truth, samples, seed, false)?.outputs,
+        };
+        let start = identify(&[y.as_ref()], &options)?;
+        let refined = refine_identified(&[y.as_ref()], start, &pem)?;
+        steps += refined.refinement.as_ref().map_or(0, |r| r.iterations);
+        if !fits_only {
+            let filter = design_ce(&refined.model)?;
+            let s = Mat::<f64>::identity(n, n); // J_output does not depend on S.
+            j_output.push(evaluate(&truth, &Predictor::Static(filter.predictor), s.as_ref())?.j_output);
+        }
+    }
+    let mean_steps = steps as f64 / trials.max(1) as f64;
+    if j_output.is_empty() {
+        println!("{name} T={samples}: {trials} fits, accepted steps {mean_steps:.2} per fit");
+        return Ok(());
+    }
+    j_output.sort_by(f64::total_cmp);
+    println!(
+        "{name} T={samples} cap={cap} stat={stat}: J_output median {:.4} / p95 {:.4} / max {:.4}, accepted steps {mean_steps:.2} per fit",
+        quantile(&j_output, 0.5),
+        quantile(&j_output, 0.95),
+        j_output[j_output.len() - 1]
+    );
+    Ok(())
+}
