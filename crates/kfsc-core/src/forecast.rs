@@ -24,7 +24,8 @@
 //!
 //! with the same covariances.
 
-use faer::{Mat, MatRef};
+use faer::linalg::matmul::matmul;
+use faer::{Accum, Mat, MatRef, Par};
 
 use crate::error::{Error, Result};
 use crate::filter::Predictor;
@@ -161,12 +162,23 @@ fn after_data(
     let mut mean = Mat::zeros(steps, m);
     let mut std = Mat::zeros(steps, m);
     let mut covariance = Vec::with_capacity(steps);
+    // Work buffers of the recursion, written by `matmul` (the products the operators make,
+    // without an allocation per step): C x, D u, C P, C P C', A x, B u, A P, A P A'.
+    let (mut cx, mut du, mut cp, mut cpc) = (Mat::zeros(m, 1), Mat::zeros(m, 1), Mat::zeros(m, n), Mat::zeros(m, m));
+    let (mut ax, mut bu, mut ap, mut apa) = (Mat::zeros(n, 1), Mat::zeros(n, 1), Mat::zeros(n, n), Mat::zeros(n, n));
+    let product = |out: &mut Mat<f64>, lhs: MatRef<'_, f64>, rhs: MatRef<'_, f64>| {
+        matmul(out.as_mut(), Accum::Replace, lhs, rhs, 1.0, Par::Seq);
+    };
     for i in 0..steps {
         // (Without inputs B and D have no columns and `ui` no rows: their product is zero.)
         let ui = future.row(i).transpose().as_mat();
-        let yi = c * &x + d * ui;
-        let cov = symmetrize((c * &p * c.transpose() + r).as_ref());
-        if !(0..m).all(|j| yi[(j, 0)].is_finite() && (0..m).all(|l| cov[(j, l)].is_finite())) {
+        product(&mut cx, c, x.as_ref());
+        product(&mut du, d, ui);
+        product(&mut cp, c, p.as_ref());
+        product(&mut cpc, cp.as_ref(), c.transpose());
+        // cov = sym(C P C' + R), as `symmetrize` forms it.
+        let cov = Mat::from_fn(m, m, |j, l| 0.5 * ((cpc[(j, l)] + r[(j, l)]) + (cpc[(l, j)] + r[(l, j)])));
+        if !(0..m).all(|j| (cx[(j, 0)] + du[(j, 0)]).is_finite() && (0..m).all(|l| cov[(j, l)].is_finite())) {
             // An unstable model's forecast grows as rho(A)^i: past some step it is not a
             // number, and its band would come out as 0 (NaN.max(0)); refuse, with where.
             let rho = model.rho_a()?;
@@ -180,12 +192,20 @@ fn after_data(
             ));
         }
         for j in 0..m {
-            mean[(i, j)] = yi[(j, 0)];
+            mean[(i, j)] = cx[(j, 0)] + du[(j, 0)];
             std[(i, j)] = cov[(j, j)].max(0.0).sqrt();
         }
         covariance.push(cov);
-        x = a * &x + b * ui;
-        p = symmetrize((a * &p * a.transpose() + &krk).as_ref());
+        product(&mut ax, a, x.as_ref());
+        product(&mut bu, b, ui);
+        product(&mut ap, a, p.as_ref());
+        product(&mut apa, ap.as_ref(), a.transpose());
+        for j in 0..n {
+            x[(j, 0)] = ax[(j, 0)] + bu[(j, 0)];
+            for l in 0..n {
+                p[(j, l)] = 0.5 * ((apa[(j, l)] + krk[(j, l)]) + (apa[(l, j)] + krk[(l, j)]));
+            }
+        }
     }
     Ok(Forecast { mean, covariance, std, state })
 }
