@@ -63,7 +63,7 @@ pub(super) fn similarity_tangent(theta: &[f64], n: usize, m: usize) -> Mat<f64> 
 /// model's input-output behaviour only (`d = 2 n m` for a minimal model, the dimension of the
 /// set of `n`-state innovations models).
 pub(super) fn ddlc_basis(theta: &[f64], n: usize, m: usize) -> Result<Mat<f64>> {
-    complement(similarity_tangent(theta, n, m), theta.len())
+    complement(similarity_tangent(theta, n, m))
 }
 
 /// An orthonormal basis of the orthogonal complement of the column space of `tangent`
@@ -73,7 +73,8 @@ pub(super) fn ddlc_basis(theta: &[f64], n: usize, m: usize) -> Result<Mat<f64>> 
 ///
 /// Any orthonormal basis of the complement spans the same steps; which one is used only
 /// orients the coordinates in which the Marquardt damping is diagonal.
-fn complement(tangent: Mat<f64>, np: usize) -> Result<Mat<f64>> {
+fn complement(tangent: Mat<f64>) -> Result<Mat<f64>> {
+    let np = tangent.nrows();
     let qr = tangent.col_piv_qr();
     let r = qr.R();
     let diag = r.nrows().min(r.ncols());
@@ -162,6 +163,6 @@ impl Layout {
 
     /// [`ddlc_basis`] with inputs: `d = 2 n m + n m_u (+ m m_u)` columns for a minimal model.
     pub(super) fn ddlc_basis(&self, theta: &[f64]) -> Result<Mat<f64>> {
-        complement(self.similarity_tangent(theta), theta.len())
+        complement(self.similarity_tangent(theta))
     }
 }

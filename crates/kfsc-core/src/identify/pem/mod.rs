@@ -528,22 +528,23 @@ fn run_lm(state: &mut Loop, eval: &mut Evaluator<'_>, iteration_cap: usize, stop
         loop {
             if let Some(step) = lm_step(&lin, basis.as_ref(), lambda) {
                 let candidate: Vec<f64> = state.theta.iter().zip(&step).map(|(t, s)| t + s).collect();
-                if candidate.iter().all(|v| v.is_finite()) && eval.problem.spectral_radius(&candidate)? <= rho_max {
+                if admissible(eval.problem, &candidate, rho_max)? {
                     let trial = eval.cost(&candidate)?;
                     state.evaluations += 1;
                     if trial < state.cost {
-                        let pred_step = predicted_decrease(&lin, basis.as_ref(), &step);
+                        let (slope, quad) = model_along(&lin, basis.as_ref(), &step);
+                        let pred_step = -(slope + 0.5 * quad);
                         let gain = (state.cost - trial) / pred_step.max(f64::MIN_POSITIVE);
                         let (mut candidate, mut trial) = (candidate, trial);
                         // The Gauss-Newton model misjudged this step's length (PEM's residuals
                         // are not small, so `H` leaves out curvature): try the minimiser of
                         // the parabola through V(0), its slope and V(1) along the step.
                         let length = (!(GAIN_TRUSTED.0..=GAIN_TRUSTED.1).contains(&gain))
-                            .then(|| step_length(state.cost, trial, slope_along(&lin, basis.as_ref(), &step)))
+                            .then(|| step_length(state.cost, trial, slope))
                             .flatten();
                         if let Some(alpha) = length {
                             let other: Vec<f64> = state.theta.iter().zip(&step).map(|(t, s)| t + alpha * s).collect();
-                            if other.iter().all(|v| v.is_finite()) && eval.problem.spectral_radius(&other)? <= rho_max {
+                            if admissible(eval.problem, &other, rho_max)? {
                                 let v = eval.cost(&other)?;
                                 state.evaluations += 1;
                                 if v < trial {
@@ -621,19 +622,26 @@ fn step_length(cost: f64, trial: f64, slope: f64) -> Option<f64> {
     (slope < 0.0 && curvature > 0.0 && curvature.is_finite()).then(|| (-slope / curvature).clamp(0.1, 4.0))
 }
 
-/// `g' s` for the full-coordinate step `step = Q s`.
-fn slope_along(lin: &Linearisation, basis: MatRef<'_, f64>, step: &[f64]) -> f64 {
-    (0..basis.ncols()).map(|q| lin.gradient[q] * (0..basis.nrows()).map(|p| basis[(p, q)] * step[p]).sum::<f64>()).sum()
+/// A point the loop may move to: finite, with `rho(A - K C) <= rho_max`.
+fn admissible(problem: &Problem, theta: &[f64], rho_max: f64) -> Result<bool> {
+    Ok(theta.iter().all(|v| v.is_finite()) && problem.spectral_radius(theta)? <= rho_max)
+}
+
+/// The Gauss-Newton model along the full-coordinate step `step = Q s`: the slope `g' s` and
+/// the curvature `s' H s`.
+fn model_along(lin: &Linearisation, basis: MatRef<'_, f64>, step: &[f64]) -> (f64, f64) {
+    let d = basis.ncols();
+    let s: Vec<f64> = (0..d).map(|q| (0..basis.nrows()).map(|p| basis[(p, q)] * step[p]).sum()).collect();
+    let h = &lin.hessian;
+    let quad: f64 = (0..d).map(|i| s[i] * (0..d).map(|j| h[(i, j)] * s[j]).sum::<f64>()).sum();
+    (lin.gradient.iter().zip(&s).map(|(g, v)| g * v).sum::<f64>(), quad)
 }
 
 /// The decrease `-(g' s + s' H s / 2)` the Gauss-Newton model predicts for the full-coordinate
 /// step `step = Q s`.
 fn predicted_decrease(lin: &Linearisation, basis: MatRef<'_, f64>, step: &[f64]) -> f64 {
-    let d = basis.ncols();
-    let s: Vec<f64> = (0..d).map(|q| (0..basis.nrows()).map(|p| basis[(p, q)] * step[p]).sum()).collect();
-    let h = &lin.hessian;
-    let quad: f64 = (0..d).map(|i| s[i] * (0..d).map(|j| h[(i, j)] * s[j]).sum::<f64>()).sum();
-    -(lin.gradient.iter().zip(&s).map(|(g, v)| g * v).sum::<f64>() + 0.5 * quad)
+    let (slope, quad) = model_along(lin, basis, step);
+    -(slope + 0.5 * quad)
 }
 
 /// `U = L^{-1}` for `R_0 = L L'`, so that `||U e||^2 = e' R_0^{-1} e`.
