@@ -19,7 +19,7 @@ fn j_output(truth: &InnovationsModel, id: &kfsc_core::IdentifiedModel) -> f64 {
 #[test]
 fn the_default_is_the_covariance_route_with_pem_and_paper_pins_algorithm1() {
     let d = IdentifyOptions::with_order(Order::Fixed(3));
-    assert_eq!((d.noise, d.refine), (NoiseRoute::Covariance, Refine::Pem));
+    assert_eq!((d.noise, d.refine), (NoiseRoute::Covariance, Refine::Auto));
     let p = IdentifyOptions::paper(Order::Fixed(3));
     assert_eq!((p.noise, p.refine, p.past, p.future), (NoiseRoute::Algorithm1, Refine::None, 5, 5));
 }
@@ -38,7 +38,8 @@ fn on_the_riccati_fixture_the_covariance_route_avoids_the_singular_path() {
     let cov = identify(&[y.as_ref()], &cov_opts).unwrap();
     assert!(cov.model.rho_closed_loop().unwrap() < 1.0);
     assert!(!design_ce(&cov.model).unwrap().used_riccati);
-    let pem = identify(&[y.as_ref()], &IdentifyOptions::with_order(Order::Fixed(3))).unwrap();
+    let pem_opts = IdentifyOptions { refine: Refine::Pem, ..IdentifyOptions::with_order(Order::Fixed(3)) };
+    let pem = identify(&[y.as_ref()], &pem_opts).unwrap();
     let report = pem.refinement.as_ref().unwrap();
     assert!(report.cost_after <= report.cost_before && report.iterations >= 1, "{report:?}");
     let (j1, j2, j3) = (j_output(&truth, &alg1), j_output(&truth, &cov), j_output(&truth, &pem));
@@ -61,7 +62,7 @@ fn several_trajectories_of_a_noise_form_system() {
     let truth = noise.to_innovations().unwrap();
     let y1 = fixture_data("noise2x3_two_1.csv");
     let y2 = fixture_data("noise2x3_two_2.csv");
-    let opts = IdentifyOptions::with_order(Order::Fixed(3));
+    let opts = IdentifyOptions { refine: Refine::Pem, ..IdentifyOptions::with_order(Order::Fixed(3)) };
     let id = identify(&[y1.as_ref(), y2.as_ref()], &opts).unwrap();
     let cov = id.noise_covariances.as_ref().unwrap();
     assert!(cov.min_eigenvalue >= -1e-12 * cov.r.norm_max(), "{}", cov.min_eigenvalue);
@@ -77,4 +78,31 @@ fn several_trajectories_of_a_noise_form_system() {
         j_output(&truth, &identify(&[y1.as_ref(), y2.as_ref()], &IdentifyOptions::paper(Order::Fixed(3))).unwrap());
     println!("noise2x3_two J_output: paper route {j_paper:.4}, default {j:.4}");
     assert!(j.is_finite() && j < 0.5, "J_output {j}");
+}
+
+#[test]
+fn auto_refines_from_100_counted_output_values_per_free_parameter() {
+    // The paper's system: n = 3, m = 1, d = 2 n m = 6, so `auto` (the default) refines from
+    // N = T - p = 600 counted residuals, T = 605; below, it keeps the subspace estimate. Either
+    // way the result is the explicit choice's, with the decision recorded. Multiple
+    // trajectories count together.
+    let truth = paper();
+    let opts = |refine| IdentifyOptions { refine, ..IdentifyOptions::with_order(Order::Fixed(3)) };
+    for (t, refined) in [(604, false), (605, true)] {
+        let y = kfsc_core::simulate::simulate_innovations(&truth, t, 31, false).unwrap().outputs;
+        let id = identify(&[y.as_ref()], &IdentifyOptions::with_order(Order::Fixed(3))).unwrap();
+        let decision = id.auto_refine.unwrap();
+        assert_eq!(decision.refined, refined, "T = {t}");
+        assert_eq!(decision.samples_per_parameter, (t - 5) as f64 / 6.0);
+        let same = identify(&[y.as_ref()], &opts(if refined { Refine::Pem } else { Refine::None })).unwrap();
+        assert_eq!((&id.model, &id.refinement), (&same.model, &same.refinement), "T = {t}");
+        assert_eq!(id.refinement.is_some(), refined);
+        assert!(same.auto_refine.is_none());
+    }
+    let halves: Vec<_> = (0..2)
+        .map(|i| kfsc_core::simulate::simulate_innovations(&truth, 305, 40 + i, false).unwrap().outputs)
+        .collect();
+    let views: Vec<_> = halves.iter().map(|y| y.as_ref()).collect();
+    let decision = identify(&views, &opts(Refine::Auto)).unwrap().auto_refine.unwrap();
+    assert_eq!((decision.samples_per_parameter, decision.refined), (100.0, true));
 }

@@ -179,7 +179,10 @@ pub enum NoiseRouteArg {
 /// Refinement of the subspace estimate.
 #[derive(Debug, Clone, Copy, ValueEnum)]
 pub enum RefineArg {
-    /// Prediction-error minimisation over (A, C, K) (default).
+    /// Pem when N m >= 100 d (N the counted samples, m the outputs, d the free parameters),
+    /// else none (default).
+    Auto,
+    /// Prediction-error minimisation over (A, C, K).
     Pem,
     /// None (the paper's).
     None,
@@ -218,7 +221,8 @@ pub struct IdentifyArgs {
     #[arg(long, value_enum, default_value_t = NoiseRouteArg::Covariance)]
     pub noise_route: NoiseRouteArg,
     /// Refinement of the subspace estimate: prediction-error minimisation, or none (the paper's).
-    /// Default pem (with --inputs too: over A, C, K, B, D).
+    /// Default auto: pem when the record holds at least 100 counted output values per free
+    /// parameter, else none (with --inputs too: over A, C, K, B, D).
     #[arg(long, value_enum)]
     pub refine: Option<RefineArg>,
     /// Write the model JSON here instead of stdout.

@@ -2,13 +2,13 @@
 //! [--inputs U... [--no-feedthrough] [--detrend mean|none]]`:
 //! Algorithm 1 on one or more trajectories, the chosen noise route and refinement; writes the
 //! model JSON (and prints the singular values to stderr for `--order auto`, so that the user
-//! can judge the choice, and the refinement's cost before and after for `--refine pem`).
+//! can judge the choice, and the refinement's cost before and after for a refinement, or why `--refine auto` made none).
 //!
 //! With `--inputs` (one input CSV per output CSV) the identification is that of
 //! [`kfsc_core::identify::inputs`]: PO-MOESP, `B, D` by least squares, `K, R` by the covariance
 //! route. Its defaults differ from the output-only ones and are recorded in the model's
 //! `inputs` entry: `--detrend mean` (the means of y and u are removed and stored as `y_mean`,
-//! `u_mean`, which `kfsc filter` applies). The refinement's default is `pem`, as without
+//! `u_mean`, which `kfsc filter` applies). The refinement's default is `auto`, as without
 //! inputs (over `A, C, K, B, D`; recorded as `inputs.refine` with its report in
 //! `inputs.refinement`).
 
@@ -34,7 +34,7 @@ pub struct InputsDoc {
     pub u_mean: Vec<f64>,
     /// Whether `D` was estimated (false: fixed at 0).
     pub feedthrough: bool,
-    /// The refinement applied: `pem` (the default) or `none`.
+    /// The refinement applied: `pem` or `none` (the default `auto` resolved).
     pub refine: String,
     /// What the prediction-error refinement did (with `refine = pem`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -143,7 +143,8 @@ pub fn run(args: &IdentifyArgs) -> CliResult<()> {
     kfsc_core::budget::check_identification(views[0].ncols(), args.past, args.future, "--past / --future")
         .map_err(|e| CliError::core("--past / --future", e))?;
     let refine = match args.refine {
-        Some(RefineArg::Pem) | None => Refine::Pem,
+        Some(RefineArg::Auto) | None => Refine::Auto,
+        Some(RefineArg::Pem) => Refine::Pem,
         Some(RefineArg::None) => Refine::None,
     };
     let opts = IdentifyOptions {
@@ -197,6 +198,14 @@ pub fn run(args: &IdentifyArgs) -> CliResult<()> {
         eprintln!("  singular values of G^ W:  {}", fmt_list(&id.singular_values));
         eprintln!("  canonical correlations:   {}", fmt_list(&sel.canonical_correlations));
         eprintln!("  criterion for n = 1, ...: {}", fmt_list(&sel.criterion));
+    }
+    if let Some(a) = id.auto_refine.filter(|a| !a.refined) {
+        eprintln!(
+            "kfsc: --refine auto: not refined ({:.0} counted output values per free parameter, below {}; \
+             --refine pem to refine anyway)",
+            a.samples_per_parameter,
+            kfsc_core::identify::AUTO_SAMPLES_PER_PARAMETER
+        );
     }
     if let Some(r) = &id.refinement {
         eprintln!(

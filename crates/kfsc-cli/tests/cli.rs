@@ -254,3 +254,24 @@ fn design_solvers_agree_and_clarabel_is_refused_when_too_large() {
     let big = ["design", &m, "--method", "robust", "--horizon", "20000", "--solver", "clarabel"];
     fails(&kfsc(&big), 2, &["solver", "structured", "200000"]);
 }
+
+#[test]
+fn identify_says_when_the_default_auto_refinement_does_not_refine() {
+    // 500 samples of the paper's system: 82.5 counted output values per free parameter, below
+    // the 100 that --refine auto (the default) needs; the model is --refine none's.
+    let d = scratch("auto_refine");
+    let y = d.join("y.csv").display().to_string();
+    ok(&kfsc(&["simulate", &paper_toml(), "--samples", "500", "--seed", "3", "-o", &y]));
+    let out = kfsc(&["identify", &y, "--order", "3"]);
+    let auto = ok(&out);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--refine auto: not refined (82 counted output values per free parameter, below 100"),
+        "{err}"
+    );
+    assert_eq!(auto, ok(&kfsc(&["identify", &y, "--order", "3", "--refine", "none"])));
+    let pem = kfsc(&["identify", &y, "--order", "3", "--refine", "pem"]);
+    assert!(String::from_utf8_lossy(&pem.stderr).contains("--refine pem:"));
+    assert_ne!(auto, ok(&pem));
+    fails(&kfsc(&["identify", &y, "--order", "3", "--refine", "lm"]), 2, &["auto"]);
+}

@@ -1035,7 +1035,7 @@ mod tests {
     #[test]
     fn noise_route_and_refinement_keys() {
         let d = IdentificationSpec::default().to_options(Some(3)).unwrap();
-        assert_eq!((d.noise, d.refine), (NoiseRoute::Covariance, Refine::Pem));
+        assert_eq!((d.noise, d.refine), (NoiseRoute::Covariance, Refine::Auto));
         let paper = IdentificationSpec { noise: "algorithm1".into(), refine: "none".into(), ..Default::default() };
         let o = paper.to_options(Some(3)).unwrap();
         assert_eq!((o.noise, o.refine), (NoiseRoute::Algorithm1, Refine::None));

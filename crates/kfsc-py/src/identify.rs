@@ -6,7 +6,8 @@ use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
 use kfsc_core::identify::{
-    identify_with_inputs, ConsistencyCheck, Detrend, InputOptions, InputReport, OrderSelection, PemReport, Refine,
+    identify_with_inputs, AutoRefine, ConsistencyCheck, Detrend, InputOptions, InputReport, OrderSelection, PemReport,
+    Refine,
 };
 use kfsc_core::{IdentifiedModel, IdentifyOptions, InnovationsModel, Weighting};
 
@@ -50,10 +51,14 @@ use crate::model::PyInnovationsModel;
 ///     How ``K^, R^`` are obtained: from the residual covariances ``Q, S, R`` of the
 ///     estimated state sequence and the regular Riccati equation (``"covariance"``), or as
 ///     Algorithm 1 states them (``"algorithm1"``, the paper's).
-/// refine : {"pem", "none"}, optional
+/// refine : {"auto", "pem", "none"}, optional
 ///     Prediction-error refinement of ``(A, C, K)`` (with ``u``: ``(A, C, K, B, D)``, ``D``
 ///     held at 0 without feedthrough) from the subspace estimate (Levenberg-Marquardt), or
-///     none (the paper's). See ``refinement`` of the result. Default (``None``) ``"pem"``,
+///     none (the paper's). ``"auto"`` refines when the record holds at least
+///     :data:`AUTO_SAMPLES_PER_PARAMETER` (100) counted output values per free parameter
+///     (``N m >= 100 d``, ``d = 2 n m`` plus the input parameters); shorter records keep the
+///     subspace estimate, which is the more accurate there (docs/accuracy.md). See
+///     ``refinement`` and ``auto_refine`` of the result. Default (``None``) ``"auto"``,
 ///     with or without ``u``.
 /// u : array_like, shape (T, m_u), or list of such arrays, optional
 ///     The measured inputs that drove ``y`` (one array per output trajectory, the same
@@ -112,7 +117,7 @@ pub(crate) fn identify(
     let data = trajectory_views("y", &unmasked)?;
     let refine = match refine {
         Some(r) => r.parse().map_err(to_py)?,
-        None => Refine::Pem,
+        None => Refine::Auto,
     };
     let options = IdentifyOptions {
         order: crate::convert::order(order)?,
@@ -256,6 +261,24 @@ impl PyIdentifiedModel {
         self.inner.refinement.as_ref().map(|r| refinement_dict(py, r)).transpose()
     }
 
+    /// What ``refine="auto"`` (the default) decided: a dict with ``samples_per_parameter``
+    /// (the counted output values per free parameter of the refinement, ``N m / d``) and
+    /// ``refined`` (whether it was at least :data:`AUTO_SAMPLES_PER_PARAMETER`, so that the
+    /// refinement ran); ``None`` when ``refine`` was ``"pem"`` or ``"none"``.
+    #[getter]
+    fn auto_refine<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, pyo3::types::PyDict>>> {
+        use pyo3::types::PyDictMethods;
+        self.inner
+            .auto_refine
+            .map(|a| {
+                let d = pyo3::types::PyDict::new(py);
+                d.set_item("samples_per_parameter", a.samples_per_parameter)?;
+                d.set_item("refined", a.refined)?;
+                Ok(d)
+            })
+            .transpose()
+    }
+
     /// ``B^``, shape (n, m_u) (``m_u = 0`` without measured inputs).
     #[getter(B)]
     fn b<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
@@ -318,6 +341,7 @@ impl PyIdentifiedModel {
                 )
             }),
             id.refinement.as_ref().and_then(|r| r.check).map(|c| (c.gain, c.shift, c.accepted)),
+            id.auto_refine.map(|a| (a.samples_per_parameter, a.refined)),
         );
         let restore = py.import("kfsc._kfsc")?.getattr("_restore_identified_model")?;
         (restore, state).into_pyobject(py)
@@ -415,7 +439,7 @@ fn refinement_dict<'py>(py: Python<'py>, r: &PemReport) -> PyResult<Bound<'py, p
 /// Rebuilds an `IdentifiedModel` from the state `__reduce__` gives (pickling only).
 #[pyfunction]
 #[pyo3(name = "_restore_identified_model")]
-#[pyo3(signature = (matrices, singular_values, observability, settings, selection, extras, inputs, check = None))]
+#[pyo3(signature = (matrices, singular_values, observability, settings, selection, extras, inputs, check = None, auto_refine = None))]
 #[allow(clippy::too_many_arguments)]
 fn restore_identified_model(
     matrices: Matrices<'_>,
@@ -426,6 +450,7 @@ fn restore_identified_model(
     extras: Extras,
     inputs: Option<InputState<'_>>,
     check: Option<(f64, f64, bool)>,
+    auto_refine: Option<(f64, bool)>,
 ) -> PyResult<PyIdentifiedModel> {
     let (a, c, k, r) = matrices;
     let model = InnovationsModel::new(
@@ -483,6 +508,7 @@ fn restore_identified_model(
             // Older pickles have no check (the state had seven entries).
             check: check.map(|(gain, shift, accepted)| ConsistencyCheck { gain, shift, accepted }),
         }),
+        auto_refine: auto_refine.map(|(samples_per_parameter, refined)| AutoRefine { samples_per_parameter, refined }),
         inputs,
     };
     Ok(PyIdentifiedModel { inner })

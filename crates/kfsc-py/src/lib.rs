@@ -29,6 +29,7 @@ mod validate;
 fn kfsc_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add("AUTO_SAMPLES_PER_PARAMETER", kfsc_core::identify::AUTO_SAMPLES_PER_PARAMETER)?;
     m.add("SpecError", py.get_type::<errors::SpecError>())?;
     m.add("RiccatiError", py.get_type::<errors::RiccatiError>())?;
     m.add("SolverError", py.get_type::<errors::SolverError>())?;

@@ -80,6 +80,25 @@ def test_data_errors() -> None:
         kfsc.identify(np.zeros((0, 1)), order=1)
 
 
+def test_auto_refines_from_100_output_values_per_parameter(paper: kfsc.InnovationsModel) -> None:
+    # The paper's system: d = 2 n m = 6, so the default refine="auto" refines from N = T - past
+    # = 600 counted residuals (T = 605) and keeps the subspace estimate below; either way the
+    # model is the explicit choice's, and the decision is recorded (and pickled).
+    assert kfsc.AUTO_SAMPLES_PER_PARAMETER == 100.0
+    for t, refined in [(604, False), (605, True)]:
+        y = paper.simulate(t, seed=31)
+        auto = kfsc.identify(y, 3)
+        assert auto.auto_refine == {"samples_per_parameter": (t - 5) / 6, "refined": refined}
+        explicit = kfsc.identify(y, 3, refine="pem" if refined else "none")
+        assert explicit.auto_refine is None
+        assert np.array_equal(auto.A, explicit.A) and np.array_equal(auto.K, explicit.K)
+        assert (auto.refinement is not None) == refined and auto.refinement == explicit.refinement
+        assert pickle.loads(pickle.dumps(auto)).auto_refine == auto.auto_refine
+    assert kfsc.identify(paper.simulate(700, seed=2), 3, refine="auto").auto_refine["refined"] is True
+    with pytest.raises(ValueError, match="auto"):
+        kfsc.identify(paper.simulate(700, seed=2), 3, refine="lm")
+
+
 def test_refinement_reports_its_consistency_check(paper: kfsc.InnovationsModel, paper_id: kfsc.IdentifiedModel) -> None:
     r = paper_id.refinement
     assert r is not None and r["accepted"] is True
@@ -90,7 +109,7 @@ def test_refinement_reports_its_consistency_check(paper: kfsc.InnovationsModel, 
     # A trial where the refinement moves a near-cancelled pole-zero pair (docs/accuracy.md): the
     # start model prices the move far above its in-sample gain, and the start is kept.
     y = paper.simulate(500, seed=736_870_936)
-    kept, start = kfsc.identify(y, 3), kfsc.identify(y, 3, refine="none")
+    kept, start = kfsc.identify(y, 3, refine="pem"), kfsc.identify(y, 3, refine="none")
     assert kept.refinement["accepted"] is False and kept.refinement["shift"] > 2.0 * kept.refinement["gain"]
     assert np.array_equal(kept.A, start.A) and np.array_equal(kept.K, start.K) and np.array_equal(kept.R, start.R)
     # No check with measured inputs: its keys are there, as None.

@@ -7,7 +7,8 @@
 //! shorter ones none. The segments then go to the multi-trajectory [`identify`] (method.md
 //! section 2: stacks within each trajectory, Gram matrices summed).
 //!
-//! The prediction-error refinement ([`Refine::Pem`]) runs only on the segments of at least
+//! The prediction-error refinement ([`Refine::Pem`], and [`Refine::Auto`] by the samples of
+//! those segments) runs only on the segments of at least
 //! [`PEM_MIN_SEGMENT`] windows, and not at all when there are none: its predictor restarts
 //! from `x~ = 0` with a burn-in of `p` steps on every segment, and on the short segments of
 //! scattered gaps that costs more than it gains (on the paper's system, `T = 40000` with 10%
@@ -21,7 +22,9 @@ use std::ops::Range;
 
 use faer::MatRef;
 
-use super::{identify, refine_identified, IdentifiedModel, IdentifyOptions, PemOptions, Refine};
+use super::{
+    identify, refine_identified, IdentifiedModel, IdentifyOptions, PemOptions, Refine, AUTO_SAMPLES_PER_PARAMETER,
+};
 
 /// Segments shorter than this many windows (`p + f` rows each) are left out of the
 /// prediction-error refinement: its predictor restarts from `x~ = 0` at every gap.
@@ -115,19 +118,18 @@ pub fn identify_with_gaps(
         });
     }
     let base = identify(&pieces, &IdentifyOptions { refine: Refine::None, ..*opts })?;
-    let id = match opts.refine {
-        Refine::None => base,
-        Refine::Pem => {
-            let long: Vec<MatRef<'_, f64>> =
-                pieces.iter().copied().filter(|p| p.nrows() >= PEM_MIN_SEGMENT * window).collect();
-            if long.is_empty() {
-                base
-            } else {
-                report.refined_on_rows = long.iter().map(|p| p.nrows()).sum();
-                refine_identified(&long, base, &PemOptions { burn_in: opts.past, ..PemOptions::default() })?
-            }
-        }
-    };
+    if opts.refine == Refine::None {
+        return Ok((base, report));
+    }
+    let long: Vec<MatRef<'_, f64>> = pieces.iter().copied().filter(|p| p.nrows() >= PEM_MIN_SEGMENT * window).collect();
+    let counted = long.iter().map(|p| p.nrows().saturating_sub(opts.past)).sum();
+    let (refine, auto_refine) = opts.refine.resolve(counted, m, 2 * base.model.n() * m, AUTO_SAMPLES_PER_PARAMETER);
+    let base = IdentifiedModel { auto_refine, ..base };
+    if !refine || long.is_empty() {
+        return Ok((base, report));
+    }
+    report.refined_on_rows = long.iter().map(|p| p.nrows()).sum();
+    let id = refine_identified(&long, base, &PemOptions { burn_in: opts.past, ..PemOptions::default() })?;
     Ok((id, report))
 }
 

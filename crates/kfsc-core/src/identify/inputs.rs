@@ -42,7 +42,8 @@
 //! is checked and a failure is [`Error::InsufficientExcitation`] naming the input and the
 //! rank found.
 //!
-//! 4. **Refinement** (`refine = pem`, the default as without inputs): the prediction-error
+//! 4. **Refinement** (`refine = pem`, and the default `auto`, which with inputs always
+//!    refines): the prediction-error
 //!    refinement of [`super::pem`] over `(A, C, K, B, D)` (`D` held at 0 without feedthrough),
 //!    on the same (detrended) data, from `x^_0 = 0` with the first `p` samples of each
 //!    trajectory left out of the cost, as without inputs. The recorded initial states are then
@@ -57,7 +58,7 @@ use faer::linalg::solvers::Solve;
 use faer::{Mat, MatRef};
 
 use super::covariance::NoiseCovariances;
-use super::{accumulate_gram, check_order, select_order, IdentifiedModel, IdentifyOptions, NoiseRoute, Order, Refine};
+use super::{accumulate_gram, check_order, select_order, IdentifiedModel, IdentifyOptions, NoiseRoute, Order};
 use super::{OrderSelection, Weighting};
 use crate::error::{Error, Result};
 use crate::linalg::{check_finite, pseudo_inverse, spectral_radius, symmetric_eigenvalues, symmetrize};
@@ -209,9 +210,9 @@ const RANK_TOL: f64 = 1e-10;
 /// output matrix, the same number of rows).
 ///
 /// `opts` as for [`super::identify`], except that only the covariance route gives `K, R`
-/// with inputs (Algorithm 1's `K^` has no counterpart here). With [`Refine::Pem`] the
-/// covariance route's model is refined (step 4 of the module) and the result's `refinement`
-/// is the report.
+/// with inputs (Algorithm 1's `K^` has no counterpart here). With [`super::Refine::Pem`]
+/// (and [`super::Refine::Auto`], which always refines here) the covariance route's model is
+/// refined (step 4 of the module) and the result's `refinement` is the report.
 pub fn identify_with_inputs(
     trajectories: &[MatRef<'_, f64>],
     inputs: &[MatRef<'_, f64>],
@@ -254,12 +255,18 @@ pub fn identify_with_inputs(
         noise: NoiseRoute::Covariance,
         noise_covariances: Some(noise),
         refinement: None,
+        auto_refine: None,
         inputs: Some(report),
     };
-    match opts.refine {
-        Refine::None => Ok(id),
-        Refine::Pem => refine_identified_with_inputs(trajectories, inputs, id, input_opts.feedthrough, opts.past),
+    let counted = trajectories.iter().map(|y| y.nrows().saturating_sub(opts.past)).sum();
+    let (n, m, mu) = (id.model.n(), id.model.m(), id.model.inputs());
+    let d = 2 * n * m + n * mu + if input_opts.feedthrough { m * mu } else { 0 };
+    let (refine, auto_refine) = opts.refine.resolve(counted, m, d, super::AUTO_SAMPLES_PER_PARAMETER_WITH_INPUTS);
+    let id = IdentifiedModel { auto_refine, ..id };
+    if !refine {
+        return Ok(id);
     }
+    refine_identified_with_inputs(trajectories, inputs, id, input_opts.feedthrough, opts.past)
 }
 
 /// `data` with the column means `mean` removed.

@@ -6,7 +6,7 @@ use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
 
 use super::*;
-use crate::identify::markov_parameters;
+use crate::identify::{markov_parameters, Refine};
 use crate::model::SystemModel;
 use crate::simulate::simulate_with_inputs;
 
@@ -326,4 +326,25 @@ fn a_stable_truth_keeps_the_simulation_route() {
     let real = identify_deterministic(&[y.as_ref()], &[u.as_ref()], &options(3, 6), &InputOptions::default()).unwrap();
     assert_eq!(real.report.bd_route, BdRoute::Simulation);
     assert!(real.report.initial_states.is_some());
+}
+
+#[test]
+fn auto_refinement_with_inputs_always_refines_and_counts_the_input_parameters() {
+    // Two outputs, two inputs, n = 3 with feedthrough: d = 2 n m + n m_u + m m_u = 22, so
+    // T = 300 with p = 4 is 296 * 2 / 22 = 26.9 samples per parameter, far below the
+    // output-only threshold; with inputs `auto` refines anyway, as `pem` does.
+    let truth = mimo();
+    let input_opts = InputOptions::default();
+    assert!(input_opts.feedthrough);
+    let u = white(300, 2, 21);
+    let y = with_innovations(&truth, u.as_ref(), 0.3, 22);
+    let auto = IdentifyOptions { refine: Refine::Auto, ..options(3, 4) };
+    let id = identify_with_inputs(&[y.as_ref()], &[u.as_ref()], &auto, &input_opts).unwrap();
+    let decision = id.auto_refine.unwrap();
+    assert!(decision.refined);
+    assert_eq!(decision.samples_per_parameter, (296 * 2) as f64 / 22.0);
+    let pem = IdentifyOptions { refine: Refine::Pem, ..options(3, 4) };
+    let same = identify_with_inputs(&[y.as_ref()], &[u.as_ref()], &pem, &input_opts).unwrap();
+    assert_eq!((&id.model, &id.refinement), (&same.model, &same.refinement));
+    assert!(id.refinement.is_some() && same.auto_refine.is_none());
 }

@@ -117,9 +117,53 @@ pub enum Refine {
     /// The subspace estimate as it is.
     None,
     /// Prediction-error minimisation over the innovations predictor `(A, C, K)` started from
-    /// the subspace estimate ([`pem`]), with [`PemOptions::default`] (default).
-    #[default]
+    /// the subspace estimate ([`pem`]), with [`PemOptions::default`].
     Pem,
+    /// [`Refine::Pem`] when the record holds at least [`AUTO_SAMPLES_PER_PARAMETER`] counted
+    /// output values per free parameter of the refinement, else [`Refine::None`]; with
+    /// measured inputs always [`Refine::Pem`] ([`AUTO_SAMPLES_PER_PARAMETER_WITH_INPUTS`]).
+    /// The default; the result's [`IdentifiedModel::auto_refine`] says which and why.
+    #[default]
+    Auto,
+}
+
+/// [`Refine::Auto`] refines output-only data when `N m >= AUTO_SAMPLES_PER_PARAMETER d`: `N`
+/// the residuals PEM would count (each trajectory's samples past the burn-in `p`), `m` the
+/// outputs, `d = 2 n m` PEM's free parameters. Below it, on the accuracy benchmark's systems,
+/// PEM's own small-sample variance outweighs the subspace estimate's bias (docs/accuracy.md,
+/// "Where PEM starts to pay").
+pub const AUTO_SAMPLES_PER_PARAMETER: f64 = 100.0;
+
+/// The same threshold with measured inputs: 0, so `auto` always refines there (PEM measured
+/// better than the subspace estimate at 45-50 samples per parameter already, docs/inputs.md;
+/// `d` then also counts `B` and, with feedthrough, `D`).
+pub const AUTO_SAMPLES_PER_PARAMETER_WITH_INPUTS: f64 = 0.0;
+
+/// What [`Refine::Auto`] decided.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AutoRefine {
+    /// Counted output values per free parameter of the refinement, `N m / d`.
+    pub samples_per_parameter: f64,
+    /// Whether the refinement ran (`samples_per_parameter` at least the threshold,
+    /// [`AUTO_SAMPLES_PER_PARAMETER`] or, with inputs, [`AUTO_SAMPLES_PER_PARAMETER_WITH_INPUTS`]).
+    pub refined: bool,
+}
+
+impl Refine {
+    /// Whether to refine a model of `d` free parameters on `counted` residuals of `m`
+    /// outputs, [`Refine::Auto`] by the samples per parameter `threshold`, and the record of
+    /// its decision (`None` for the other two).
+    pub fn resolve(self, counted: usize, m: usize, d: usize, threshold: f64) -> (bool, Option<AutoRefine>) {
+        match self {
+            Refine::None => (false, None),
+            Refine::Pem => (true, None),
+            Refine::Auto => {
+                let samples_per_parameter = (counted * m) as f64 / d.max(1) as f64;
+                let refined = samples_per_parameter >= threshold;
+                (refined, Some(AutoRefine { samples_per_parameter, refined }))
+            }
+        }
+    }
 }
 
 impl fmt::Display for Refine {
@@ -127,6 +171,7 @@ impl fmt::Display for Refine {
         f.write_str(match self {
             Refine::None => "none",
             Refine::Pem => "pem",
+            Refine::Auto => "auto",
         })
     }
 }
@@ -137,7 +182,8 @@ impl FromStr for Refine {
         match s {
             "none" => Ok(Refine::None),
             "pem" => Ok(Refine::Pem),
-            other => Err(Error::invalid("refine", format!("{other:?}"), "\"none\" or \"pem\"")),
+            "auto" => Ok(Refine::Auto),
+            other => Err(Error::invalid("refine", format!("{other:?}"), "\"auto\", \"pem\" or \"none\"")),
         }
     }
 }
@@ -191,14 +237,15 @@ pub struct IdentifyOptions {
     /// How `K, R` are obtained (default [`NoiseRoute::Covariance`]; the paper's is
     /// [`NoiseRoute::Algorithm1`]).
     pub noise: NoiseRoute,
-    /// Refinement of the subspace estimate (default [`Refine::Pem`]; the paper's is
+    /// Refinement of the subspace estimate (default [`Refine::Auto`]; the paper's is
     /// [`Refine::None`]).
     pub refine: Refine,
 }
 
 impl IdentifyOptions {
     /// Options with the given order and the defaults `p = f = 5`, MOESP, the covariance
-    /// route and PEM refinement (the combination docs/accuracy.md measured best).
+    /// route and PEM refinement where the record is long enough for it ([`Refine::Auto`]; the
+    /// combination docs/accuracy.md measured best).
     pub fn with_order(order: Order) -> Self {
         Self {
             order,
@@ -258,6 +305,8 @@ pub struct IdentifiedModel {
     /// `observability` is `O_f(A, C)` of the refined model on `f` block rows, since the
     /// refined state basis is no longer exactly that of the SVD.
     pub refinement: Option<PemReport>,
+    /// [`Refine::Auto`]'s decision (`None` when `refine` was explicit, and from [`realize`]).
+    pub auto_refine: Option<AutoRefine>,
     /// What identification with measured inputs ([`inputs`]) recorded: the means removed,
     /// whether `D` was estimated, the initial states (`None` for output-only data).
     pub inputs: Option<InputReport>,
@@ -537,10 +586,14 @@ pub fn identify(trajectories: &[MatRef<'_, f64>], opts: &IdentifyOptions) -> Res
     let big_n = columns as f64;
     let covariance = Mat::from_fn(m * s, m * s, |i, j| if i <= j { gram[(i, j)] } else { gram[(j, i)] } / big_n);
     let id = realize(covariance.as_ref(), m, opts, samples, columns)?;
-    match opts.refine {
-        Refine::None => Ok(id),
-        Refine::Pem => refine_identified(trajectories, id, &PemOptions { burn_in: opts.past, ..PemOptions::default() }),
+    let counted = trajectories.iter().map(|y| y.nrows().saturating_sub(opts.past)).sum();
+    let n = id.model.n();
+    let (refine, auto_refine) = opts.refine.resolve(counted, m, 2 * n * m, AUTO_SAMPLES_PER_PARAMETER);
+    let id = IdentifiedModel { auto_refine, ..id };
+    if !refine {
+        return Ok(id);
     }
+    refine_identified(trajectories, id, &PemOptions { burn_in: opts.past, ..PemOptions::default() })
 }
 
 /// Prediction-error refinement of an identified model ([`pem::refine`]), from a stable
@@ -685,6 +738,7 @@ pub fn realize(
         noise: opts.noise,
         noise_covariances,
         refinement: None,
+        auto_refine: None,
         inputs: None,
     })
 }

@@ -12,13 +12,15 @@
 //! ```
 //!
 //! (in-sample: the likelihood of the data the model was fitted to, as AIC and BIC are
-//! defined). The chosen orders minimise them.
+//! defined). The chosen orders minimise them. The criteria are defined at the
+//! maximum-likelihood estimate, so [`Refine::Auto`] refines at every order here (as
+//! [`Refine::Pem`]): the orders are compared by one estimator, whatever their parameter count.
 
 use faer::MatRef;
 
 use crate::error::{Error, Result};
 use crate::filter::{design_ce, Predictor};
-use crate::identify::{identify, IdentifyOptions, Order};
+use crate::identify::{identify, IdentifyOptions, Order, Refine};
 
 /// The criteria at one order.
 #[derive(Debug, Clone, PartialEq)]
@@ -56,7 +58,8 @@ pub fn information_criteria(
     }
     (1..=max_order)
         .map(|n| {
-            let id = identify(&[y], &IdentifyOptions { order: Order::Fixed(n), ..*opts })?;
+            let refine = if opts.refine == Refine::Auto { Refine::Pem } else { opts.refine };
+            let id = identify(&[y], &IdentifyOptions { order: Order::Fixed(n), refine, ..*opts })?;
             let ce = design_ce(&id.model)?;
             let y_hat = Predictor::Static(ce.predictor).predict_outputs(y)?;
             let used = t - skip;
@@ -110,5 +113,23 @@ mod tests {
             assert_eq!(x.parameters, 2 * x.order + 1);
             assert!((x.aic - (-2.0 * x.log_likelihood + 2.0 * x.parameters as f64)).abs() < 1e-9);
         }
+    }
+
+    #[test]
+    fn auto_refines_at_every_order_as_the_criteria_need() {
+        // 400 samples: 49 counted values per parameter at n = 4, below `auto`'s threshold for
+        // identification, but the criteria compare the orders' refined likelihoods.
+        let y = simulate_innovations(&paper(), 400, 32, false).unwrap().outputs;
+        let with = |refine| {
+            information_criteria(
+                y.as_ref(),
+                &IdentifyOptions { refine, ..IdentifyOptions::with_order(Order::Auto) },
+                4,
+                5,
+            )
+            .unwrap()
+        };
+        assert_eq!(with(Refine::Auto), with(Refine::Pem));
+        assert_ne!(with(Refine::Auto), with(Refine::None));
     }
 }

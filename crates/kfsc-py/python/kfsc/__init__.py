@@ -36,6 +36,7 @@ True
 """
 
 from kfsc._kfsc import (
+    AUTO_SAMPLES_PER_PARAMETER,
     DareSolution,
     Filter,
     IdentifiedModel,
@@ -93,6 +94,7 @@ for _cls in (InnovationsModel, NoiseModel, IdentifiedModel):
 del _cls
 
 __all__ = [
+    "AUTO_SAMPLES_PER_PARAMETER",
     "DareSolution",
     "Filter",
     "IdentifiedModel",

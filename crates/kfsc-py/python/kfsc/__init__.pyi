@@ -8,6 +8,7 @@ from kfsc._kfsc import RiccatiError as RiccatiError
 from kfsc._kfsc import SolverError as SolverError
 from kfsc._kfsc import SpecError as SpecError
 from kfsc._kfsc import __version__ as __version__
+from kfsc._kfsc import AUTO_SAMPLES_PER_PARAMETER as AUTO_SAMPLES_PER_PARAMETER
 from kfsc._kfsc import ce_filter as ce_filter
 from kfsc._kfsc import dare as dare
 from kfsc._kfsc import evaluate as evaluate
@@ -28,6 +29,7 @@ __all__ = [
     "SolverError",
     "SpecError",
     "__version__",
+    "AUTO_SAMPLES_PER_PARAMETER",
     "ce_filter",
     "dare",
     "evaluate",

@@ -7,6 +7,7 @@ from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
     "__version__",
+    "AUTO_SAMPLES_PER_PARAMETER",
     "SpecError",
     "RiccatiError",
     "SolverError",
@@ -33,6 +34,7 @@ __all__ = [
 ]
 
 __version__: str
+AUTO_SAMPLES_PER_PARAMETER: float
 
 _Float2D = NDArray[np.float64]
 
@@ -174,6 +176,8 @@ class IdentifiedModel:
     def noise(self) -> Literal["covariance", "algorithm1"]: ...
     @property
     def refinement(self) -> _Refinement | None: ...
+    @property
+    def auto_refine(self) -> _AutoRefine | None: ...
 
 @final
 class DareSolution:
@@ -240,6 +244,10 @@ class _Refinement(TypedDict):
     shift: float | None
     accepted: bool | None
 
+class _AutoRefine(TypedDict):
+    samples_per_parameter: float
+    refined: bool
+
 class _Evaluation(TypedDict):
     j_state: float
     j_output: float
@@ -254,7 +262,7 @@ def identify(
     future: int = 5,
     weighting: Literal["moesp", "identity"] = "moesp",
     noise: Literal["covariance", "algorithm1"] = "covariance",
-    refine: Literal["pem", "none"] | None = None,
+    refine: Literal["auto", "pem", "none"] | None = None,
     u: ArrayLike | Sequence[NDArray[np.generic]] | None = None,
     feedthrough: bool = True,
     detrend: Literal["none", "mean"] = "none",
@@ -302,6 +310,7 @@ def _restore_identified_model(
     ]
     | None,
     check: tuple[float, float, bool] | None = None,
+    auto_refine: tuple[float, bool] | None = None,
 ) -> IdentifiedModel: ...
 
 # Validation on held-out data and forecasting (issue 15).

@@ -187,7 +187,8 @@ mod tests {
     fn a_refinement_the_start_model_prices_far_above_its_gain_is_not_kept() {
         let truth = paper();
         let y = simulate_innovations(&truth, 500, 736_870_936, false).unwrap().outputs;
-        let opts = IdentifyOptions::with_order(Order::Fixed(3));
+        // Explicitly: at T = 500 (83 samples per parameter) the default `auto` does not refine.
+        let opts = IdentifyOptions { refine: Refine::Pem, ..IdentifyOptions::with_order(Order::Fixed(3)) };
         let start = identify(&[y.as_ref()], &IdentifyOptions { refine: Refine::None, ..opts }).unwrap();
         let id = identify(&[y.as_ref()], &opts).unwrap();
         let c = id.refinement.as_ref().unwrap().check.unwrap();
