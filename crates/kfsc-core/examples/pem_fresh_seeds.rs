@@ -4,6 +4,7 @@
 //! ```text
 //! cargo run --release -p kfsc-core --example pem_fresh_seeds -- SYSTEM T TRIALS [CAP [STAT]]
 //! cargo run --release -p kfsc-core --example pem_fresh_seeds -- SYSTEM T TRIALS --fits
+//! cargo run --release -p kfsc-core --example pem_fresh_seeds -- SYSTEM T TRIALS --routes
 //! ```
 //!
 //! `SYSTEM` is one of docs/accuracy.md's `paper`, `noise2x4`, `arma22`; trial `i` is
@@ -13,7 +14,12 @@
 //! `STAT` the statistical tolerance, default 0.03) and prints the median, 95th percentile and
 //! maximum of the CE filter's exact `J_output`, and the mean accepted steps. The second only
 //! runs the fits (identification, then refinement), for an instruction count of the
-//! refinement: `valgrind --tool=callgrind --toggle-collect='*refine_identified*' ...`.
+//! refinement: `valgrind --tool=callgrind --toggle-collect='*refine_identified*' ...`. The
+//! third is the study behind `Refine::Auto`'s threshold (docs/accuracy.md, "Where PEM starts
+//! to pay"): trial by trial the covariance route alone (`refine = none`) and refined by PEM
+//! (`refine = pem`, default options), with the counted output values per free parameter
+//! `N m / d` (`N = T - p`, `d = 2 n m`), both routes' median / p95 / max, their ratios (PEM
+//! over the route alone) and how often PEM is the better.
 
 use faer::Mat;
 use kfsc_core::filter::design_ce;
@@ -71,13 +77,83 @@ fn quantile(sorted: &[f64], p: f64) -> f64 {
     sorted[lo] + (sorted[hi] - sorted[lo]) * (x - lo as f64)
 }
 
+/// Trial `trial`'s outputs.
+fn simulated(
+    truth: &InnovationsModel,
+    noise: Option<&NoiseModel>,
+    samples: usize,
+    trial: u64,
+) -> Result<Mat<f64>, Box<dyn std::error::Error>> {
+    let seed = 7_000_000 + trial;
+    Ok(match noise {
+        Some(model) => simulate_noise(model, samples, seed, false)?.outputs,
+        None => simulate_innovations(truth, samples, seed, false)?.outputs,
+    })
+}
+
+/// The CE filter's exact `J_output` of `model` against `truth`.
+fn j_output(truth: &InnovationsModel, model: &InnovationsModel) -> Result<f64, Box<dyn std::error::Error>> {
+    let filter = design_ce(model)?;
+    let s = Mat::<f64>::identity(truth.n(), truth.n()); // J_output does not depend on S.
+    Ok(evaluate(truth, &Predictor::Static(filter.predictor), s.as_ref())?.j_output)
+}
+
+/// Median, 95th percentile and maximum.
+fn summary(values: &mut [f64]) -> (f64, f64, f64) {
+    values.sort_by(f64::total_cmp);
+    (quantile(values, 0.5), quantile(values, 0.95), values[values.len() - 1])
+}
+
+/// The `--routes` mode (module docs).
+fn routes(
+    name: &str,
+    truth: &InnovationsModel,
+    noise: Option<&NoiseModel>,
+    samples: usize,
+    trials: u64,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let (n, m) = (truth.n(), truth.m());
+    let options = IdentifyOptions { refine: Refine::None, ..IdentifyOptions::with_order(Order::Fixed(n)) };
+    let pem = PemOptions { burn_in: options.past, ..PemOptions::default() };
+    let (mut alone, mut refined, mut better) = (Vec::new(), Vec::new(), 0);
+    for trial in 0..trials {
+        let y = simulated(truth, noise, samples, trial)?;
+        let start = identify(&[y.as_ref()], &options)?;
+        let j0 = j_output(truth, &start.model)?;
+        let j1 = j_output(truth, &refine_identified(&[y.as_ref()], start, &pem)?.model)?;
+        better += usize::from(j1 < j0);
+        alone.push(j0);
+        refined.push(j1);
+    }
+    let per_parameter = (samples.saturating_sub(options.past) * m) as f64 / (2 * n * m) as f64;
+    let (a, b) = (summary(&mut alone), summary(&mut refined));
+    println!(
+        "{name} T={samples} Nm/d={per_parameter:.0}: covariance {:.4} / {:.4} / {:.4}, pem {:.4} / {:.4} / {:.4}, \
+         ratio {:.3} / {:.3} / {:.3}, pem better in {:.0} %",
+        a.0,
+        a.1,
+        a.2,
+        b.0,
+        b.1,
+        b.2,
+        b.0 / a.0,
+        b.1 / a.1,
+        b.2 / a.2,
+        100.0 * better as f64 / trials.max(1) as f64
+    );
+    Ok(())
+}
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let usage = "usage: pem_fresh_seeds SYSTEM T TRIALS [CAP [STAT] | --fits]";
+    let usage = "usage: pem_fresh_seeds SYSTEM T TRIALS [CAP [STAT] | --fits | --routes]";
     let [name, samples, trials, rest @ ..] = args.as_slice() else { return Err(usage.into()) };
     let (truth, noise) = system(name).ok_or(format!("SYSTEM: expected paper, noise2x4 or arma22, got {name:?}"))?;
     let samples: usize = samples.parse()?;
     let trials: u64 = trials.parse()?;
+    if rest.first().is_some_and(|a| a == "--routes") {
+        return routes(name, &truth, noise.as_ref(), samples, trials);
+    }
     let fits_only = rest.first().is_some_and(|a| a == "--fits");
     let cap = if fits_only { 30 } else { rest.first().map_or(Ok(30), |c| c.parse())? };
     let stat = if fits_only { 0.03 } else { rest.get(1).map_or(Ok(0.03), |s| s.parse())? };
@@ -86,33 +162,24 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // identify() refines with burn_in = p; the same here.
     let pem =
         PemOptions { max_iterations: cap, statistical_tolerance: stat, burn_in: options.past, ..PemOptions::default() };
-    let (mut j_output, mut steps) = (Vec::new(), 0usize);
+    let (mut j_outputs, mut steps) = (Vec::new(), 0usize);
     for trial in 0..trials {
-        let seed = 7_000_000 + trial;
-        let y = match &noise {
-            Some(model) => simulate_noise(model, samples, seed, false)?.outputs,
-            None => simulate_innovations(&truth, samples, seed, false)?.outputs,
-        };
+        let y = simulated(&truth, noise.as_ref(), samples, trial)?;
         let start = identify(&[y.as_ref()], &options)?;
         let refined = refine_identified(&[y.as_ref()], start, &pem)?;
         steps += refined.refinement.as_ref().map_or(0, |r| r.iterations);
         if !fits_only {
-            let filter = design_ce(&refined.model)?;
-            let s = Mat::<f64>::identity(n, n); // J_output does not depend on S.
-            j_output.push(evaluate(&truth, &Predictor::Static(filter.predictor), s.as_ref())?.j_output);
+            j_outputs.push(j_output(&truth, &refined.model)?);
         }
     }
     let mean_steps = steps as f64 / trials.max(1) as f64;
-    if j_output.is_empty() {
+    if j_outputs.is_empty() {
         println!("{name} T={samples}: {trials} fits, accepted steps {mean_steps:.2} per fit");
         return Ok(());
     }
-    j_output.sort_by(f64::total_cmp);
+    let (median, p95, max) = summary(&mut j_outputs);
     println!(
-        "{name} T={samples} cap={cap} stat={stat}: J_output median {:.4} / p95 {:.4} / max {:.4}, accepted steps {mean_steps:.2} per fit",
-        quantile(&j_output, 0.5),
-        quantile(&j_output, 0.95),
-        j_output[j_output.len() - 1]
+        "{name} T={samples} cap={cap} stat={stat}: J_output median {median:.4} / p95 {p95:.4} / max {max:.4}, accepted steps {mean_steps:.2} per fit"
     );
     Ok(())
 }
