@@ -20,7 +20,9 @@ Systems (docs/accuracy.md):
 Methods:
   kfsc paper       Algorithm 1's K^, R^, CE filter (noise="algorithm1", refine="none")
   kfsc covariance  covariance route, regular DARE (noise="covariance", refine="none")
-  kfsc covariance+pem  covariance route, then PEM refinement (the library default)
+  kfsc covariance+pem  covariance route, then PEM refinement (refine="pem")
+  kfsc default     the library default: covariance route, PEM when the record holds at least
+                   100 counted output values per free parameter (refine="auto")
   nfoursid i=5/10  N4SID (PO-MOESP) with num_block_rows 5 and 10; its (A, C, Q, R, S)
                    converted by the Riccati equation (4). Its SVD is computed with
                    full_matrices=False (identical result, without the T x T factor), which
@@ -88,10 +90,18 @@ SYSTEMS = {
     },
 }
 
-METHODS = ["kfsc paper", "kfsc covariance", "kfsc covariance+pem", "nfoursid i=5", "nfoursid i=10", "statsmodels"]
+METHODS = [
+    "kfsc paper",
+    "kfsc covariance",
+    "kfsc covariance+pem",
+    "kfsc default",
+    "nfoursid i=5",
+    "nfoursid i=10",
+    "statsmodels",
+]
 
 # The method whose verdict is reported: the library default (IdentifyOptions::with_order).
-DEFAULT = "kfsc covariance+pem"
+DEFAULT = "kfsc default"
 
 
 def truth_models(name):
@@ -177,6 +187,8 @@ def fit(method, y, n):
         return fit_kfsc(y, n, "covariance", "none")
     if method == "kfsc covariance+pem":
         return fit_kfsc(y, n, "covariance", "pem")
+    if method == "kfsc default":
+        return fit_kfsc(y, n, "covariance", "auto")
     if method.startswith("nfoursid"):
         return fit_nfoursid(y, n, int(method.split("=")[1]))
     if method == "statsmodels":
