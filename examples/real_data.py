@@ -136,7 +136,13 @@ def study(name: str, y: np.ndarray, train: int, past: int, args) -> dict:
     v = kfsc.validate(f, y, lags=10, horizon=2, skip=train)
     fc = kfsc.forecast(f, y[:train], steps=len(y) - train)
     inside = np.abs(y[train:] - fc["mean"]) <= 2 * fc["std"]
-    peers = {"kfsc (subspace + PEM)": held_out_rmse(ident.model, y, train)}
+    # The default refine="auto" refines only from 100 counted output values per free
+    # parameter (docs/accuracy.md); both records here are shorter, so PEM is also shown.
+    auto = ident.auto_refine
+    label = "kfsc defaults (" + ("subspace + PEM" if auto is None or auto["refined"] else "subspace") + ")"
+    peers = {label: held_out_rmse(ident.model, y, train)}
+    pem = kfsc.identify(y[:train], order=n, past=past, future=past, refine="pem")
+    peers["kfsc refine='pem'"] = held_out_rmse(pem.model, y, train)
     for fit in (lambda: fit_statsmodels(y[:train], n), lambda: fit_nfoursid(y[:train], n, past)):
         try:
             label, model = fit()
