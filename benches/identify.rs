@@ -1,16 +1,18 @@
 //! `identify`: Algorithm 1 for T = 1e4, 1e5, 1e6 samples, with one output (the paper's
 //! system, p = f = 10) and two outputs (`noise2x3`, p = f = 10), order 3.
 //!
-//! `identify_pem`: one fit of the library default (covariance route, then the
-//! prediction-error refinement) as the accuracy benchmark (`benches/accuracy/compare.py`) runs
-//! it: true order, p = f = 5, T = 500, 2000, 10000, on the paper's system and on `noise2x4`
-//! (2 outputs, 4 states). `identify_cov` is the same without the refinement, so the
-//! difference is the PEM's cost.
+//! `identify_pem`: one fit of the covariance route, then the prediction-error refinement
+//! (`refine = pem`; the default `auto` does the same from 100 counted output values per
+//! parameter) as the accuracy benchmark (`benches/accuracy/compare.py`) runs it: true order,
+//! p = f = 5, T = 500, 2000, 10000, on the paper's system and on `noise2x4` (2 outputs,
+//! 4 states). `identify_cov` is the same without the refinement, so the difference is the
+//! PEM's cost.
 //!
 //! `identify_inputs`: identification with a measured input (PO-MOESP, `B, D` by least
 //! squares, the covariance route) on the paper's system with `B = [1, 0.5, 0.2]'`, `D = 0.3`
 //! and a white unit input, p = f = 10, T = 1e4, 1e5, 1e6: `m1_mu1_p10` without refinement,
-//! `m1_mu1_p10_pem` with the prediction-error refinement over `A, C, K, B, D` (the default).
+//! `m1_mu1_p10_pem` with the prediction-error refinement over `A, C, K, B, D` (with inputs
+//! the default `auto` always refines).
 
 mod common;
 

@@ -192,6 +192,12 @@ pub fn run(prepared: &DataRun, out: &Path) -> CliResult<()> {
         "future": id.future,
         "weighting": id.weighting.to_string(),
         "rho_A_minus_KC": id.model.rho_closed_loop().map_err(core)?,
+        // The refinement applied, and what `refine = "auto"` decided (null when explicit).
+        "refine": if id.refinement.is_some() { "pem" } else { "none" },
+        "auto_refine": id.auto_refine.map(|a| json!({
+            "samples_per_parameter": a.samples_per_parameter,
+            "refined": a.refined,
+        })),
         "ce": { "rho_closed_loop": ce.rho_closed_loop, "used_riccati": ce.used_riccati, "mse": err(&y_ce) },
         "robust": {
             "c_min": robust.c_min,

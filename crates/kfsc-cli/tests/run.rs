@@ -193,6 +193,8 @@ fn recorded_data_is_scored_on_the_held_out_part() {
     assert!(text.contains("held-out"), "{text}");
     let rep: Value = serde_json::from_str(&read(&out.join("report.json"))).unwrap();
     assert_eq!(rep["train"], 4200);
+    // examples/paper.toml pins refine = "none": no refinement and no auto decision.
+    assert_eq!((rep["refine"].as_str(), rep["auto_refine"].is_null()), (Some("none"), true), "{rep}");
     let total = |k: &str| rep[k]["mse"]["total"].as_f64().unwrap();
     let trace_r = rep["trace_R_hat"].as_f64().unwrap();
     // A good filter leaves about the innovation variance; the mean predictor much more.

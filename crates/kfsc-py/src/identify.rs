@@ -248,7 +248,8 @@ impl PyIdentifiedModel {
         self.inner.noise.to_string()
     }
 
-    /// The prediction-error refinement's report (``refine="pem"``), a dict with
+    /// The prediction-error refinement's report (when it ran: ``refine="pem"``, or ``"auto"``
+    /// on a long enough record, see ``auto_refine``), a dict with
     /// ``iterations``, ``iteration_cap``, ``evaluations``, ``cost_before``, ``cost_after``
     /// (the weighted mean square ``V``), ``log_det_before``, ``log_det_after``,
     /// ``converged``, and the consistency check's ``gain`` (``N (V_before - V_after)``),
