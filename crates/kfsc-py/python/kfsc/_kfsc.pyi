@@ -306,7 +306,7 @@ def _restore_identified_model(
     inputs: tuple[
         tuple[ArrayLike, ArrayLike],
         tuple[str, Sequence[float], Sequence[float], bool],
-        tuple[Sequence[Sequence[float]] | None, int],
+        tuple[Sequence[Sequence[float]] | None, int, str],
     ]
     | None,
     check: tuple[float, float, bool] | None = None,
