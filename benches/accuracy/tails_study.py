@@ -273,10 +273,11 @@ def mle_trial(args):
     system, samples, trial = args
     sim, truth = compare.truth_models(system)
     y = sim.simulate(samples, seed_of(system, samples, trial))
+    j_default = jout(truth, compare.fit_kfsc(y, truth.n, "covariance", "auto").model)
     try:
-        return {"trial": trial, "J_mle": jout(truth, compare.fit_statsmodels(y, truth.n))}
+        return {"trial": trial, "J_mle": jout(truth, compare.fit_statsmodels(y, truth.n)), "J_default": j_default}
     except Exception:
-        return {"trial": trial, "J_mle": math.inf}
+        return {"trial": trial, "J_mle": math.inf, "J_default": j_default}
 
 
 def mle(a):
@@ -286,8 +287,11 @@ def mle(a):
     if a.out:
         pathlib.Path(a.out).write_text(json.dumps(rows))
     v = np.array([r["J_mle"] for r in rows])
+    k = np.array([r["J_default"] for r in rows])
     print(f"{a.system} T={a.samples}, {a.trials} fresh trials: SARIMAX MLE median {q(v, .5):.4g}  "
-          f"p95 {q(v, .95):.4g}  max {max(v):.4g}")
+          f"p95 {q(v, .95):.4g}  max {max(v):.4g}; kfsc default median {q(k, .5):.4g}  "
+          f"p95 {q(k, .95):.4g}  max {max(k):.4g}; per-trial default / MLE median "
+          f"{np.median(k / v):.4g}, the default lower in {int((k < v).sum())}")
 
 
 def kfold_trial(args):
