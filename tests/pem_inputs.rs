@@ -1,7 +1,7 @@
 //! Prediction-error refinement with measured inputs against no refinement (issue 14), end to
 //! end on fresh simulated data: identification with inputs, the CE filter, exact `J_output`
-//! for the white input (`J^2 = J_e^2 + J_u^2`). This is the measurement behind the
-//! with-inputs default `refine = "pem"` (docs/inputs.md).
+//! for the white input (`J^2 = J_e^2 + J_u^2`). This is the measurement behind refining by
+//! default with inputs (`refine = "auto"` always refines there, as `"pem"`; docs/inputs.md).
 
 use faer::{mat, Mat};
 use kfsc_core::evaluate::{alignment_from_observability, evaluate_with_inputs};
