@@ -7,7 +7,8 @@
 //! cargo run --release -p kfsc-core --example pem_fresh_seeds -- SYSTEM T TRIALS --routes
 //! ```
 //!
-//! `SYSTEM` is one of docs/accuracy.md's `paper`, `noise2x4`, `arma22`; trial `i` is
+//! `SYSTEM` is one of docs/accuracy.md's `paper`, `noise2x4`, `arma22`, or (for `--routes`,
+//! systems the benchmark does not have) `noise2x3`, `arma11`; trial `i` is
 //! simulated with seed `7_000_000 + i`, off every seed of `benches/accuracy` (whose seeds are
 //! CRC-32 values of names). The first form identifies with the library defaults (covariance
 //! route, `p = f = 5`), refines with [`PemOptions`] (`CAP` accepted steps, default 30;
@@ -66,6 +67,23 @@ fn system(name: &str) -> Option<(InnovationsModel, Option<NoiseModel>)> {
             .ok()?,
             None,
         ),
+        // Two systems outside the benchmark, to check `refine = "auto"`'s threshold on systems
+        // it was not read off: `examples/noise2x3.toml`'s (2 outputs, 3 states, with `S`) and
+        // a scalar ARMA(1,1), `(1 - 0.95 L) y = (1 - 0.5 L) e`.
+        "noise2x3" => {
+            let noise = NoiseModel::new(
+                mat(&[&[0.9, 0.3, 0.0], &[-0.3, 0.9, 0.0], &[0.0, 0.0, 0.6]]),
+                mat(&[&[1.0, 0.0, 1.0], &[0.0, 1.0, 0.5]]),
+                mat(&[&[0.2, 0.0, 0.0], &[0.0, 0.2, 0.0], &[0.0, 0.0, 0.5]]),
+                mat(&[&[0.5, 0.1], &[0.1, 0.8]]),
+                Some(mat(&[&[0.05, 0.0], &[0.0, 0.0], &[0.0, 0.05]])),
+            )
+            .ok()?;
+            (noise.to_innovations().ok()?, Some(noise))
+        }
+        "arma11" => {
+            (InnovationsModel::new(mat(&[&[0.95]]), mat(&[&[1.0]]), mat(&[&[0.45]]), mat(&[&[1.0]])).ok()?, None)
+        }
         _ => return None,
     })
 }
@@ -148,7 +166,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let usage = "usage: pem_fresh_seeds SYSTEM T TRIALS [CAP [STAT] | --fits | --routes]";
     let [name, samples, trials, rest @ ..] = args.as_slice() else { return Err(usage.into()) };
-    let (truth, noise) = system(name).ok_or(format!("SYSTEM: expected paper, noise2x4 or arma22, got {name:?}"))?;
+    let (truth, noise) =
+        system(name).ok_or(format!("SYSTEM: expected paper, noise2x4, arma22, noise2x3 or arma11, got {name:?}"))?;
     let samples: usize = samples.parse()?;
     let trials: u64 = trials.parse()?;
     if rest.first().is_some_and(|a| a == "--routes") {
