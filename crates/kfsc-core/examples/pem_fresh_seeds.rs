@@ -2,7 +2,7 @@
 //! without the confirming linearisation (docs/method-notes.md, "Step length" and "Stop").
 //!
 //! ```text
-//! cargo run --release -p kfsc-core --example pem_fresh_seeds -- SYSTEM T TRIALS [CAP [STAT]]
+//! cargo run --release -p kfsc-core --example pem_fresh_seeds -- SYSTEM T TRIALS [CAP [STAT [BURN]]]
 //! cargo run --release -p kfsc-core --example pem_fresh_seeds -- SYSTEM T TRIALS --fits
 //! cargo run --release -p kfsc-core --example pem_fresh_seeds -- SYSTEM T TRIALS --routes
 //! ```
@@ -12,7 +12,8 @@
 //! simulated with seed `7_000_000 + i`, off every seed of `benches/accuracy` (whose seeds are
 //! CRC-32 values of names). The first form identifies with the library defaults (covariance
 //! route, `p = f = 5`), refines with [`PemOptions`] (`CAP` accepted steps, default 30;
-//! `STAT` the statistical tolerance, default 0.03) and prints the median, 95th percentile and
+//! `STAT` the statistical tolerance, default 0.03; `BURN` the burn-in, default `p`) and prints
+//! the median, 95th percentile and
 //! maximum of the CE filter's exact `J_output`, and the mean accepted steps. The second only
 //! runs the fits (identification, then refinement), for an instruction count of the
 //! refinement: `valgrind --tool=callgrind --toggle-collect='*refine_identified*' ...`. The
@@ -164,7 +165,7 @@ fn routes(
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let usage = "usage: pem_fresh_seeds SYSTEM T TRIALS [CAP [STAT] | --fits | --routes]";
+    let usage = "usage: pem_fresh_seeds SYSTEM T TRIALS [CAP [STAT [BURN]] | --fits | --routes]";
     let [name, samples, trials, rest @ ..] = args.as_slice() else { return Err(usage.into()) };
     let (truth, noise) =
         system(name).ok_or(format!("SYSTEM: expected paper, noise2x4, arma22, noise2x3 or arma11, got {name:?}"))?;
@@ -176,11 +177,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let fits_only = rest.first().is_some_and(|a| a == "--fits");
     let cap = if fits_only { 30 } else { rest.first().map_or(Ok(30), |c| c.parse())? };
     let stat = if fits_only { 0.03 } else { rest.get(1).map_or(Ok(0.03), |s| s.parse())? };
+    let burn: Option<usize> = if fits_only { None } else { rest.get(2).map(|b| b.parse()).transpose()? };
     let n = truth.n();
     let options = IdentifyOptions { refine: Refine::None, ..IdentifyOptions::with_order(Order::Fixed(n)) };
     // identify() refines with burn_in = p; the same here.
-    let pem =
-        PemOptions { max_iterations: cap, statistical_tolerance: stat, burn_in: options.past, ..PemOptions::default() };
+    let pem = PemOptions {
+        max_iterations: cap,
+        statistical_tolerance: stat,
+        burn_in: burn.unwrap_or(options.past),
+        ..PemOptions::default()
+    };
     let (mut j_outputs, mut steps) = (Vec::new(), 0usize);
     for trial in 0..trials {
         let y = simulated(&truth, noise.as_ref(), samples, trial)?;
