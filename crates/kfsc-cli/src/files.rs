@@ -229,6 +229,23 @@ pub struct ModelDoc {
     /// What identification with inputs recorded: the means removed, feedthrough, refinement.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub inputs: Option<crate::identify::InputsDoc>,
+    /// The refinement an output-only identification applied, `"pem"` or `"none"` (with
+    /// inputs it is `inputs.refine`); absent from hand-written models and older files.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub refine: Option<String>,
+    /// What `--refine auto` (the default) decided; absent when `--refine` was explicit.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub auto_refine: Option<AutoRefineDoc>,
+}
+
+/// `--refine auto`'s decision.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AutoRefineDoc {
+    /// Counted output values per free parameter of the refinement, `N m / d`.
+    pub samples_per_parameter: f64,
+    /// Whether that reached the threshold (100 without inputs), so that PEM ran.
+    pub refined: bool,
 }
 
 /// How `--order auto` chose.
@@ -271,6 +288,10 @@ impl ModelDoc {
             b: (m.inputs() > 0).then(|| mat_to_rows(m.b())),
             d: (m.inputs() > 0).then(|| mat_to_rows(m.d())),
             inputs: id.inputs.as_ref().map(|r| crate::identify::InputsDoc::from_report(r, id)),
+            refine: id.inputs.is_none().then(|| if id.refinement.is_some() { "pem" } else { "none" }.to_string()),
+            auto_refine: id
+                .auto_refine
+                .map(|a| AutoRefineDoc { samples_per_parameter: a.samples_per_parameter, refined: a.refined }),
         }
     }
 

@@ -269,9 +269,19 @@ fn identify_says_when_the_default_auto_refinement_does_not_refine() {
         err.contains("--refine auto: not refined (82 counted output values per free parameter, below 100"),
         "{err}"
     );
-    assert_eq!(auto, ok(&kfsc(&["identify", &y, "--order", "3", "--refine", "none"])));
+    let doc: Value = serde_json::from_str(&auto).unwrap();
+    assert_eq!((doc["refine"].as_str(), doc["auto_refine"]["refined"].as_bool()), (Some("none"), Some(false)));
+    assert_eq!(doc["auto_refine"]["samples_per_parameter"].as_f64(), Some(495.0 / 6.0));
+    let none: Value = serde_json::from_str(&ok(&kfsc(&["identify", &y, "--order", "3", "--refine", "none"]))).unwrap();
+    assert_eq!((&doc["A"], &doc["K"], &doc["R"]), (&none["A"], &none["K"], &none["R"]));
+    assert!(none.get("auto_refine").is_none() && none["refine"] == "none");
     let pem = kfsc(&["identify", &y, "--order", "3", "--refine", "pem"]);
     assert!(String::from_utf8_lossy(&pem.stderr).contains("--refine pem:"));
-    assert_ne!(auto, ok(&pem));
+    let pem: Value = serde_json::from_str(&ok(&pem)).unwrap();
+    assert!(pem["A"] != doc["A"] && pem["refine"] == "pem");
+    // The file reads back (design accepts the new keys).
+    let model = d.join("model.json").display().to_string();
+    std::fs::write(&model, &auto).unwrap();
+    ok(&kfsc(&["design", &model, "--method", "ce"]));
     fails(&kfsc(&["identify", &y, "--order", "3", "--refine", "lm"]), 2, &["auto"]);
 }
