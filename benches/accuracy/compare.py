@@ -328,10 +328,10 @@ def figure(rows, methods, path):
                     continue
                 finite = js[np.isfinite(js)]
                 data.append(finite if finite.size else np.array([np.nan]))
-                labels.append(method.replace("kfsc ", "kfsc\n").replace("nfoursid ", "n4sid\n"))
+                labels.append(method.replace("kfsc ", "kfsc\n").replace("+", "\n+").replace("nfoursid ", "n4sid\n"))
             if data:
                 ax.boxplot(data, whis=(5, 95), showfliers=True, flierprops={"markersize": 2})
-                ax.set_xticks(range(1, len(labels) + 1), labels, fontsize=6)
+                ax.set_xticks(range(1, len(labels) + 1), labels, fontsize=5)
             ax.set_yscale("log")
             ax.set_title(f"{system}, T = {samples}", fontsize=9)
             if j == 0:
