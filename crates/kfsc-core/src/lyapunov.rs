@@ -37,6 +37,17 @@ const RELATIVE_INCREMENT_TOLERANCE: f64 = 1e-16;
 /// mean the iteration is not converging (overflow, or `F` not stable after all).
 const MAX_DOUBLING_STEPS: usize = 60;
 
+/// Relative residual above which [`discrete_lyapunov`] refines the doubling's solution. A
+/// stable but strongly non-normal `F` (`||F||` in the thousands, as the joint system of a
+/// filter with a large gain) can cost the doubling's squared powers several digits: one
+/// such case (tests/lyapunov.rs) leaves a residual of `6e-8`. Well-conditioned equations end
+/// near `1e-16`, far below this, so for them nothing changes.
+const REFINE_ABOVE: f64 = 1e-12;
+
+/// Refinement steps at most: each solves the equation for the residual and adds the
+/// correction, and is kept only if it lowers the residual.
+const MAX_REFINEMENTS: usize = 2;
+
 /// The stationary solution `X` of the discrete Lyapunov equation `X = F X F' + W`.
 ///
 /// `F` is `n x n` and `W` an `n x n` symmetric matrix (positive semidefinite when it is a
@@ -44,7 +55,10 @@ const MAX_DOUBLING_STEPS: usize = 60;
 /// iteration does not need that). Returns `Ok(None)` when `rho(F) >= 1 - 1e-12`: then
 /// there is no stationary covariance and callers report an infinite error.
 /// Otherwise the solution `X = sum_k F^k W F'^k`, symmetrized, by the squared Smith
-/// iteration (see the module documentation).
+/// iteration (see the module documentation). When its relative residual
+/// ([`lyapunov_residual`]) exceeds `1e-12`, the solution is refined: `D = F D F' + E` is
+/// solved for the residual `E = W + F X F' - X` and `X + D` kept if its residual is lower
+/// (at most twice; iterative refinement, as for linear systems).
 ///
 /// # Errors
 /// [`Error::Shape`] when `F` is not square or `W` does not match it, [`Error::NonFinite`]
@@ -63,7 +77,29 @@ pub fn discrete_lyapunov(f: MatRef<'_, f64>, w: MatRef<'_, f64>) -> Result<Optio
     }
     let mut doubling = Doubling::new(n);
     doubling.solve(f, w)?;
-    Ok(Some(doubling.x))
+    let mut x = std::mem::replace(&mut doubling.x, Mat::zeros(n, n));
+    let mut residual = lyapunov_residual(f, w, x.as_ref());
+    for _ in 0..MAX_REFINEMENTS {
+        // (A NaN residual is not refined: the caller's check reports it.)
+        if residual.is_nan() || residual <= REFINE_ABOVE {
+            break;
+        }
+        // E = W + F X F' - X, exactly symmetric.
+        let mut e = w - &x;
+        let mut fx = Mat::zeros(n, n);
+        matmul(&mut fx, Accum::Replace, f, &x, 1.0, Par::Seq);
+        matmul(&mut e, Accum::Add, &fx, f.transpose(), 1.0, Par::Seq);
+        symmetrize_in_place(&mut e);
+        doubling.solve(f, e.as_ref())?;
+        let mut refined = &x + &doubling.x;
+        symmetrize_in_place(&mut refined);
+        let r = lyapunov_residual(f, w, refined.as_ref());
+        if r.is_nan() || r >= residual {
+            break;
+        }
+        (x, residual) = (refined, r);
+    }
+    Ok(Some(x))
 }
 
 /// The relative residual `||X - F X F' - W||_F / max(1, ||X||_F)` of the discrete
