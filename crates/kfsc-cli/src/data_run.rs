@@ -193,7 +193,7 @@ pub fn run(prepared: &DataRun, out: &Path) -> CliResult<()> {
         "weighting": id.weighting.to_string(),
         "rho_A_minus_KC": id.model.rho_closed_loop().map_err(core)?,
         // The refinement applied, and what `refine = "auto"` decided (null when explicit).
-        "refine": if id.refinement.is_some() { "pem" } else { "none" },
+        "refine": id.applied_refinement().to_string(),
         "auto_refine": id.auto_refine.map(|a| json!({
             "samples_per_parameter": a.samples_per_parameter,
             "refined": a.refined,
@@ -219,7 +219,7 @@ pub fn run(prepared: &DataRun, out: &Path) -> CliResult<()> {
             "detrend": detrend.to_string(),
             "u_mean": u_mean,
             "feedthrough": i.options.feedthrough,
-            "refine": if id.refinement.is_some() { "pem" } else { "none" },
+            "refine": id.applied_refinement().to_string(),
             "excitation_rank": id.inputs.as_ref().map(|r| r.excitation_rank),
             "bd_route": id.inputs.as_ref().map(|r| r.bd_route.to_string()),
             "B": mat_to_rows(id.model.b()),

@@ -288,7 +288,7 @@ impl ModelDoc {
             b: (m.inputs() > 0).then(|| mat_to_rows(m.b())),
             d: (m.inputs() > 0).then(|| mat_to_rows(m.d())),
             inputs: id.inputs.as_ref().map(|r| crate::identify::InputsDoc::from_report(r, id)),
-            refine: id.inputs.is_none().then(|| if id.refinement.is_some() { "pem" } else { "none" }.to_string()),
+            refine: id.inputs.is_none().then(|| id.applied_refinement().to_string()),
             auto_refine: id
                 .auto_refine
                 .map(|a| AutoRefineDoc { samples_per_parameter: a.samples_per_parameter, refined: a.refined }),

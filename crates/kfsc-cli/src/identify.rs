@@ -63,7 +63,7 @@ impl InputsDoc {
             y_mean: r.y_mean.clone(),
             u_mean: r.u_mean.clone(),
             feedthrough: r.feedthrough,
-            refine: if id.refinement.is_some() { "pem" } else { "none" }.into(),
+            refine: id.applied_refinement().to_string(),
             refinement: id.refinement.as_ref().map(|r| RefinementDoc {
                 iterations: r.iterations,
                 cost_before: r.cost_before,

@@ -122,7 +122,7 @@ pub fn identify_with_gaps(
         return Ok((base, report));
     }
     let long: Vec<MatRef<'_, f64>> = pieces.iter().copied().filter(|p| p.nrows() >= PEM_MIN_SEGMENT * window).collect();
-    let counted = long.iter().map(|p| p.nrows().saturating_sub(opts.past)).sum();
+    let counted = super::counted_residuals(&long, opts.past);
     let (refine, auto_refine) = opts.refine.resolve(counted, m, 2 * base.model.n() * m, AUTO_SAMPLES_PER_PARAMETER);
     let base = IdentifiedModel { auto_refine, ..base };
     if !refine || long.is_empty() {

@@ -258,7 +258,7 @@ pub fn identify_with_inputs(
         auto_refine: None,
         inputs: Some(report),
     };
-    let counted = trajectories.iter().map(|y| y.nrows().saturating_sub(opts.past)).sum();
+    let counted = super::counted_residuals(trajectories, opts.past);
     let (n, m, mu) = (id.model.n(), id.model.m(), id.model.inputs());
     let d = 2 * n * m + n * mu + if input_opts.feedthrough { m * mu } else { 0 };
     let (refine, auto_refine) = opts.refine.resolve(counted, m, d, super::AUTO_SAMPLES_PER_PARAMETER_WITH_INPUTS);

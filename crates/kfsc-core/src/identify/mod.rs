@@ -166,6 +166,12 @@ impl Refine {
     }
 }
 
+/// Residuals PEM counts over `trajectories` with a burn-in of `burn_in` samples each (the
+/// `N` of [`Refine::resolve`] and of the consistency check).
+pub(crate) fn counted_residuals(trajectories: &[MatRef<'_, f64>], burn_in: usize) -> usize {
+    trajectories.iter().map(|y| y.nrows().saturating_sub(burn_in)).sum()
+}
+
 impl fmt::Display for Refine {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(match self {
@@ -310,6 +316,18 @@ pub struct IdentifiedModel {
     /// What identification with measured inputs ([`inputs`]) recorded: the means removed,
     /// whether `D` was estimated, the initial states (`None` for output-only data).
     pub inputs: Option<InputReport>,
+}
+
+impl IdentifiedModel {
+    /// The refinement that was applied: [`Refine::Pem`] when there is a report (even if the
+    /// consistency check kept the start), else [`Refine::None`]; never [`Refine::Auto`].
+    pub fn applied_refinement(&self) -> Refine {
+        if self.refinement.is_some() {
+            Refine::Pem
+        } else {
+            Refine::None
+        }
+    }
 }
 
 /// Sums over one trajectory's windows: the joint Gram matrix of `[Y-; Y+]`.
@@ -586,9 +604,8 @@ pub fn identify(trajectories: &[MatRef<'_, f64>], opts: &IdentifyOptions) -> Res
     let big_n = columns as f64;
     let covariance = Mat::from_fn(m * s, m * s, |i, j| if i <= j { gram[(i, j)] } else { gram[(j, i)] } / big_n);
     let id = realize(covariance.as_ref(), m, opts, samples, columns)?;
-    let counted = trajectories.iter().map(|y| y.nrows().saturating_sub(opts.past)).sum();
-    let n = id.model.n();
-    let (refine, auto_refine) = opts.refine.resolve(counted, m, 2 * n * m, AUTO_SAMPLES_PER_PARAMETER);
+    let counted = counted_residuals(trajectories, opts.past);
+    let (refine, auto_refine) = opts.refine.resolve(counted, m, 2 * id.model.n() * m, AUTO_SAMPLES_PER_PARAMETER);
     let id = IdentifiedModel { auto_refine, ..id };
     if !refine {
         return Ok(id);
@@ -621,7 +638,7 @@ pub fn refine_identified(
         )?
     };
     let (model, mut report) = pem::refine(trajectories, &start, options)?;
-    let counted = trajectories.iter().map(|y| y.nrows().saturating_sub(options.burn_in)).sum();
+    let counted = counted_residuals(trajectories, options.burn_in);
     report.check = pem::consistency::check(&start, &model, counted, &report)?;
     if report.check.is_some_and(|c| !c.accepted) {
         // The move is not worth what the start model says it costs: keep the start (with the

@@ -56,9 +56,9 @@ pub fn information_criteria(
     if skip + 2 > t {
         return Err(Error::invalid("skip", skip, format!("fewer than the {t} samples minus 2")));
     }
+    let refine = if opts.refine == Refine::Auto { Refine::Pem } else { opts.refine };
     (1..=max_order)
         .map(|n| {
-            let refine = if opts.refine == Refine::Auto { Refine::Pem } else { opts.refine };
             let id = identify(&[y], &IdentifyOptions { order: Order::Fixed(n), refine, ..*opts })?;
             let ce = design_ce(&id.model)?;
             let y_hat = Predictor::Static(ce.predictor).predict_outputs(y)?;

@@ -39,7 +39,7 @@ impl Problem {
                 v
             })
             .collect();
-        let counted = trajectories.iter().map(|y| y.nrows().saturating_sub(burn_in)).sum();
+        let counted = crate::identify::counted_residuals(trajectories, burn_in);
         let layout = Layout { n, m, mu: 0, feedthrough: false };
         Self { data, n, m, burn_in, counted, inputs: Vec::new(), layout }
     }
