@@ -43,7 +43,7 @@ use faer::{Accum, Mat, MatRef, Par};
 use crate::error::{Error, Result};
 use crate::filter::{FirPredictor, Predictor, StaticPredictor};
 use crate::linalg::{observability_matrix, pseudo_inverse, solve_left, spectral_radius};
-use crate::lyapunov::{discrete_lyapunov, lyapunov_residual};
+use crate::lyapunov::{discrete_lyapunov, discrete_lyapunov_with_residual};
 use crate::model::InnovationsModel;
 use crate::simulate::simulate_innovations;
 
@@ -271,7 +271,7 @@ fn static_joint_error(
         }
     };
     let w = &g * r * g.transpose();
-    let Some(sigma) = discrete_lyapunov(f.as_ref(), w.as_ref())? else {
+    let Some((sigma, residual)) = discrete_lyapunov_with_residual(f.as_ref(), w.as_ref())? else {
         if method == Method::ErrorCoordinates {
             // F is block-triangular with the spectra of A and F^, both checked stable: an
             // eigenvalue past 1 here is the similarity's rounding, not instability.
@@ -282,7 +282,6 @@ fn static_joint_error(
         }
         return Ok(Evaluation::UNSTABLE);
     };
-    let residual = lyapunov_residual(f.as_ref(), w.as_ref(), sigma.as_ref());
     if residual.is_nan() || residual > LYAPUNOV_TOLERANCE {
         return Err(Error::Verification {
             what: format!("joint Lyapunov equation of the static filter ({})", method.name()),

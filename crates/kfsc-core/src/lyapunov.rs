@@ -66,6 +66,15 @@ const MAX_REFINEMENTS: usize = 2;
 /// [`Error::Decomposition`] when the eigenvalues of `F` do not converge, and
 /// [`Error::Verification`] when the doubling iteration does not converge within 60 steps.
 pub fn discrete_lyapunov(f: MatRef<'_, f64>, w: MatRef<'_, f64>) -> Result<Option<Mat<f64>>> {
+    Ok(discrete_lyapunov_with_residual(f, w)?.map(|(x, _)| x))
+}
+
+/// [`discrete_lyapunov`] with the relative residual ([`lyapunov_residual`]) of the solution
+/// it returns, which it computes anyway: for callers that verify the solution.
+///
+/// # Errors
+/// As [`discrete_lyapunov`].
+pub fn discrete_lyapunov_with_residual(f: MatRef<'_, f64>, w: MatRef<'_, f64>) -> Result<Option<(Mat<f64>, f64)>> {
     let n = f.nrows();
     check_shape("F", f, n, n, "n x n")?;
     check_shape("W", w, n, n, "n x n, as F")?;
@@ -99,7 +108,7 @@ pub fn discrete_lyapunov(f: MatRef<'_, f64>, w: MatRef<'_, f64>) -> Result<Optio
         }
         (x, residual) = (refined, r);
     }
-    Ok(Some(x))
+    Ok(Some((x, residual)))
 }
 
 /// The relative residual `||X - F X F' - W||_F / max(1, ||X||_F)` of the discrete

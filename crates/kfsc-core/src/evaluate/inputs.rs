@@ -217,8 +217,7 @@ pub(super) fn static_input_part(
 /// The stationary solution of `X = F X F' + W`, checked by its relative residual; an
 /// unstable `F` is [`unstable`].
 pub(super) fn checked_lyapunov(f: MatRef<'_, f64>, w: MatRef<'_, f64>) -> Result<Mat<f64>> {
-    let x = discrete_lyapunov(f, w)?.ok_or_else(unstable)?;
-    let residual = crate::lyapunov::lyapunov_residual(f, w, x.as_ref());
+    let (x, residual) = crate::lyapunov::discrete_lyapunov_with_residual(f, w)?.ok_or_else(unstable)?;
     if residual.is_nan() || residual > super::LYAPUNOV_TOLERANCE {
         return Err(Error::Verification {
             what: "input part of J (joint Lyapunov equation)".into(),

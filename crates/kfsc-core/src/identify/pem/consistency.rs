@@ -36,7 +36,7 @@ use faer::Mat;
 
 use super::PemReport;
 use crate::error::{Error, Result};
-use crate::lyapunov::{discrete_lyapunov, lyapunov_residual};
+use crate::lyapunov::discrete_lyapunov_with_residual;
 use crate::model::InnovationsModel;
 
 /// The refined model is kept when `shift <= SHIFT_RATIO * gain`.
@@ -92,8 +92,7 @@ fn weighted_excess(start: &InnovationsModel, refined: &InnovationsModel) -> Resu
     });
     let g = Mat::from_fn(n + nh, m, |i, j| if i < n { k0[(i, j)] } else { k[(i - n, j)] });
     let w = crate::linalg::symmetrize((&g * r0 * g.transpose()).as_ref());
-    let Some(sigma) = discrete_lyapunov(f.as_ref(), w.as_ref())? else { return Ok(None) };
-    let residual = lyapunov_residual(f.as_ref(), w.as_ref(), sigma.as_ref());
+    let Some((sigma, residual)) = discrete_lyapunov_with_residual(f.as_ref(), w.as_ref())? else { return Ok(None) };
     if residual.is_nan() || residual > LYAPUNOV_TOLERANCE {
         return Err(Error::Verification {
             what: "joint Lyapunov equation of the refinement's consistency check".into(),
