@@ -5,6 +5,7 @@
 //! cargo run --release -p kfsc-core --example pem_fresh_seeds -- SYSTEM T TRIALS [CAP [STAT [BURN]]]
 //! cargo run --release -p kfsc-core --example pem_fresh_seeds -- SYSTEM T TRIALS --fits
 //! cargo run --release -p kfsc-core --example pem_fresh_seeds -- SYSTEM T TRIALS --routes
+//! cargo run --release -p kfsc-core --example pem_fresh_seeds -- SYSTEM T TRIALS --kappa
 //! ```
 //!
 //! `SYSTEM` is one of docs/accuracy.md's `paper`, `noise2x4`, `arma22`, or (for `--routes`,
@@ -21,12 +22,17 @@
 //! to pay"): trial by trial the covariance route alone (`refine = none`) and refined by PEM
 //! (`refine = pem`, default options), with the counted output values per free parameter
 //! `N m / d` (`N = T - p`, `d = 2 n m`), both routes' median / p95 / max, their ratios (PEM
-//! over the route alone) and how often PEM is the better.
+//! over the route alone) and how often PEM is the better. The fourth is the study of the
+//! consistency check's ratio `kappa` ([`SHIFT_RATIO`], docs/accuracy.md, "The consistency
+//! check's ratio"), on its own seeds `11_000_000 + i` (a set no earlier study used): trial by
+//! trial the covariance route, its PEM refinement before the check, and the check's `shift`
+//! and `gain`; then, for each `kappa` tried, the median / p95 / max of the model the check
+//! with that `kappa` keeps and how often it keeps the start.
 
 use faer::Mat;
 use kfsc_core::filter::design_ce;
-use kfsc_core::identify::pem::PemOptions;
-use kfsc_core::identify::{identify, refine_identified, IdentifyOptions, Order, Refine};
+use kfsc_core::identify::pem::{refine, PemOptions};
+use kfsc_core::identify::{identify, refine_identified, IdentifyOptions, Order, Refine, SHIFT_RATIO};
 use kfsc_core::simulate::{simulate_innovations, simulate_noise};
 use kfsc_core::{evaluate, InnovationsModel, NoiseModel, Predictor};
 
@@ -96,14 +102,19 @@ fn quantile(sorted: &[f64], p: f64) -> f64 {
     sorted[lo] + (sorted[hi] - sorted[lo]) * (x - lo as f64)
 }
 
-/// Trial `trial`'s outputs.
+/// The seeds of the first three modes: trial `i` is simulated with `7_000_000 + i`.
+const SEEDS: u64 = 7_000_000;
+
+/// The seeds of `--kappa`: `11_000_000 + i`.
+const KAPPA_SEEDS: u64 = 11_000_000;
+
+/// The outputs simulated with seed `seed`.
 fn simulated(
     truth: &InnovationsModel,
     noise: Option<&NoiseModel>,
     samples: usize,
-    trial: u64,
+    seed: u64,
 ) -> Result<Mat<f64>, Box<dyn std::error::Error>> {
-    let seed = 7_000_000 + trial;
     Ok(match noise {
         Some(model) => simulate_noise(model, samples, seed, false)?.outputs,
         None => simulate_innovations(truth, samples, seed, false)?.outputs,
@@ -136,7 +147,7 @@ fn routes(
     let pem = PemOptions { burn_in: options.past, ..PemOptions::default() };
     let (mut alone, mut refined, mut better) = (Vec::new(), Vec::new(), 0);
     for trial in 0..trials {
-        let y = simulated(truth, noise, samples, trial)?;
+        let y = simulated(truth, noise, samples, SEEDS + trial)?;
         let start = identify(&[y.as_ref()], &options)?;
         let j0 = j_output(truth, &start.model)?;
         let j1 = j_output(truth, &refine_identified(&[y.as_ref()], start, &pem)?.model)?;
@@ -163,9 +174,78 @@ fn routes(
     Ok(())
 }
 
+/// The `--kappa` mode (module docs).
+fn kappa(
+    name: &str,
+    truth: &InnovationsModel,
+    noise: Option<&NoiseModel>,
+    samples: usize,
+    trials: u64,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let n = truth.n();
+    let options = IdentifyOptions { refine: Refine::None, ..IdentifyOptions::with_order(Order::Fixed(n)) };
+    let pem = PemOptions { burn_in: options.past, ..PemOptions::default() };
+    // Per trial: J of the start, J of the refined model before the check, shift / gain.
+    let mut rows = Vec::new();
+    for trial in 0..trials {
+        let y = simulated(truth, noise, samples, KAPPA_SEEDS + trial)?;
+        let start = identify(&[y.as_ref()], &options)?;
+        let j_start = j_output(truth, &start.model)?;
+        let checked = refine_identified(&[y.as_ref()], start.clone(), &pem)?;
+        let report = checked.refinement.as_ref().ok_or("refine_identified gave no report")?;
+        // The covariance route's predictor is stable, so refine_identified started from the
+        // model itself, and pem::refine from it gives the same refined model.
+        let (refined, _) = refine(&[y.as_ref()], &start.model, &pem)?;
+        let j_refined = j_output(truth, &refined)?;
+        let ratio = match report.check {
+            Some(c) if report.iterations > 0 => c.shift / c.gain.max(f64::MIN_POSITIVE),
+            _ => 0.0, // no step, or no stationary start: the check does not act.
+        };
+        rows.push((j_start, j_refined, ratio));
+    }
+    let (d, m) = (2 * n * truth.m(), truth.m());
+    let per_parameter = (samples.saturating_sub(options.past) * m) as f64 / d as f64;
+    let mut ratios: Vec<f64> = rows.iter().map(|r| r.2).collect();
+    let (r50, r95, rmax) = summary(&mut ratios);
+    println!(
+        "{name} T={samples} Nm/d={per_parameter:.0} ({trials} trials, library kappa {SHIFT_RATIO}): \
+         shift/gain median {r50:.2} / p95 {r95:.2} / max {rmax:.2}"
+    );
+    // The paired view: in each band of shift / gain, how often the refinement made the
+    // filter worse than its start, and the median ratio of their J_output.
+    let bands = [0.0, 1.25, 1.5, 2.0, 3.0, f64::INFINITY];
+    for band in bands.windows(2) {
+        let mut quotients: Vec<f64> =
+            rows.iter().filter(|r| r.2 > band[0] && r.2 <= band[1]).map(|&(j0, j1, _)| j1 / j0).collect();
+        if quotients.is_empty() {
+            continue;
+        }
+        let worse = quotients.iter().filter(|&&q| q > 1.0).count();
+        let count = quotients.len();
+        let (median, _, _) = summary(&mut quotients);
+        println!(
+            "  shift/gain in ({}, {}]: {count} trials, refined worse than the start in {worse} ({:.0} %), \
+             median J ratio {median:.3}",
+            band[0],
+            band[1],
+            100.0 * worse as f64 / count as f64
+        );
+    }
+    for kappa in [1.25, 1.5, 2.0, 3.0, f64::INFINITY] {
+        let mut kept: Vec<f64> = rows.iter().map(|&(j0, j1, r)| if r <= kappa { j1 } else { j0 }).collect();
+        let rejected = rows.iter().filter(|r| r.2 > kappa).count();
+        let (median, p95, max) = summary(&mut kept);
+        println!(
+            "  kappa {kappa:>4}: {median:.4} / {p95:.4} / {max:.4}, start kept in {rejected} ({:.1} %)",
+            100.0 * rejected as f64 / trials.max(1) as f64
+        );
+    }
+    Ok(())
+}
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let usage = "usage: pem_fresh_seeds SYSTEM T TRIALS [CAP [STAT [BURN]] | --fits | --routes]";
+    let usage = "usage: pem_fresh_seeds SYSTEM T TRIALS [CAP [STAT [BURN]] | --fits | --routes | --kappa]";
     let [name, samples, trials, rest @ ..] = args.as_slice() else { return Err(usage.into()) };
     let (truth, noise) =
         system(name).ok_or(format!("SYSTEM: expected paper, noise2x4, arma22, noise2x3 or arma11, got {name:?}"))?;
@@ -173,6 +253,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let trials: u64 = trials.parse()?;
     if rest.first().is_some_and(|a| a == "--routes") {
         return routes(name, &truth, noise.as_ref(), samples, trials);
+    }
+    if rest.first().is_some_and(|a| a == "--kappa") {
+        return kappa(name, &truth, noise.as_ref(), samples, trials);
     }
     let fits_only = rest.first().is_some_and(|a| a == "--fits");
     let cap = if fits_only { 30 } else { rest.first().map_or(Ok(30), |c| c.parse())? };
@@ -189,7 +272,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     let (mut j_outputs, mut steps) = (Vec::new(), 0usize);
     for trial in 0..trials {
-        let y = simulated(&truth, noise.as_ref(), samples, trial)?;
+        let y = simulated(&truth, noise.as_ref(), samples, SEEDS + trial)?;
         let start = identify(&[y.as_ref()], &options)?;
         let refined = refine_identified(&[y.as_ref()], start, &pem)?;
         steps += refined.refinement.as_ref().map_or(0, |r| r.iterations);
