@@ -254,7 +254,7 @@ impl PyIdentifiedModel {
     /// (the weighted mean square ``V``), ``log_det_before``, ``log_det_after``,
     /// ``converged``, and the consistency check's ``gain`` (``N (V_before - V_after)``),
     /// ``shift`` (the refined predictor's excess error, in the same units, were the start
-    /// model the truth) and ``accepted`` (``shift <= 2 gain``; if ``False`` the model is the
+    /// model the truth) and ``accepted`` (``shift <= 1.5 gain``; if ``False`` the model is the
     /// unrefined start) — these three ``None`` where the check does not apply (with inputs,
     /// or an unstable start ``A``); ``None`` without refinement.
     #[getter]

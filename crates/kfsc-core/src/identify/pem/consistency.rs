@@ -15,7 +15,8 @@
 //! same step `s` (the sample and the start model's Gauss-Newton matrix), and they agree: on the
 //! accuracy benchmark's systems (fresh seeds, docs/accuracy.md) the median of `shift / gain`
 //! is 0.99-1.17 in every cell (`T` = 500, 2000, 10000) and its 90th percentile 1.02-1.5; at
-//! `T >= 2000` it is below 1.5 in 96-100 % of the trials. Where they disagree by more than
+//! `T >= 2000` it is below 1.5 in 96-100 % of the trials (on the 2-output systems its
+//! median is about 1.1). Where they disagree by more than
 //! [`SHIFT_RATIO`], the move is one
 //! the start model holds to be costly and the record barely pays for: typically a nearly
 //! cancelled pole-zero pair pushed toward the unit circle, fitting a narrow dip of the
@@ -39,8 +40,12 @@ use crate::error::{Error, Result};
 use crate::lyapunov::discrete_lyapunov_with_residual;
 use crate::model::InnovationsModel;
 
-/// The refined model is kept when `shift <= SHIFT_RATIO * gain`.
-pub const SHIFT_RATIO: f64 = 2.0;
+/// The refined model is kept when `shift <= SHIFT_RATIO * gain`. Chosen on fresh seeds
+/// (docs/accuracy.md, "The consistency check's ratio"): of the moves with a ratio in
+/// `(1.5, 2]` two in three made the filter worse than its start (three in four or more on
+/// the scalar systems), while 1.25 also refuses good moves of the 2-output systems, whose
+/// ratio centres at about 1.1.
+pub const SHIFT_RATIO: f64 = 1.5;
 
 /// Largest relative residual accepted from the joint Lyapunov solve.
 const LYAPUNOV_TOLERANCE: f64 = 1e-8;
