@@ -95,18 +95,74 @@ pub fn symmetric_eigenvalues(m: MatRef<'_, f64>) -> Result<Vec<f64>> {
     Ok(ev)
 }
 
-/// Errors unless the symmetric matrix `m` is positive definite.
+/// Errors unless the symmetric matrix `m` is positive definite: a positive diagonal, and the
+/// smallest eigenvalue of the equilibrated `D^{-1/2} m D^{-1/2}` (`D` its diagonal, a
+/// correlation matrix) above `1e-14` of its largest, so that a covariance of quantities in
+/// very different units is not mistaken for a singular one. The error reports the smallest
+/// eigenvalue of `m` itself.
 pub fn check_positive_definite(name: &str, m: MatRef<'_, f64>) -> Result<()> {
     check_symmetric(name, m)?;
-    let ev = symmetric_eigenvalues(m)?;
-    let min = ev.first().copied().unwrap_or(0.0);
-    let max = ev.last().copied().unwrap_or(0.0);
-    // NaN fails the comparison too, so it is reported rather than accepted.
-    let definite = min > 0.0 && min > 1e-14 * max;
+    let n = m.nrows();
+    let positive_diagonal = (0..n).all(|i| m[(i, i)].is_finite() && m[(i, i)] > 0.0);
+    let definite = positive_diagonal && {
+        let d: Vec<f64> = (0..n).map(|i| 1.0 / m[(i, i)].sqrt()).collect();
+        let ev = symmetric_eigenvalues(scale_rows_cols(m, &d, &d).as_ref())?;
+        let min = ev.first().copied().unwrap_or(0.0);
+        let max = ev.last().copied().unwrap_or(0.0);
+        // NaN fails the comparison too, so it is reported rather than accepted.
+        min > 0.0 && min > 1e-14 * max
+    };
     if !definite {
-        return Err(Error::NotPositiveDefinite { name: name.to_string(), min_eigenvalue: min });
+        let min_eigenvalue = symmetric_eigenvalues(m)?.first().copied().unwrap_or(0.0);
+        return Err(Error::NotPositiveDefinite { name: name.to_string(), min_eigenvalue });
     }
     Ok(())
+}
+
+/// Power-of-two scales that equilibrate the channels of a covariance of stacked vectors
+/// `[z_1; ...; z_b]` (`b` blocks of `channels` entries each, `M` square of side
+/// `b * channels`): `d_i = 2^{-e_c}` for entry `i` of channel `c`, `e_c` the rounded
+/// `log2` of the channel's standard deviation (its diagonal entries averaged over the
+/// blocks), so that `diag(d) M diag(d)` has diagonal entries in `[1/2, 2]` whatever the
+/// channels' units.
+///
+/// Powers of two scale exactly in floating point: where every channel has the same
+/// exponent (always with one channel) the scaled matrix is `2^{-2e} M` to the last bit, and
+/// whatever is computed from it is the unscaled computation's result, scaled. Errors with
+/// [`Error::SingularCovariance`] naming `what` when a channel has no variance (zero or
+/// constant data) or a non-finite one.
+pub fn channel_scales(m: MatRef<'_, f64>, channels: usize, what: &str) -> Result<Vec<f64>> {
+    let side = m.nrows();
+    if channels == 0 || side % channels != 0 {
+        return Err(Error::invalid("channels", channels, format!("a divisor of the covariance's side {side}")));
+    }
+    let blocks = side / channels;
+    let exponents = (0..channels)
+        .map(|c| {
+            let variance = (0..blocks).map(|b| m[(b * channels + c, b * channels + c)]).sum::<f64>() / blocks as f64;
+            if variance.is_finite() && variance > 0.0 {
+                // |e| <= 1023 / 2 + 1 for any positive finite variance, so 2^{-e} is a normal number.
+                Ok((0.5 * variance.log2()).round() as i32)
+            } else {
+                Err(Error::SingularCovariance {
+                    what: format!("{what} (entry {c} of each time step has no variance)"),
+                    rcond: 0.0,
+                })
+            }
+        })
+        .collect::<Result<Vec<i32>>>()?;
+    Ok((0..side).map(|i| power_of_two(-exponents[i % channels])).collect())
+}
+
+/// `2^e` exactly, for `|e| <= 1022`.
+pub(crate) fn power_of_two(e: i32) -> f64 {
+    let e = e.clamp(-1022, 1023);
+    f64::from_bits(((e + 1023) as u64) << 52)
+}
+
+/// `diag(r) M diag(c)`.
+pub fn scale_rows_cols(m: MatRef<'_, f64>, r: &[f64], c: &[f64]) -> Mat<f64> {
+    Mat::from_fn(m.nrows(), m.ncols(), |i, j| r[i] * m[(i, j)] * c[j])
 }
 
 /// `f(M) = V f(D) V'` for a symmetric positive definite `M`; used for `M^{1/2}` and `M^{-1/2}`.
@@ -215,6 +271,40 @@ pub fn spectral_norm(m: MatRef<'_, f64>) -> Result<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A covariance of quantities 1e8 apart in their units is positive definite (its
+    /// eigenvalues span 1e16, which the unequilibrated test refused); a singular one in the
+    /// same units is not, nor one with a zero variance.
+    #[test]
+    fn positive_definiteness_does_not_depend_on_units() {
+        let correlation = Mat::from_fn(3, 3, |i, j| if i == j { 1.0 } else { 0.3 });
+        let units = [1e4, 1.0, 1e-4];
+        let covariance = scale_rows_cols(correlation.as_ref(), &units, &units);
+        check_positive_definite("R", covariance.as_ref()).unwrap();
+        let ev = symmetric_eigenvalues(covariance.as_ref()).unwrap();
+        assert!(ev[0] < 1e-14 * ev[2], "eigenvalues {ev:?}");
+        let singular = Mat::from_fn(3, 3, |i, j| if i == j || i + j == 1 { 1.0 } else { 0.0 });
+        let singular = scale_rows_cols(singular.as_ref(), &units, &units);
+        assert!(matches!(check_positive_definite("R", singular.as_ref()), Err(Error::NotPositiveDefinite { .. })));
+        let mut zero = covariance.clone();
+        for i in 0..3 {
+            zero[(1, i)] = 0.0;
+            zero[(i, 1)] = 0.0;
+        }
+        assert!(matches!(check_positive_definite("R", zero.as_ref()), Err(Error::NotPositiveDefinite { .. })));
+    }
+
+    /// The channel scales are powers of two, one per channel over the blocks.
+    #[test]
+    fn channel_scales_are_powers_of_two_per_channel() {
+        // Two channels, two blocks: variances 1e6 and 1e-6 (each block alike).
+        let m = Mat::from_fn(4, 4, |i, j| if i == j { [1e6, 1e-6][i % 2] } else { 0.0 });
+        let d = channel_scales(m.as_ref(), 2, "test").unwrap();
+        assert_eq!(d, vec![2f64.powi(-10), 2f64.powi(10), 2f64.powi(-10), 2f64.powi(10)]);
+        let scaled = scale_rows_cols(m.as_ref(), &d, &d);
+        assert!((0..4).all(|i| (0.5..=2.0).contains(&scaled[(i, i)])), "{scaled:?}");
+        assert!(channel_scales(Mat::<f64>::zeros(4, 4).as_ref(), 2, "test").is_err());
+    }
 
     #[test]
     fn symmetric_square_root_squares_back() {

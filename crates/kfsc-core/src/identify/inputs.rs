@@ -61,7 +61,9 @@ use super::covariance::NoiseCovariances;
 use super::{accumulate_gram, check_order, select_order, IdentifiedModel, IdentifyOptions, NoiseRoute, Order};
 use super::{OrderSelection, Weighting};
 use crate::error::{Error, Result};
-use crate::linalg::{check_finite, pseudo_inverse, spectral_radius, symmetric_eigenvalues, symmetrize};
+use crate::linalg::{
+    channel_scales, check_finite, pseudo_inverse, scale_rows_cols, spectral_radius, symmetric_eigenvalues, symmetrize,
+};
 use crate::model::InnovationsModel;
 use crate::riccati::dare;
 
@@ -464,16 +466,24 @@ pub fn identify_deterministic(
         Order::Fixed(n) => (n, None),
         Order::Auto => {
             let sff = symmetrize(condition(&fut_y, &fut_y).as_ref());
-            let sel = select_order(spp.as_ref(), sfp.as_ref(), sff.as_ref(), m, columns, n_max)?;
+            let sel = select_order(spp.as_ref(), sfp.as_ref(), sff.as_ref(), (m, q), columns, n_max)?;
             (sel.order, Some(sel))
         }
     };
-    // Sigma_{pp|u}^+ and its square root, from one eigendecomposition (noise-free data make
-    // it singular: directions below RANK_TOL of the largest are dropped).
-    let (pinv, pinv_sqrt) = pseudo_functions(spp.as_ref())?;
+    // Sigma_{pp|u}^+ and its square root, from one eigendecomposition of the
+    // channel-equilibrated D^{-1} Sigma_{pp|u} D^{-1} (powers of two per input and output,
+    // as in `realize`; noise-free data make it singular: directions below RANK_TOL of the
+    // largest are dropped, which the equilibration makes independent of the channels'
+    // units). MOESP's square root is then W = D Sigma~^{1/2}, W^{-1} = Sigma~^{+1/2} D^{-1}.
+    let scales = channel_scales(spp.as_ref(), q, "past covariance given the future inputs")?;
+    let (pinv, root) = pseudo_functions(scale_rows_cols(spp.as_ref(), &scales, &scales).as_ref())?;
+    let pinv = scale_rows_cols(pinv.as_ref(), &scales, &scales);
     let g = &sfp * &pinv;
     let (gw, w_inv) = match opts.weighting {
-        Weighting::Moesp => (&sfp * &pinv_sqrt, pinv_sqrt),
+        Weighting::Moesp => {
+            let w_inv = scale_rows_cols(root.as_ref(), &vec![1.0; p * q], &scales);
+            (&sfp * w_inv.transpose(), w_inv)
+        }
         Weighting::Identity => (g.clone(), Mat::identity(p * q, p * q)),
     };
     let svd =
@@ -625,7 +635,12 @@ fn check_excitation(covariance: MatRef<'_, f64>, m: usize, mu: usize, s: usize) 
     let q = m + mu;
     let idx: Vec<usize> = (0..s).flat_map(|a| (0..mu).map(move |i| a * q + i)).collect();
     let cov = Mat::from_fn(idx.len(), idx.len(), |i, j| covariance[(idx[i], idx[j])]);
-    let rank = psd_rank(cov.as_ref())?;
+    // Equilibrated per input (powers of two), so that inputs in very different units are not
+    // mistaken for collinear ones; an input without variance fails the per-input check below.
+    let rank = match channel_scales(cov.as_ref(), mu, "covariance of the input windows") {
+        Ok(d) => psd_rank(scale_rows_cols(cov.as_ref(), &d, &d).as_ref())?,
+        Err(_) => 0,
+    };
     if rank == mu * s {
         return Ok(rank);
     }

@@ -33,7 +33,7 @@ use std::str::FromStr;
 use faer::{Mat, MatRef};
 
 use crate::error::{Error, Result};
-use crate::linalg::{check_finite, pseudo_inverse, symmetric_function, symmetrize};
+use crate::linalg::{channel_scales, check_finite, pseudo_inverse, scale_rows_cols, symmetric_function, symmetrize};
 use crate::model::InnovationsModel;
 
 pub mod covariance;
@@ -550,18 +550,24 @@ pub(crate) fn check_order(order: Order, m: usize, p: usize, f: usize) -> Result<
     }
 }
 
-/// Bauer's singular value criterion on the canonical correlations.
+/// Bauer's singular value criterion on the canonical correlations (`m` outputs; the past
+/// stacks `past_channels` entries per time step: `m`, or inputs and outputs).
 pub(crate) fn select_order(
     sigma_pp: MatRef<'_, f64>,
     sigma_fp: MatRef<'_, f64>,
     sigma_ff: MatRef<'_, f64>,
-    m: usize,
+    (m, past_channels): (usize, usize),
     columns: usize,
     n_max: usize,
 ) -> Result<OrderSelection> {
-    let pp = symmetric_function(sigma_pp, "past covariance", |x| 1.0 / x.sqrt())?;
-    let ff = symmetric_function(sigma_ff, "future covariance", |x| 1.0 / x.sqrt())?;
-    let normalised = &ff * sigma_fp * &pp;
+    // The canonical correlations are the singular values of Sigma_ff^{-1/2} Sigma_fp
+    // Sigma_pp^{-1/2} for any square roots; from the channel-equilibrated covariances (see
+    // `realize`), so that outputs in very different units do not look collinear.
+    let dp = channel_scales(sigma_pp, past_channels, "past covariance")?;
+    let df = channel_scales(sigma_ff, m, "future covariance")?;
+    let pp = symmetric_function(scale_rows_cols(sigma_pp, &dp, &dp).as_ref(), "past covariance", |x| 1.0 / x.sqrt())?;
+    let ff = symmetric_function(scale_rows_cols(sigma_ff, &df, &df).as_ref(), "future covariance", |x| 1.0 / x.sqrt())?;
+    let normalised = &ff * scale_rows_cols(sigma_fp, &df, &dp) * &pp;
     let mut corr = normalised
         .singular_values()
         .map_err(|_| Error::Decomposition { what: "singular value decomposition".into() })?;
@@ -678,17 +684,26 @@ pub fn realize(
     crate::linalg::check_shape("covariance", covariance, mp + mf, mp + mf, "m (past + future) square")?;
     let sigma_pp = covariance.submatrix(0, 0, mp, mp).to_owned();
     let sigma_fp = covariance.submatrix(mp, 0, mf, mp);
-    // Sigma_pp^{-1} (identity weighting) or W^{-1} = Sigma_pp^{-1/2} (MOESP) from one
-    // eigendecomposition of Sigma_pp, which also decides its conditioning.
+    // Sigma_pp^{-1} (identity weighting) or W^{-1} (MOESP) from one eigendecomposition of
+    // the channel-equilibrated Sigma~ = D^{-1} Sigma_pp D^{-1} (D = diag(1 / d), powers of
+    // two per output: `channel_scales`), which also decides the conditioning, so that
+    // outputs in very different units are not mistaken for collinear ones. For MOESP the
+    // square root is W = D Sigma~^{1/2} (W W' = Sigma_pp): any square root gives the same
+    // O^_f, K^_p and singular values, since it changes G^ W only by an orthogonal factor on
+    // the right. With outputs of one binade W is the symmetric root to the last bit.
+    let what = "past covariance (1/N) sum Y-_k Y-_k'";
+    let d = channel_scales(sigma_pp.as_ref(), m, what)?;
+    let equilibrated = scale_rows_cols(sigma_pp.as_ref(), &d, &d);
     let (gw, w_inv) = match opts.weighting {
         Weighting::Identity => {
-            let inv = symmetric_function(sigma_pp.as_ref(), "past covariance (1/N) sum Y-_k Y-_k'", |x| 1.0 / x)?;
-            (sigma_fp * &inv, Mat::identity(mp, mp))
+            let inv = symmetric_function(equilibrated.as_ref(), what, |x| 1.0 / x)?;
+            (sigma_fp * scale_rows_cols(inv.as_ref(), &d, &d), Mat::identity(mp, mp))
         }
         Weighting::Moesp => {
-            let w_inv =
-                symmetric_function(sigma_pp.as_ref(), "past covariance (1/N) sum Y-_k Y-_k'", |x| 1.0 / x.sqrt())?;
-            (sigma_fp * &w_inv, w_inv)
+            // W^{-1} = Sigma~^{-1/2} D^{-1}, and G^ W = Sigma_fp W^{-T}.
+            let root = symmetric_function(equilibrated.as_ref(), what, |x| 1.0 / x.sqrt())?;
+            let w_inv = scale_rows_cols(root.as_ref(), &vec![1.0; mp], &d);
+            (sigma_fp * w_inv.transpose(), w_inv)
         }
     };
 
@@ -697,7 +712,7 @@ pub fn realize(
         Order::Fixed(n) => (n, None),
         Order::Auto => {
             let sigma_ff = covariance.submatrix(mp, mp, mf, mf);
-            let sel = select_order(sigma_pp.as_ref(), sigma_fp, sigma_ff, m, columns, n_max)?;
+            let sel = select_order(sigma_pp.as_ref(), sigma_fp, sigma_ff, (m, m), columns, n_max)?;
             (sel.order, Some(sel))
         }
     };
@@ -771,6 +786,9 @@ pub fn markov_parameters(a: MatRef<'_, f64>, c: MatRef<'_, f64>, k: MatRef<'_, f
     }
     out
 }
+
+#[cfg(test)]
+mod units_tests;
 
 #[cfg(test)]
 mod tests {
