@@ -149,3 +149,39 @@ fn inputs_in_units_a_million_apart_give_the_same_model() {
     println!("C A^k B, D: relative difference {diff:.1e}");
     assert!(diff < 1e-11, "C A^k B, D differ by {diff:e}");
 }
+
+/// PEM with inputs runs on inputs scaled per channel by powers of two, so inputs rescaled by
+/// powers of two give the refined model bit for bit (with B, D in their units), and inputs a
+/// factor 1e10 apart a model within the statistical stop's resolution of the plain one
+/// (8e-5 in the Markov parameters; the loop in the raw units ended 3e-3 away).
+#[test]
+fn pem_with_inputs_does_not_depend_on_the_inputs_units() {
+    let truth = mimo_with_inputs(true);
+    let u = white_input(800, 2, 11);
+    let y = simulate_with_inputs(&SystemModel::Innovations(truth), u.as_ref(), 11, false).unwrap().outputs;
+    let opts = IdentifyOptions { refine: Refine::Pem, ..IdentifyOptions::with_order(Order::Fixed(3)) };
+    let fit = |units: &[f64]| {
+        let scaled = in_units(u.as_ref(), units);
+        let id = identify_with_inputs(&[y.as_ref()], &[scaled.as_ref()], &opts, &InputOptions::default()).unwrap();
+        assert!(id.refinement.as_ref().is_some_and(|r| r.iterations > 0), "{units:?}: {:?}", id.refinement);
+        let back = |x: MatRef<'_, f64>| Mat::from_fn(x.nrows(), 2, |i, j| x[(i, j)] * units[j]);
+        let m = id.model;
+        (m.a().to_owned(), m.c().to_owned(), m.k().to_owned(), back(m.b()), back(m.d()))
+    };
+    let plain = fit(&[1.0, 1.0]);
+    assert_eq!(fit(&[2f64.powi(-20), 2f64.powi(20)]), plain);
+    let (a, c, k, b, d) = fit(&[1e-5, 1e5]);
+    let ours = [
+        markov_parameters(a.as_ref(), c.as_ref(), k.as_ref(), 6),
+        markov_parameters(a.as_ref(), c.as_ref(), b.as_ref(), 6),
+    ];
+    let theirs = [
+        markov_parameters(plain.0.as_ref(), plain.1.as_ref(), plain.2.as_ref(), 6),
+        markov_parameters(plain.0.as_ref(), plain.1.as_ref(), plain.3.as_ref(), 6),
+    ];
+    let diff = relative_difference(&ours[0], &theirs[0])
+        .max(relative_difference(&ours[1], &theirs[1]))
+        .max((&d - &plain.4).norm_max() / plain.4.norm_max());
+    println!("refined model, inputs 1e10 apart: relative difference {diff:.1e}");
+    assert!(diff < 1e-3, "the refined models differ by {diff:e}");
+}
