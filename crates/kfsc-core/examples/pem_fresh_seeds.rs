@@ -134,17 +134,31 @@ fn summary(values: &mut [f64]) -> (f64, f64, f64) {
     (quantile(values, 0.5), quantile(values, 0.95), values[values.len() - 1])
 }
 
-/// The `--routes` mode (module docs).
-fn routes(
-    name: &str,
-    truth: &InnovationsModel,
-    noise: Option<&NoiseModel>,
+/// One cell of a study: the system, its record length and the number of trials.
+struct Cell<'a> {
+    name: &'a str,
+    truth: &'a InnovationsModel,
+    noise: Option<&'a NoiseModel>,
     samples: usize,
     trials: u64,
-) -> Result<(), Box<dyn std::error::Error>> {
+}
+
+impl Cell<'_> {
+    /// The covariance route unrefined at the true order, and the refinement `identify()`
+    /// would apply (burn-in `p`).
+    fn options(&self) -> (IdentifyOptions, PemOptions) {
+        let options =
+            IdentifyOptions { refine: Refine::None, ..IdentifyOptions::with_order(Order::Fixed(self.truth.n())) };
+        let pem = PemOptions { burn_in: options.past, ..PemOptions::default() };
+        (options, pem)
+    }
+}
+
+/// The `--routes` mode (module docs).
+fn routes(cell: &Cell<'_>) -> Result<(), Box<dyn std::error::Error>> {
+    let Cell { name, truth, noise, samples, trials } = *cell;
     let (n, m) = (truth.n(), truth.m());
-    let options = IdentifyOptions { refine: Refine::None, ..IdentifyOptions::with_order(Order::Fixed(n)) };
-    let pem = PemOptions { burn_in: options.past, ..PemOptions::default() };
+    let (options, pem) = cell.options();
     let (mut alone, mut refined, mut better) = (Vec::new(), Vec::new(), 0);
     for trial in 0..trials {
         let y = simulated(truth, noise, samples, SEEDS + trial)?;
@@ -175,16 +189,10 @@ fn routes(
 }
 
 /// The `--kappa` mode (module docs).
-fn kappa(
-    name: &str,
-    truth: &InnovationsModel,
-    noise: Option<&NoiseModel>,
-    samples: usize,
-    trials: u64,
-) -> Result<(), Box<dyn std::error::Error>> {
+fn kappa(cell: &Cell<'_>) -> Result<(), Box<dyn std::error::Error>> {
+    let Cell { name, truth, noise, samples, trials } = *cell;
     let n = truth.n();
-    let options = IdentifyOptions { refine: Refine::None, ..IdentifyOptions::with_order(Order::Fixed(n)) };
-    let pem = PemOptions { burn_in: options.past, ..PemOptions::default() };
+    let (options, pem) = cell.options();
     // Per trial: J of the start, J of the refined model before the check, shift / gain.
     let mut rows = Vec::new();
     for trial in 0..trials {
@@ -252,10 +260,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let samples: usize = samples.parse()?;
     let trials: u64 = trials.parse()?;
     if rest.first().is_some_and(|a| a == "--routes") {
-        return routes(name, &truth, noise.as_ref(), samples, trials);
+        return routes(&Cell { name, truth: &truth, noise: noise.as_ref(), samples, trials });
     }
     if rest.first().is_some_and(|a| a == "--kappa") {
-        return kappa(name, &truth, noise.as_ref(), samples, trials);
+        return kappa(&Cell { name, truth: &truth, noise: noise.as_ref(), samples, trials });
     }
     let fits_only = rest.first().is_some_and(|a| a == "--fits");
     let cap = if fits_only { 30 } else { rest.first().map_or(Ok(30), |c| c.parse())? };
