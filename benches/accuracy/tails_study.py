@@ -442,8 +442,10 @@ def distance(a):
     print(f"  gain quantiles {np.round(np.quantile(gain, [.1, .5, .9]), 2)}; moved {np.round(np.quantile(moved, [.1, .5, .9]), 2)}")
     print(f"  ratio moved/gain quantiles {np.round(np.quantile(ratio, [.1, .5, .9, .95]), 2)}")
     print(f"  ratio where pem > 1.2 cov ({worse.sum()}): {np.round(np.quantile(ratio[worse], [.1, .5, .9]), 2) if worse.any() else '-'}")
-    # J_pem is the library's default, which applies its own check (kappa = SHIFT_RATIO = 2):
-    # the rows below are meaningful for kappa <= 2 only (a rejected trial's PEM model is gone).
+    # J_pem is the library's default, which applies its own check (kappa = SHIFT_RATIO, 2 when
+    # this study was run, 1.5 since 2026-12-24): the rows below are meaningful for kappa <=
+    # SHIFT_RATIO only (a rejected trial's PEM model is gone). `pem_fresh_seeds --kappa`
+    # refines before the check, for any kappa.
     for kappa in (1.5, 2, 3, 5):
         pick = ratio <= kappa
         show(f"moved/gain <= {kappa} ({pick.mean():.2f})", np.where(pick, jp, jc))
