@@ -59,6 +59,7 @@ pub mod forecast;
 pub mod identify;
 #[cfg(feature = "nalgebra")]
 pub mod interop;
+pub mod jacobi;
 pub mod linalg;
 pub mod lyapunov;
 pub mod model;

@@ -38,6 +38,7 @@ use faer::{Mat, MatRef};
 use crate::error::{Error, Result};
 use crate::filter::Predictor;
 use crate::filter_missing::predict_states_missing_with_inputs;
+use crate::jacobi::graded_symmetric_function;
 use crate::linalg::symmetric_function;
 use crate::model::InnovationsModel;
 
@@ -201,7 +202,13 @@ pub fn validate_with_inputs(
 
     let predicted = predicted_error(model, predictor)?;
     let s = predicted.output;
-    let s_inv_half = symmetric_function(s.as_ref(), "filter's innovation covariance", |v| 1.0 / v.sqrt())?;
+    // The symmetric S^{-1/2}; for outputs in very different units, whose S the tridiagonal
+    // eigensolver cannot resolve, by Jacobi rotations (crate::jacobi), which can.
+    let what = "filter's innovation covariance";
+    let s_inv_half = match symmetric_function(s.as_ref(), what, |v| 1.0 / v.sqrt()) {
+        Err(Error::SingularCovariance { .. }) => graded_symmetric_function(s.as_ref(), what, |v| 1.0 / v.sqrt())?,
+        other => other?,
+    };
     let steps: Vec<usize> = (options.skip..y.nrows()).filter(|&k| (0..m).all(|j| !y[(k, j)].is_nan())).collect();
     if steps.len() < options.lags + 2 {
         return Err(Error::invalid(

@@ -251,3 +251,31 @@ fn k_step_with_inputs_at_one_step_is_the_one_step_prediction_and_matches_a_loop(
     assert!((k3[(10, 0)] - want).abs() <= 1e-12 * (1.0 + want.abs()));
     assert!(k3[(1, 0)].is_nan());
 }
+
+/// Outputs in units 1e12 apart (the filter's model in the same units): the innovation
+/// covariance's eigenvalues span about 1e24, which the tridiagonal eigensolver cannot
+/// resolve; the Jacobi route whitens it. The scale-free statistics, NIS and Hosking's
+/// portmanteau, equal those of the data in their own units.
+#[test]
+fn outputs_in_very_different_units_validate_to_the_same_statistics() {
+    let truth = two_outputs();
+    let y = simulate_innovations(&truth, 3000, 5, false).unwrap().outputs;
+    let units = [1e6, 1e-6];
+    let scaled_y = Mat::from_fn(y.nrows(), 2, |k, j| y[(k, j)] * units[j]);
+    let scaled = InnovationsModel::new(
+        truth.a().to_owned(),
+        Mat::from_fn(2, 2, |i, j| truth.c()[(i, j)] * units[i]),
+        Mat::from_fn(2, 2, |i, j| truth.k()[(i, j)] / units[j]),
+        Mat::from_fn(2, 2, |i, j| truth.r()[(i, j)] * units[i] * units[j]),
+    )
+    .unwrap();
+    let options = ValidateOptions::default();
+    let plain = validate(&truth, &ce(&truth), y.as_ref(), &options).unwrap();
+    let ours = validate(&scaled, &ce(&scaled), scaled_y.as_ref(), &options).unwrap();
+    let relative = |a: f64, b: f64| (a - b).abs() / b.abs();
+    let (nis, q) =
+        (relative(ours.nis.mean, plain.nis.mean), relative(ours.ljung_box.statistic, plain.ljung_box.statistic));
+    println!("NIS mean {nis:.1e}, Hosking's Q {q:.1e} relative difference");
+    assert!(nis < 1e-9 && q < 1e-9, "NIS {nis:e}, Q {q:e}");
+    assert_eq!(ours.nis.fraction_outside_99, plain.nis.fraction_outside_99);
+}
