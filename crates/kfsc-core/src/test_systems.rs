@@ -89,3 +89,16 @@ pub fn paper_with_inputs() -> InnovationsModel {
 pub fn paper_with_wrong_inputs() -> InnovationsModel {
     paper().with_inputs(mat![[0.8, 0.1], [0.5, -1.0], [0.2, 0.3]], mat![[0.3, 0.0]]).expect("valid")
 }
+
+/// `model` (output-only) with output `i` in units `units[i]` times as large: `C` and `R`
+/// scaled on the output side, `K` on the innovation side.
+pub fn in_output_units(model: &InnovationsModel, units: &[f64]) -> InnovationsModel {
+    let (n, m) = (model.n(), model.m());
+    InnovationsModel::new(
+        model.a().to_owned(),
+        Mat::from_fn(m, n, |i, j| model.c()[(i, j)] * units[i]),
+        Mat::from_fn(n, m, |i, j| model.k()[(i, j)] / units[j]),
+        Mat::from_fn(m, m, |i, j| model.r()[(i, j)] * units[i] * units[j]),
+    )
+    .expect("valid")
+}

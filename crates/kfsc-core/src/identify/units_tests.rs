@@ -8,7 +8,7 @@ use super::{identify_with_inputs, InputOptions};
 use crate::linalg::symmetric_function;
 use crate::model::SystemModel;
 use crate::simulate::{simulate_innovations, simulate_with_inputs};
-use crate::test_systems::{mimo_with_inputs, white_input};
+use crate::test_systems::{in_output_units, mimo_with_inputs, white_input};
 
 /// Two outputs, three states, output-only.
 fn two_outputs() -> InnovationsModel {
@@ -108,13 +108,7 @@ fn outputs_in_units_a_million_apart_are_identified() {
 
     // The default route and PEM, the CE filter and its evaluation against the truth in the
     // same units all go through.
-    let truth_scaled = InnovationsModel::new(
-        truth.a().to_owned(),
-        Mat::from_fn(2, 3, |i, j| truth.c()[(i, j)] * units[i]),
-        Mat::from_fn(3, 2, |i, j| truth.k()[(i, j)] / units[j]),
-        Mat::from_fn(2, 2, |i, j| truth.r()[(i, j)] * units[i] * units[j]),
-    )
-    .unwrap();
+    let truth_scaled = in_output_units(&truth, &units);
     for refine in [Refine::None, Refine::Pem] {
         let opts = IdentifyOptions { refine, ..IdentifyOptions::with_order(Order::Fixed(3)) };
         let id = identify(&[scaled.as_ref()], &opts).unwrap();

@@ -262,13 +262,7 @@ fn outputs_in_very_different_units_validate_to_the_same_statistics() {
     let y = simulate_innovations(&truth, 3000, 5, false).unwrap().outputs;
     let units = [1e6, 1e-6];
     let scaled_y = Mat::from_fn(y.nrows(), 2, |k, j| y[(k, j)] * units[j]);
-    let scaled = InnovationsModel::new(
-        truth.a().to_owned(),
-        Mat::from_fn(2, 2, |i, j| truth.c()[(i, j)] * units[i]),
-        Mat::from_fn(2, 2, |i, j| truth.k()[(i, j)] / units[j]),
-        Mat::from_fn(2, 2, |i, j| truth.r()[(i, j)] * units[i] * units[j]),
-    )
-    .unwrap();
+    let scaled = crate::test_systems::in_output_units(&truth, &units);
     let options = ValidateOptions::default();
     let plain = validate(&truth, &ce(&truth), y.as_ref(), &options).unwrap();
     let ours = validate(&scaled, &ce(&scaled), scaled_y.as_ref(), &options).unwrap();
