@@ -32,7 +32,9 @@ pub fn jacobi_eigen(m: MatRef<'_, f64>) -> Result<(Vec<f64>, Mat<f64>)> {
                 if apq == 0.0 {
                     continue;
                 }
-                if apq.abs() <= f64::EPSILON * (a[(p, p)] * a[(q, q)]).abs().sqrt() {
+                // The square roots taken apart, so that entries near the ends of the
+                // exponent range do not underflow or overflow in the product.
+                if apq.abs() <= f64::EPSILON * a[(p, p)].abs().sqrt() * a[(q, q)].abs().sqrt() {
                     a[(p, q)] = 0.0;
                     a[(q, p)] = 0.0;
                     continue;
@@ -85,7 +87,9 @@ pub fn graded_symmetric_function(m: MatRef<'_, f64>, what: &str, f: impl Fn(f64)
     if n > 0 && !well_conditioned {
         return Err(singular(if max > 0.0 { (min / max).max(0.0) } else { 0.0 }));
     }
-    let (lambda, v) = jacobi_eigen(m)?;
+    let (lambda, v) = jacobi_eigen(m).map_err(|_| Error::Decomposition {
+        what: format!("Jacobi eigendecomposition of the {what} (its entries span too many orders of magnitude)"),
+    })?;
     if lambda.iter().any(|&x| x.is_nan() || x <= 0.0) {
         return Err(singular(0.0));
     }
