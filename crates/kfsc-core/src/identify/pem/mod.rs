@@ -104,6 +104,7 @@ mod inputs;
 mod lagged;
 mod lagged_inputs;
 mod recursion;
+mod units;
 
 pub use consistency::ConsistencyCheck;
 #[cfg(test)]
@@ -192,8 +193,9 @@ pub fn refine(
 /// inputs that drove the outputs `y_i`): the predictor of `pem/inputs.rs` over
 /// `theta = (A, C, K, B, D)`, with `D` held at 0 unless `feedthrough`; the lagged form of
 /// `pem/lagged_inputs.rs` where it is the cheaper, as without inputs. The loop runs on the
-/// inputs scaled per channel by powers of two towards a unit root mean square (exact), so
-/// that its path does not depend on the inputs' units beyond a factor of two.
+/// inputs scaled per channel by powers of two towards a unit root mean square
+/// (`pem/units.rs`, exact), so that its path does not depend on the inputs' units beyond a
+/// factor of two.
 pub fn refine_with_inputs(
     trajectories: &[MatRef<'_, f64>],
     inputs: &[MatRef<'_, f64>],
@@ -230,47 +232,17 @@ pub fn refine_with_inputs(
         )?;
         check_finite(&name, *u)?;
     }
-    // Inputs in very different units give columns of B and D of very different sizes, and
-    // the DDLC basis, orthonormal in the Euclidean metric of theta, would be oriented by the
-    // units. The loop runs on the inputs scaled per channel by the power of two nearest to
-    // the inverse of its root mean square (exact in floating point: the same predictor and
-    // cost at the correspondingly scaled B, D), and B, D are mapped back. Inputs within a
-    // factor of about 1.4 of unit root mean square are not scaled.
-    let scales = input_scales(inputs, mu);
-    if scales.iter().all(|&s| s == 1.0) {
+    // The loop runs with the inputs scaled towards a unit root mean square by powers of two
+    // (`pem/units.rs`).
+    let su = units::input_scales(inputs, mu);
+    if su.iter().all(|&s| s == 1.0) {
         return refine_general(trajectories, Some((inputs, feedthrough)), start, options, true);
     }
-    let scaled: Vec<Mat<f64>> =
-        inputs.iter().map(|u| Mat::from_fn(u.nrows(), mu, |k, j| u[(k, j)] * scales[j])).collect();
-    let refs: Vec<MatRef<'_, f64>> = scaled.iter().map(|u| u.as_ref()).collect();
-    let per_column =
-        |x: MatRef<'_, f64>, f: &dyn Fn(f64) -> f64| Mat::from_fn(x.nrows(), mu, |i, j| x[(i, j)] * f(scales[j]));
-    let start_scaled =
-        InnovationsModel::new(start.a().to_owned(), start.c().to_owned(), start.k().to_owned(), start.r().to_owned())?
-            .with_inputs(per_column(start.b(), &|s| 1.0 / s), per_column(start.d(), &|s| 1.0 / s))?;
-    let (model, report) = refine_general(trajectories, Some((&refs, feedthrough)), &start_scaled, options, true)?;
-    let (b, d) = (per_column(model.b(), &|s| s), per_column(model.d(), &|s| s));
-    let model =
-        InnovationsModel::new(model.a().to_owned(), model.c().to_owned(), model.k().to_owned(), model.r().to_owned())?
-            .with_inputs(b, d)?;
-    Ok((model, report))
-}
-
-/// Per input channel, `2^{-e}` with `e` the rounded `log2` of its root mean square over all
-/// trajectories (1 for a channel that is zero throughout).
-fn input_scales(inputs: &[MatRef<'_, f64>], mu: usize) -> Vec<f64> {
-    let rows: usize = inputs.iter().map(|u| u.nrows()).sum();
-    (0..mu)
-        .map(|j| {
-            let square: f64 = inputs.iter().map(|u| (0..u.nrows()).map(|k| u[(k, j)] * u[(k, j)]).sum::<f64>()).sum();
-            let mean_square = square / rows.max(1) as f64;
-            if mean_square.is_finite() && mean_square > 0.0 {
-                crate::linalg::power_of_two(-(0.5 * mean_square.log2()).round() as i32)
-            } else {
-                1.0
-            }
-        })
-        .collect()
+    let u = units::scaled(inputs, &su);
+    let u_refs: Vec<MatRef<'_, f64>> = u.iter().map(|x| x.as_ref()).collect();
+    let start_scaled = units::in_input_units(start, &su)?;
+    let (model, report) = refine_general(trajectories, Some((&u_refs, feedthrough)), &start_scaled, options, true)?;
+    Ok((units::in_input_units(&model, &units::reciprocal(&su))?, report))
 }
 
 /// [`refine`], with the lagged form ([`lagged`]) where it is the cheaper or, for
