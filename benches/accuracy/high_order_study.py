@@ -1,9 +1,11 @@
 #!/usr/bin/env python3
 """PEM against the covariance route on random high-order systems (docs/accuracy.md, "Outside
-the benchmark: random high-order systems").
+the benchmark: random systems").
 
     .venv/bin/python benches/accuracy/high_order_study.py
     .venv/bin/python benches/accuracy/high_order_study.py --orders
+    .venv/bin/python benches/accuracy/high_order_study.py --shapes
+    .venv/bin/python benches/accuracy/high_order_study.py --mle
 
 System `s` of a cell (n states, m outputs) is drawn with numpy's default_rng(100 + s): `A`
 Gaussian scaled to spectral radius 0.9, `C` Gaussian, `Q = 0.2 G G' / n + 0.05 I` (G
@@ -14,6 +16,14 @@ order chosen by `order="auto"`; every filter is scored by the exact J_output aga
 
 `--orders`: how often `order="auto"` (defaults p = f = 5) chooses each order on the accuracy
 benchmark's systems, 100 fresh trials per cell (seeds 15_000_000 + i, off every other study's).
+
+`--shapes`: ten shapes (n, m) of random system, 10 systems each (default_rng(1000 + s),
+record seed s), T such that the record holds 200 counted output values per parameter at the
+true order, p = max(5, ceil(2n/m) + 1): median J_output of the covariance route, of PEM and
+of the candidate rule "refine only if n <= a + 1" (a the order of order="auto").
+
+`--mle`: the first shape (4 states, 1 output, T = 1609) against statsmodels' SARIMAX(4, 0, 4)
+exact maximum likelihood (benches/accuracy/compare.py's conversion), per system.
 """
 
 import os
@@ -22,6 +32,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import collections
+import math
 import pathlib
 import sys
 
@@ -60,9 +71,69 @@ def chosen_orders():
             print(f"| {name}, {samples} | {truth.n} | {counts} |", flush=True)
 
 
+SHAPES = [(4, 1), (6, 1), (6, 2), (8, 2), (8, 4), (10, 3), (6, 6), (12, 6), (16, 8), (4, 4)]
+
+
+def shape_record(n, m, s):
+    p = max(5, math.ceil(2 * n / m) + 1)
+    samples = 200 * 2 * n + p  # N m / d = 200 at the true order, d = 2 n m
+    truth = system(n, m, 1000 + s)
+    return truth, truth.simulate(samples, seed=s), p, samples
+
+
+def j_of(truth, y, order, p, refine):
+    return kfsc.evaluate(truth, kfsc.ce_filter(kfsc.identify(y, order, past=p, future=p, refine=refine)))["j_output"]
+
+
+def shapes():
+    print("| n, m | T | covariance route | PEM | rule n <= a + 1 (refines in) | PEM better |")
+    print("|---|---|---|---|---|---|")
+    for n, m in SHAPES:
+        j = {"none": [], "pem": [], "rule": []}
+        refined = 0
+        for s in range(10):
+            truth, y, p, samples = shape_record(n, m, s)
+            j0, j1 = j_of(truth, y, n, p, "none"), j_of(truth, y, n, p, "pem")
+            a = np.asarray(kfsc.identify(y, "auto", past=p, future=p, refine="none").A).shape[0]
+            refined += n <= a + 1
+            j["none"].append(j0)
+            j["pem"].append(j1)
+            j["rule"].append(j1 if n <= a + 1 else j0)
+        med = {k: np.median(v) for k, v in j.items()}
+        better = int(np.sum(np.array(j["pem"]) < np.array(j["none"])))
+        print(
+            f"| {n}, {m} | {samples} | {med['none']:.3f} | {med['pem']:.3f} | {med['rule']:.3f} ({refined} of 10) | "
+            f"{better} of 10 |",
+            flush=True,
+        )
+
+
+def mle():
+    import warnings
+
+    warnings.filterwarnings("ignore")
+    n, m = SHAPES[0]
+    print("| system | rho(A - K C) | covariance route | PEM | SARIMAX MLE |")
+    print("|---|---|---|---|---|")
+    for s in range(10):
+        truth, y, p, _ = shape_record(n, m, s)
+        a, c, k = (np.asarray(x) for x in (truth.A, truth.C, truth.K))
+        rho = max(abs(np.linalg.eigvals(a - k @ c)))
+        j_mle = kfsc.evaluate(truth, kfsc.ce_filter(compare.fit_statsmodels(y, n)))["j_output"]
+        print(
+            f"| {s} | {rho:.2f} | {j_of(truth, y, n, p, 'none'):.4f} | {j_of(truth, y, n, p, 'pem'):.4f} | "
+            f"{j_mle:.4f} |",
+            flush=True,
+        )
+
+
 def main():
     if "--orders" in sys.argv[1:]:
         return chosen_orders()
+    if "--shapes" in sys.argv[1:]:
+        return shapes()
+    if "--mle" in sys.argv[1:]:
+        return mle()
     print("| n, m, p, T | order | covariance route: median J | PEM: median J | PEM / route, per system | PEM better |")
     print("|---|---|---|---|---|---|")
     for n, m, p, samples in CELLS:

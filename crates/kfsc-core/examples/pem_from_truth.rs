@@ -1,6 +1,6 @@
 //! PEM from the subspace start and from the truth on random high-order systems: is PEM's
 //! loss there its estimator's or its optimiser's? (docs/accuracy.md, "Outside the benchmark:
-//! random high-order systems")
+//! random systems")
 //!
 //! ```text
 //! cargo run --release -p kfsc-core --example pem_from_truth -- N M P T SYSTEMS
