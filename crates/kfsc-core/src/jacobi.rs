@@ -13,7 +13,7 @@
 use faer::{Mat, MatRef};
 
 use crate::error::{Error, Result};
-use crate::linalg::{scale_rows_cols, symmetric_eigenvalues};
+use crate::linalg::correlation_rcond;
 
 /// Sweeps after which the iteration gives up (it converges quadratically, in well under
 /// ten for the sizes it is meant for).
@@ -76,16 +76,12 @@ pub fn jacobi_eigen(m: MatRef<'_, f64>) -> Result<(Vec<f64>, Mat<f64>)> {
 pub fn graded_symmetric_function(m: MatRef<'_, f64>, what: &str, f: impl Fn(f64) -> f64) -> Result<Mat<f64>> {
     let n = m.nrows();
     let singular = |rcond: f64| Error::SingularCovariance { what: what.to_string(), rcond };
-    // m is finite, so no comparison below meets a NaN.
-    if !m.is_all_finite() || (0..n).any(|i| m[(i, i)] <= 0.0) {
+    if !m.is_all_finite() {
         return Err(singular(0.0));
     }
-    let d: Vec<f64> = (0..n).map(|i| 1.0 / m[(i, i)].sqrt()).collect();
-    let ev = symmetric_eigenvalues(scale_rows_cols(m, &d, &d).as_ref())?;
-    let (min, max) = (ev.first().copied().unwrap_or(0.0), ev.last().copied().unwrap_or(0.0));
-    let well_conditioned = min > 1e-13 * max; // false for a NaN too
-    if n > 0 && !well_conditioned {
-        return Err(singular(if max > 0.0 { (min / max).max(0.0) } else { 0.0 }));
+    let rcond = if n == 0 { 1.0 } else { correlation_rcond(m)? };
+    if rcond <= 1e-13 {
+        return Err(singular(rcond));
     }
     let (lambda, v) = jacobi_eigen(m).map_err(|_| Error::Decomposition {
         what: format!("Jacobi eigendecomposition of the {what} (its entries span too many orders of magnitude)"),
@@ -100,7 +96,7 @@ pub fn graded_symmetric_function(m: MatRef<'_, f64>, what: &str, f: impl Fn(f64)
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::linalg::symmetric_function;
+    use crate::linalg::{scale_rows_cols, symmetric_function};
 
     /// On a well-scaled matrix it agrees with the tridiagonal route.
     #[test]

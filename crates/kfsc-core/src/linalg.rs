@@ -102,21 +102,36 @@ pub fn symmetric_eigenvalues(m: MatRef<'_, f64>) -> Result<Vec<f64>> {
 /// eigenvalue of `m` itself.
 pub fn check_positive_definite(name: &str, m: MatRef<'_, f64>) -> Result<()> {
     check_symmetric(name, m)?;
-    let n = m.nrows();
-    let positive_diagonal = (0..n).all(|i| m[(i, i)].is_finite() && m[(i, i)] > 0.0);
-    let definite = positive_diagonal && {
-        let d: Vec<f64> = (0..n).map(|i| 1.0 / m[(i, i)].sqrt()).collect();
-        let ev = symmetric_eigenvalues(scale_rows_cols(m, &d, &d).as_ref())?;
-        let min = ev.first().copied().unwrap_or(0.0);
-        let max = ev.last().copied().unwrap_or(0.0);
-        // NaN fails the comparison too, so it is reported rather than accepted.
-        min > 0.0 && min > 1e-14 * max
-    };
+    // NaN fails the comparison too, so it is reported rather than accepted.
+    let definite = correlation_rcond(m)? > 1e-14;
     if !definite {
         let min_eigenvalue = symmetric_eigenvalues(m)?.first().copied().unwrap_or(0.0);
         return Err(Error::NotPositiveDefinite { name: name.to_string(), min_eigenvalue });
     }
     Ok(())
+}
+
+/// The reciprocal condition number `lambda_min / lambda_max` of the correlation matrix
+/// `diag(M)^{-1/2} M diag(M)^{-1/2}` of the symmetric `M`: a conditioning free of the
+/// scales of `M`'s variables. 0 when a diagonal entry is not positive and finite, for an
+/// eigenvalue rounded below zero, and for an empty `M`.
+pub fn correlation_rcond(m: MatRef<'_, f64>) -> Result<f64> {
+    let n = m.nrows();
+    if (0..n).any(|i| !(m[(i, i)].is_finite() && m[(i, i)] > 0.0)) {
+        return Ok(0.0);
+    }
+    let d: Vec<f64> = (0..n).map(|i| 1.0 / m[(i, i)].sqrt()).collect();
+    let ev = symmetric_eigenvalues(scale_rows_cols(m, &d, &d).as_ref())?;
+    let (min, max) = (ev.first().copied().unwrap_or(0.0), ev.last().copied().unwrap_or(0.0));
+    Ok(if max > 0.0 { (min / max).max(0.0) } else { 0.0 })
+}
+
+/// `2^{-e}`, `e` the rounded `log2` of `sqrt(mean_square)`: the power of two that brings a
+/// variable of that mean square nearest to unit root mean square (`None` unless the mean
+/// square is positive and finite). Exact to apply in floating point.
+pub(crate) fn unit_scale(mean_square: f64) -> Option<f64> {
+    // |e| <= 1023 / 2 + 1 for any positive finite mean square, so 2^{-e} is a normal number.
+    (mean_square.is_finite() && mean_square > 0.0).then(|| power_of_two(-(0.5 * mean_square.log2()).round() as i32))
 }
 
 /// Power-of-two scales that equilibrate the channels of a covariance of stacked vectors
@@ -137,25 +152,20 @@ pub fn channel_scales(m: MatRef<'_, f64>, channels: usize, what: &str) -> Result
         return Err(Error::invalid("channels", channels, format!("a divisor of the covariance's side {side}")));
     }
     let blocks = side / channels;
-    let exponents = (0..channels)
+    let scales = (0..channels)
         .map(|c| {
             let variance = (0..blocks).map(|b| m[(b * channels + c, b * channels + c)]).sum::<f64>() / blocks as f64;
-            if variance.is_finite() && variance > 0.0 {
-                // |e| <= 1023 / 2 + 1 for any positive finite variance, so 2^{-e} is a normal number.
-                Ok((0.5 * variance.log2()).round() as i32)
-            } else {
-                Err(Error::SingularCovariance {
-                    what: format!("{what} (entry {c} of each time step has no variance)"),
-                    rcond: 0.0,
-                })
-            }
+            unit_scale(variance).ok_or_else(|| Error::SingularCovariance {
+                what: format!("{what} (entry {c} of each time step has no variance)"),
+                rcond: 0.0,
+            })
         })
-        .collect::<Result<Vec<i32>>>()?;
-    Ok((0..side).map(|i| power_of_two(-exponents[i % channels])).collect())
+        .collect::<Result<Vec<f64>>>()?;
+    Ok((0..side).map(|i| scales[i % channels]).collect())
 }
 
 /// `2^e` exactly, for `|e| <= 1022`.
-pub(crate) fn power_of_two(e: i32) -> f64 {
+fn power_of_two(e: i32) -> f64 {
     let e = e.clamp(-1022, 1023);
     f64::from_bits(((e + 1023) as u64) << 52)
 }

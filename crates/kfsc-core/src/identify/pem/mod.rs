@@ -233,11 +233,8 @@ pub fn refine_with_inputs(
         check_finite(&name, *u)?;
     }
     // The loop runs with the inputs scaled towards a unit root mean square by powers of two
-    // (`pem/units.rs`).
+    // (`pem/units.rs`; a scale of 1 leaves a channel as it is, bit for bit).
     let su = units::input_scales(inputs, mu);
-    if su.iter().all(|&s| s == 1.0) {
-        return refine_general(trajectories, Some((inputs, feedthrough)), start, options, true);
-    }
     let u = units::scaled(inputs, &su);
     let u_refs: Vec<MatRef<'_, f64>> = u.iter().map(|x| x.as_ref()).collect();
     let start_scaled = units::in_input_units(start, &su)?;

@@ -28,12 +28,7 @@ pub(super) fn input_scales(inputs: &[MatRef<'_, f64>], mu: usize) -> Vec<f64> {
     (0..mu)
         .map(|j| {
             let square: f64 = inputs.iter().map(|u| (0..u.nrows()).map(|k| u[(k, j)] * u[(k, j)]).sum::<f64>()).sum();
-            let mean_square = square / rows.max(1) as f64;
-            if mean_square.is_finite() && mean_square > 0.0 {
-                crate::linalg::power_of_two(-(0.5 * mean_square.log2()).round() as i32)
-            } else {
-                1.0
-            }
+            crate::linalg::unit_scale(square / rows.max(1) as f64).unwrap_or(1.0)
         })
         .collect()
 }
