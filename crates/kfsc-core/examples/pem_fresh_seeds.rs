@@ -201,9 +201,13 @@ fn kappa(cell: &Cell<'_>) -> Result<(), Box<dyn std::error::Error>> {
         let j_start = j_output(truth, &start.model)?;
         let checked = refine_identified(&[y.as_ref()], start.clone(), &pem)?;
         let report = checked.refinement.as_ref().ok_or("refine_identified gave no report")?;
-        // The covariance route's predictor is stable, so refine_identified started from the
-        // model itself, and pem::refine from it gives the same refined model.
-        let (refined, _) = refine(&[y.as_ref()], &start.model, &pem)?;
+        // The refined model before the check: the result when the check kept it, else (the
+        // covariance route's predictor is stable, so refine_identified started from the model
+        // itself) pem::refine from the same start, which gives it again.
+        let refined = match report.check {
+            Some(c) if !c.accepted => refine(&[y.as_ref()], &start.model, &pem)?.0,
+            _ => checked.model.clone(),
+        };
         let j_refined = j_output(truth, &refined)?;
         let ratio = match report.check {
             Some(c) if report.iterations > 0 => c.shift / c.gain.max(f64::MIN_POSITIVE),
