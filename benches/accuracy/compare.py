@@ -430,8 +430,14 @@ def main():
     parser.add_argument(
         "--update",
         default=None,
-        help="comma-separated methods to recompute on the trials of --results (same seeds, same data); "
-        "the other methods' results are kept",
+        help="comma-separated methods to recompute on the trials of --results (same seeds, same data), "
+        "on the systems of --systems; the other methods' results are kept",
+    )
+    parser.add_argument(
+        "--update-trials",
+        type=int,
+        default=None,
+        help="with --update: only the trials numbered below this (e.g. to extend a slow peer to more trials)",
     )
     parser.add_argument("--docs", action="store_true", help="write docs/accuracy.md and its figure")
     args = parser.parse_args()
@@ -442,14 +448,24 @@ def main():
     elif args.update:
         doc = json.loads(results.read_text())
         redo = args.update.split(",")
-        work = [(r["system"], r["samples"], r["trial"], redo) for r in doc["rows"]]
+        systems = set(args.systems.split(","))
+        limit = args.update_trials if args.update_trials is not None else math.inf
+        work = [
+            (r["system"], r["samples"], r["trial"], redo)
+            for r in doc["rows"]
+            if r["system"] in systems and r["trial"] < limit
+        ]
         start = time.time()
         with Pool(args.jobs) as pool:
             fresh = {(r["system"], r["samples"], r["trial"]): r for r in pool.imap_unordered(run_trial, work)}
         for r in doc["rows"]:
-            r.update({m: v for m, v in fresh[(r["system"], r["samples"], r["trial"])].items() if m in redo})
+            if (r["system"], r["samples"], r["trial"]) in fresh:
+                r.update({m: v for m, v in fresh[(r["system"], r["samples"], r["trial"])].items() if m in redo})
         doc["methods"] = [m for m in doc["methods"]] + [m for m in redo if m not in doc["methods"]]
-        doc["command"] += f"; then --update {args.update} ({datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds')}, {time.time() - start:.0f} s)"
+        only = "" if systems == set(SYSTEMS) else f" --systems {args.systems}"
+        if args.update_trials is not None:
+            only += f" --update-trials {args.update_trials}"
+        doc["command"] += f"; then --update {args.update}{only} ({datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds')}, {time.time() - start:.0f} s)"
         results.write_text(json.dumps(doc, indent=1) + "\n")
     else:
         sm_trials = args.statsmodels_trials if args.statsmodels_trials is not None else args.trials

@@ -2,15 +2,18 @@
 """Issue 13's tail at small T: diagnosis and candidate rules, on FRESH seeds only.
 
 Seeds are crc32("tails-study/system/T/trial"), a namespace disjoint from compare.py's
-crc32("system/T/trial"), so nothing here is chosen on the benchmark's trials.
+crc32("system/T/trial"), so nothing here is chosen on the benchmark's trials (`--namespace`
+names another).
 
     .venv/bin/python benches/accuracy/tails_study.py diagnose --system paper --samples 500 --trials 200
 
 Modes: `lr` (both routes, nfoursid with --peers, and the likelihood-ratio-test choice),
 `diagnose` (in-sample costs of the truth and of each fit, PEM from the truth by scipy),
 `candidates` (hold-out choice), `kfold` (k-fold choice), `scipy` (independent PEM with the
-memory bound rho <= rho_0 and with an estimated initial state), `mle` (SARIMAX). The sweeps
-of PEM's memory constant and stopping threshold in docs/accuracy.md were made with a
+memory bound rho <= rho_0 and with an estimated initial state), `mle` (SARIMAX), `exact`
+(the exact Gaussian MLE, SARIMAX's likelihood with the stationary initial state, iterated
+from the default's estimate: would it be the better criterion for PEM?). The sweeps of
+PEM's memory constant and stopping threshold in docs/accuracy.md were made with a
 temporary build switch that is not in the library. The results are in docs/accuracy.md,
 "Tails at small T".
 """
@@ -37,8 +40,11 @@ import compare  # noqa: E402  (systems, peers)
 kfsc = compare.kfsc
 
 
-def seed_of(system, samples, trial, namespace="tails-study"):
-    return zlib.crc32(f"{namespace}/{system}/{samples}/{trial}".encode()) & 0x7FFFFFFF
+NAMESPACE = "tails-study"
+
+
+def seed_of(system, samples, trial, namespace=None):
+    return zlib.crc32(f"{namespace or NAMESPACE}/{system}/{samples}/{trial}".encode()) & 0x7FFFFFFF
 
 
 def residuals(a, c, k, y):
@@ -126,8 +132,10 @@ def summary(rows, keys):
 
 
 def main():
+    global NAMESPACE
     ap = argparse.ArgumentParser()
-    ap.add_argument("mode", choices=["diagnose", "candidates", "lr", "mle", "kfold", "scipy", "distance"])
+    ap.add_argument("mode", choices=["diagnose", "candidates", "lr", "mle", "exact", "kfold", "scipy", "distance"])
+    ap.add_argument("--namespace", default=NAMESPACE, help="seed namespace (crc32 of 'NAMESPACE/system/T/trial')")
     ap.add_argument("--peers", action="store_true")
     ap.add_argument("--first", type=int, default=0, help="first trial (kfold, scipy)")
     ap.add_argument("--folds", type=int, default=5)
@@ -138,12 +146,15 @@ def main():
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
+    NAMESPACE = a.namespace
     if a.mode == "candidates":
         return candidates(a)
     if a.mode == "lr":
         return lr(a)
     if a.mode == "mle":
         return mle(a)
+    if a.mode == "exact":
+        return exact(a)
     if a.mode == "kfold":
         return kfold(a)
     if a.mode == "scipy":
@@ -292,6 +303,65 @@ def mle(a):
           f"p95 {q(v, .95):.4g}  max {max(v):.4g}; kfsc default median {q(k, .5):.4g}  "
           f"p95 {q(k, .95):.4g}  max {max(k):.4g}; per-trial default / MLE median "
           f"{np.median(k / v):.4g}, the default lower in {int((k < v).sum())}")
+
+
+def arma_params(model):
+    """SARIMAX's (phi, theta) of a scalar innovations model: det(zI - A), det(zI - A + K C)."""
+    a, c, k = (np.asarray(x, float) for x in (model.A, model.C, model.K))
+    return -np.poly(a)[1:], np.poly(a - k @ c)[1:]
+
+
+def exact_trial(args):
+    """The default, the exact Gaussian MLE (SARIMAX's likelihood, stationary initial state)
+    started from the default's estimate and iterated tightly (L-BFGS, pgtol 1e-12), and
+    SARIMAX's own fit."""
+    import warnings
+
+    from statsmodels.tsa.statespace.sarimax import SARIMAX
+
+    system, samples, trial = args
+    sim, truth = compare.truth_models(system)
+    n = truth.n
+    y = sim.simulate(samples, seed_of(system, samples, trial))
+    default = compare.fit_kfsc(y, n, "covariance", "auto")
+    phi, theta = arma_params(default)
+    start = np.r_[phi, theta, float(np.asarray(default.R)[0, 0])]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = SARIMAX(y[:, 0], order=(n, 0, n), trend="n")
+        res = model.fit(start_params=start, disp=False, method="lbfgs", pgtol=1e-12, factr=10, maxiter=2000)
+        own = model.fit(disp=False)  # SARIMAX as the benchmark runs it, from its own start
+    as_model = lambda r: compare.observer_form(  # noqa: E731
+        [np.array([[v]]) for v in r.arparams], [np.array([[v]]) for v in r.maparams], np.array([[r.params[-1]]])
+    )
+    return {
+        "trial": trial,
+        "J_default": jout(truth, default),
+        "J_exact": jout(truth, as_model(res)),
+        "J_sarimax": jout(truth, as_model(own)),
+        "loglik_default": float(model.loglike(start)),
+        "loglik_exact": float(res.llf),
+    }
+
+
+def exact(a):
+    """Would the exact likelihood be the better criterion for PEM? (docs/accuracy.md)"""
+    jobs = [(a.system, a.samples, t) for t in range(a.trials)]
+    with Pool(a.jobs) as pool:
+        rows = pool.map(exact_trial, jobs)
+    if a.out:
+        pathlib.Path(a.out).write_text(json.dumps(rows))
+    k = np.array([r["J_default"] for r in rows])
+    v = np.array([r["J_exact"] for r in rows])
+    gap = np.array([r["loglik_exact"] - r["loglik_default"] for r in rows])
+    print(f"{a.system} T={a.samples}, {a.trials} trials ({NAMESPACE}): default median {q(k, .5):.4g}  "
+          f"p95 {q(k, .95):.4g}  max {max(k):.4g}; exact MLE from it median {q(v, .5):.4g}  "
+          f"p95 {q(v, .95):.4g}  max {max(v):.4g}; per-trial default / exact median {np.median(k / v):.4g}, "
+          f"the default higher in {int((k > v).sum())}; log-likelihood gained median {np.median(gap):.3g}, "
+          f"max {gap.max():.3g}")
+    own = np.array([r["J_sarimax"] for r in rows]) / v
+    print(f"  SARIMAX from its own start / exact MLE from the default's: median {np.median(own):.4g}, "
+          f"range {own.min():.4g} - {own.max():.4g}")
 
 
 def kfold_trial(args):
