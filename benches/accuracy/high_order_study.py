@@ -22,6 +22,10 @@ record seed s), T such that the record holds 200 counted output values per param
 true order, p = max(5, ceil(2n/m) + 1): median J_output of the covariance route, of PEM and
 of the candidate rule "refine only if n <= a + 1" (a the order of order="auto").
 
+`--memory`: per record of `--shapes` and of 30 fresh trials (seeds 16_000_000 + i) of each
+benchmark system at the same 200 values per parameter, both routes' J_output and the
+covariance estimate's predictor memory rho(A^ - K^ C^), as JSON lines.
+
 `--mle`: the first shape (4 states, 1 output, T = 1609) against statsmodels' SARIMAX(4, 0, 4)
 exact maximum likelihood (benches/accuracy/compare.py's conversion), per system.
 """
@@ -127,7 +131,46 @@ def mle():
         )
 
 
+def memory_row(label, truth, y, n, p):
+    """Both routes on one record, with the covariance estimate's predictor memory."""
+    cov = kfsc.identify(y, n, past=p, future=p, refine="none")
+    pem = kfsc.identify(y, n, past=p, future=p, refine="pem")
+    score = lambda model: kfsc.evaluate(truth, kfsc.ce_filter(model))["j_output"]  # noqa: E731
+    return {
+        "system": label,
+        "n": n,
+        "m": y.shape[1],
+        "p": p,
+        "T": y.shape[0],
+        "rho_cov": float(cov.model.rho_closed_loop),
+        "rho_true": float(truth.rho_closed_loop),
+        "j_cov": score(cov),
+        "j_pem": score(pem),
+    }
+
+
+def memory():
+    """Per record: J of both routes and the subspace estimate's memory rho(A^ - K^ C^), the
+    candidate statistic for when PEM pays (its p-step truncation of the predictor, rho^p),
+    on the random shapes and on the benchmark's systems (fresh seeds 16_000_000 + i, T at
+    200 counted output values per parameter). JSON lines on stdout."""
+    import json
+
+    for n, m in SHAPES:
+        for s in range(10):
+            truth, y, p, _ = shape_record(n, m, s)
+            print(json.dumps(memory_row(f"random {n}x{m} #{s}", truth, y, n, p)), flush=True)
+    for name in ("paper", "noise2x4", "arma22"):
+        sim, truth = compare.truth_models(name)
+        samples = 200 * 2 * truth.n + 5
+        for trial in range(30):
+            y = sim.simulate(samples, 16_000_000 + trial)
+            print(json.dumps(memory_row(f"{name} #{trial}", truth, y, truth.n, 5)), flush=True)
+
+
 def main():
+    if "--memory" in sys.argv[1:]:
+        return memory()
     if "--orders" in sys.argv[1:]:
         return chosen_orders()
     if "--shapes" in sys.argv[1:]:
