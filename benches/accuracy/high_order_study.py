@@ -24,7 +24,7 @@ of the candidate rule "refine only if n <= a + 1" (a the order of order="auto").
 
 `--memory`: per record of `--shapes` and of 30 fresh trials (seeds 16_000_000 + i) of each
 benchmark system at the same 200 values per parameter, both routes' J_output and the
-covariance estimate's predictor memory rho(A^ - K^ C^), as JSON lines.
+covariance estimate's predictor memory rho(A^ - K^ C^) and singular values, as JSON lines.
 
 `--mle`: the first shape (4 states, 1 output, T = 1609) against statsmodels' SARIMAX(4, 0, 4)
 exact maximum likelihood (benches/accuracy/compare.py's conversion), per system.
@@ -144,6 +144,7 @@ def memory_row(label, truth, y, n, p):
         "T": y.shape[0],
         "rho_cov": float(cov.model.rho_closed_loop),
         "rho_true": float(truth.rho_closed_loop),
+        "singular_values": [float(v) for v in np.asarray(cov.singular_values).ravel()],
         "j_cov": score(cov),
         "j_pem": score(pem),
     }
