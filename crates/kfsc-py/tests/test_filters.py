@@ -185,3 +185,22 @@ def test_robust_solvers_agree(paper: kfsc.InnovationsModel) -> None:
         kfsc.robust_filter(paper, solver="ipm")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="structured"):
         kfsc.robust_filter(paper, horizon=20000, solver="clarabel")
+
+
+def test_robust_filter_with_outputs_in_units_far_apart() -> None:
+    # A 2-output record whose second output is in units 1e10 times smaller: the robust
+    # design used to fail its Riccati recursion ("stage Hessian not positive definite");
+    # now it designs, and its FIR predictions are those of its responses. (Problem (7) is
+    # posed in the user's units, so this is not the filter of the record in equal units.)
+    a = np.array([[0.9, 0.3, 0.0, 0.0], [-0.3, 0.9, 0.0, 0.0], [0.0, 0.0, 0.6, 0.0], [0.0, 0.0, 0.0, -0.7]])
+    c = np.array([[1.0, 0.0, 1.0, 0.5], [0.0, 1.0, 0.5, 1.0]])
+    truth = kfsc.NoiseModel(a, c, np.diag([0.2, 0.2, 0.5, 0.3]), np.array([[0.5, 0.1], [0.1, 0.8]]))
+    y = truth.simulate(1000, 501) * np.array([1.0, 1e10])
+    robust = kfsc.robust_filter(kfsc.identify(y, 4))
+    assert robust.kind == "robust" and robust.status is not None
+    assert robust.response_norm <= robust.regularization_used * (1 + 1e-9)
+    phi_v = np.asarray(robust.phi_v)
+    expected = fir_predictions(np.asarray(robust.model.C), phi_v, y[:200])
+    # Per output, relative to that output's size (the second is 1e10 times the first).
+    miss = np.abs(robust.predict(y[:200]) - expected).max(axis=0) / np.abs(expected).max(axis=0)
+    assert np.all(miss <= 1e-12), miss

@@ -29,6 +29,9 @@
 //! dropped). With `u = L x + V2 z`, `L = -V1 diag(s1)^{-1} U1' H F`, the free part `z` is
 //! minimised in closed form; `P` and the gain `u = G_t x` follow. A constraint left at
 //! `t = 1` cannot hold for every `x_1 = e_i`: the horizon is below the observability index.
+//! `P` is carried with its factor `R` (`P = R' R`) in the Joseph form, every Gram matrix from
+//! an orthogonal triangularisation or a Cholesky factor (`sls/factor.rs`, [`Problem::backward`]),
+//! so that it stays positive semidefinite in floating point however the outputs are scaled.
 //!
 //! Every quantity is a cost-to-go or a gain of a bounded optimal trajectory, never a power
 //! of `A^`, so the numbers stay bounded however unstable `A^` is; cost `O(T (n^3 + n^2 m))`,
@@ -36,19 +39,16 @@
 
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::{cholesky_in_place, cholesky_in_place_scratch};
-use faer::linalg::cholesky::llt::solve::solve_in_place as llt_solve_in_place;
 use faer::linalg::matmul::matmul;
-use faer::linalg::solvers::Solve;
-use faer::{Accum, Mat, MatRef, Par, Side};
+use faer::{Accum, Mat, MatRef, Par};
 
 use crate::error::{Error, Result};
-use crate::linalg::symmetrize;
-use crate::lyapunov::symmetrize_in_place;
 
-use super::FirResponses;
+use super::{factor, FirResponses};
 
-/// Singular values below this fraction of `||C^||_F` (for `H B`) or `||A^||_F` (for the
-/// constraint rows `H F`) are zero: the neglected part of a constraint is at most this
+/// Singular values below this fraction of `||B D||_F` (for `H B D`, `D` equilibrating the
+/// columns of `B = C^'`, [`split_constraint`]) or of `||A^||_F` (for the constraint rows
+/// `H F`) are zero: the neglected part of a constraint is at most this
 /// fraction of the size of the terms it balances.
 const RANK_TOL: f64 = 1e-11;
 
@@ -66,34 +66,89 @@ pub(super) struct Problem<'a> {
 pub(super) struct Workspace {
     /// `G_t` (m x n), t = 1..T.
     gains: Vec<Mat<f64>>,
+    /// The cost-to-go's factor `R` (n x n), `P = R' R`.
+    r: Mat<f64>,
+    /// The cost-to-go `P` (n x n), the Joseph form's Gram matrix that `R` factors.
     p: Mat<f64>,
-    next_p: Mat<f64>,
-    pf: Mat<f64>,
+    /// `P B` (n x m).
     pb: Mat<f64>,
+    /// `X = R B` (n x m).
+    x: Mat<f64>,
+    /// `J_xz = S + F' P B` (n x m).
     jxz: Mat<f64>,
-    jzz: Mat<f64>,
+    /// `gz = (I + X' X)^{-1} J_xz'` (m x n); the gain is `u = -gz x`.
     gz: Mat<f64>,
+    /// `F + B G` (n x n).
+    closed: Mat<f64>,
+    /// `[I; X]` ((m + n) x m), triangularised to the factor of `I + B' P B`.
+    hessian: Mat<f64>,
+    hessian_qr: factor::Triangularizer,
+    /// The Joseph form's factor `[R (F + B G); sqrt(wo) (K^' + G); sqrt(wn) I; sqrt(1 - wo) G]`
+    /// ((2 n + 2 m) x n), triangularised to the next `R`.
+    joseph: Mat<f64>,
+    joseph_qr: factor::Triangularizer,
+    /// `M' M` of the Joseph stack (n x n), factored in place.
+    gram: Mat<f64>,
+    chol_stack: MemBuffer,
     w: Mat<f64>,
     w_next: Mat<f64>,
     v: Mat<f64>,
-    stack: MemBuffer,
 }
 
 impl Workspace {
     pub fn new(n: usize, m: usize, horizon: usize) -> Self {
         Self {
             gains: vec![Mat::zeros(m, n); horizon],
+            r: Mat::zeros(n, n),
             p: Mat::zeros(n, n),
-            next_p: Mat::zeros(n, n),
-            pf: Mat::zeros(n, n),
             pb: Mat::zeros(n, m),
+            x: Mat::zeros(n, m),
             jxz: Mat::zeros(n, m),
-            jzz: Mat::zeros(m, m),
             gz: Mat::zeros(m, n),
+            closed: Mat::zeros(n, n),
+            hessian: Mat::zeros(m + n, m),
+            hessian_qr: factor::Triangularizer::new(m + n, m),
+            joseph: Mat::zeros(2 * n + 2 * m, n),
+            joseph_qr: factor::Triangularizer::new(2 * n + 2 * m, n),
+            gram: Mat::zeros(n, n),
+            chol_stack: MemBuffer::new(cholesky_in_place_scratch::<f64>(n, Par::Seq, Default::default())),
             w: Mat::zeros(n, n),
             w_next: Mat::zeros(n, n),
             v: Mat::zeros(n, m),
-            stack: MemBuffer::new(cholesky_in_place_scratch::<f64>(m, Par::Seq, Default::default())),
+        }
+    }
+}
+
+/// The stage cost of problem (7)'s Lagrangian at weights `(wo, wn)`:
+/// `wo ||K^' x + u||^2 + wn ||x||^2 + (1 - wo) ||u||^2` (without `K^`: `wn ||x||^2 + ||u||^2`),
+/// i.e. `[x; u]' [[Q, S], [S', I]] [x; u]` with `Q = wo K^ K^' + wn I`, `S = wo K^`.
+struct Stage<'a> {
+    /// `K^'` (m x n) when the objective is on.
+    kt: Option<MatRef<'a, f64>>,
+    /// `S = wo K^` (n x m).
+    s: Mat<f64>,
+    wo: f64,
+    wn: f64,
+    /// The weight of `||u||^2` left after the objective's: `1 - wo` (1 without `K^`).
+    u_weight: f64,
+}
+
+impl Stage<'_> {
+    /// Writes into `rows` (`(n + m + n + m) x n`, below `top` rows already holding `R (F + B G)`)
+    /// the factor rows of the stage cost of the gain `G`: `sqrt(wo) (K^' + G)`, `sqrt(wn) I`,
+    /// `sqrt(1 - wo) G`.
+    fn factor_rows(&self, mut rows: faer::MatMut<'_, f64>, g: MatRef<'_, f64>, n: usize) {
+        let m = g.nrows();
+        let (so, sn, su) = (self.wo.sqrt(), self.wn.sqrt(), self.u_weight.sqrt());
+        for j in 0..n {
+            for i in 0..m {
+                let kg = self.kt.map_or(0.0, |kt| kt[(i, j)] + g[(i, j)]);
+                rows[(n + i, j)] = so * kg;
+                rows[(2 * n + m + i, j)] = su * g[(i, j)];
+            }
+            for i in 0..n {
+                rows[(n + m + i, j)] = if i == j { sn } else { 0.0 };
+            }
         }
     }
 }
@@ -123,20 +178,32 @@ impl Problem<'_> {
     }
 
     /// Leaves the gains `G_t` (m x n), `u_t = G_t x_t`, in `ws.gains` (index 0 is t = 1).
+    ///
+    /// The cost-to-go is carried as its factor `R` (`P = R' R`), in the Joseph form: each
+    /// stage's `P` is the cost of the gain it chose, `(F + B G)' P (F + B G)` plus the stage
+    /// cost of `G`, a Gram matrix factored from its stack of factor rows ([`Self::joseph_step`]),
+    /// and the stage Hessian `I + B' P B` is factored from `[I; R B]` by Householder
+    /// reflections (`sls/factor.rs`). In exact
+    /// arithmetic this is the Riccati recursion `Q + F'PF - (S + F'PB)(I + B'PB)^{-1}(S +
+    /// F'PB)'`; in floating point it stays positive definite where the difference form
+    /// cancels: with outputs whose units are 1e8-1e12 apart (columns of `B = C^'` of very
+    /// different sizes) the difference form's `P` lost definiteness and the recursion failed.
     fn backward(&self, wo: f64, wn: f64, ws: &mut Workspace) -> Result<()> {
+        debug_assert!((0.0..=1.0).contains(&wo), "objective weight {wo} outside [0, 1]");
         let (n, m, horizon) = (self.n(), self.m(), self.horizon);
         let f = self.a.transpose();
         let b = self.c.transpose();
-        let mut q = Mat::<f64>::identity(n, n) * wn;
-        let mut s = Mat::<f64>::zeros(n, m);
-        if let Some(k) = self.k.filter(|_| wo > 0.0) {
-            matmul(&mut q, Accum::Add, k, k.transpose(), wo, Par::Seq);
-            s.copy_from(k);
-            s *= faer::Scale(wo);
-        }
-        let tol_d = RANK_TOL * self.c.norm_l2();
+        let kt = self.k.filter(|_| wo > 0.0).map(|k| k.transpose());
+        let stage = Stage {
+            kt,
+            s: kt.map_or_else(|| Mat::zeros(n, m), |kt| kt.transpose() * faer::Scale(wo)),
+            wo,
+            wn,
+            u_weight: if kt.is_some() { 1.0 - wo } else { 1.0 },
+        };
         let tol_e = RANK_TOL * self.a.norm_l2();
 
+        ws.r.fill(0.0);
         ws.p.fill(0.0);
         let mut h = Mat::<f64>::identity(n, n);
         let mut t = horizon;
@@ -152,64 +219,114 @@ impl Problem<'_> {
                 // rank test mistakes it for a real, tiny input direction.)
                 return Err(Error::HorizonTooShort { horizon });
             }
-            let (l, v2, h_next) = split_constraint(h.as_ref(), f, b, tol_d, tol_e)?;
-            // F_L = F + B L; J_xx = Q + S L + L' S' + L' L + F_L' P F_L.
-            let fl = f + b * &l;
-            let pfl = &ws.p * &fl;
-            let mut jxx = &q + &s * &l + l.transpose() * s.transpose() + l.transpose() * &l + fl.transpose() * &pfl;
+            let (l, v2, h_next) = split_constraint(h.as_ref(), f, b, RANK_TOL, tol_e)?;
             let free = v2.ncols();
             let mut g = l;
             if free > 0 {
-                // J_xz = (S + L') V2 + F_L' P B V2, J_zz = I + (B V2)' P (B V2).
-                let bv2 = b * &v2;
-                let pbv2 = &ws.p * &bv2;
-                let jxz = (&s + g.transpose()) * &v2 + fl.transpose() * &pbv2;
-                let jzz = Mat::<f64>::identity(free, free) + bv2.transpose() * &pbv2;
-                let llt = symmetrize(jzz.as_ref()).llt(Side::Lower).map_err(|_| not_positive(t, &ws.p))?;
-                let gz = llt.solve(jxz.transpose()); // free x n
-                jxx -= &jxz * &gz;
+                // z minimises (S + L')V2 and the cost-to-go along B V2: with X = R B V2,
+                // J_xz = (S + L') V2 + (R F_L)' X, J_zz = I + X' X, z = -J_zz^{-1} J_xz' x.
+                let fl = f + b * &g;
+                let x = &ws.r * (b * &v2);
+                let jxz = (&stage.s + g.transpose()) * &v2 + (&ws.r * &fl).transpose() * &x;
+                let mut hess = Mat::<f64>::zeros(free + n, free);
+                for i in 0..free {
+                    hess[(i, i)] = 1.0;
+                }
+                hess.subrows_mut(free, n).copy_from(&x);
+                factor::Triangularizer::new(free + n, free).run(&mut hess);
+                let mut gz = jxz.transpose().to_owned();
+                factor::solve_gram(hess.as_ref(), gz.as_mut());
                 g -= &v2 * &gz;
             }
-            symmetrize_in_place(&mut jxx);
-            ws.p = jxx;
-            ws.gains[t] = g;
+            ws.gains[t].copy_from(&g);
+            self.joseph_step(&stage, t, ws)?;
             h = h_next;
-            check_finite_cost(t, &ws.p)?;
         }
         // Left over: H x_1 = 0 for x_1 = e_i, every i, i.e. H = 0; H has orthonormal rows.
         if h.nrows() > 0 {
             return Err(Error::HorizonTooShort { horizon });
         }
-        // Unconstrained stages: P <- Q + F'PF - (S + F'PB)(I + B'PB)^{-1}(S + F'PB)'.
+        // Unconstrained stages: u = -gz x, gz = (I + X'X)^{-1} J_xz', X = R B, J_xz = S + F' P B
+        // (the cross term does not cancel; the Hessian I + B'PB, which did, is factored from
+        // [I; X]).
         while t > 0 {
             t -= 1;
-            let Workspace { gains, p, next_p, pf, pb, jxz, jzz, gz, stack, .. } = ws;
-            matmul(pf.as_mut(), Accum::Replace, p.as_ref(), f, 1.0, Par::Seq);
-            matmul(pb.as_mut(), Accum::Replace, p.as_ref(), b, 1.0, Par::Seq);
-            next_p.copy_from(&q);
-            matmul(next_p.as_mut(), Accum::Add, f.transpose(), pf.as_ref(), 1.0, Par::Seq);
-            jxz.copy_from(&s);
-            matmul(jxz.as_mut(), Accum::Add, f.transpose(), pb.as_ref(), 1.0, Par::Seq);
-            jzz.fill(0.0);
-            for j in 0..m {
-                jzz[(j, j)] = 1.0;
+            {
+                let Workspace { gains, r, p, pb, x, jxz, gz, hessian, hessian_qr, .. } = &mut *ws;
+                matmul(x.as_mut(), Accum::Replace, r.as_ref(), b, 1.0, Par::Seq);
+                matmul(pb.as_mut(), Accum::Replace, p.as_ref(), b, 1.0, Par::Seq);
+                jxz.copy_from(&stage.s);
+                matmul(jxz.as_mut(), Accum::Add, f.transpose(), pb.as_ref(), 1.0, Par::Seq);
+                hessian.fill(0.0);
+                for i in 0..m {
+                    hessian[(i, i)] = 1.0;
+                }
+                hessian.subrows_mut(m, n).copy_from(&*x);
+                hessian_qr.run(hessian);
+                gz.copy_from(jxz.transpose());
+                factor::solve_gram(hessian.as_ref(), gz.as_mut());
+                let g = &mut gains[t];
+                g.copy_from(&*gz);
+                *g *= faer::Scale(-1.0);
             }
-            matmul(jzz.as_mut(), Accum::Add, b.transpose(), pb.as_ref(), 1.0, Par::Seq);
-            symmetrize_in_place(jzz);
-            cholesky_in_place(jzz.as_mut(), Default::default(), Par::Seq, MemStack::new(stack), Default::default())
-                .map_err(|_| not_positive(t, p))?;
-            // gz = J_zz^{-1} J_xz' (m x n); the gain is u = -gz x.
-            gz.copy_from(jxz.transpose());
-            llt_solve_in_place(jzz.as_ref(), gz.as_mut(), Par::Seq, MemStack::new(stack));
-            matmul(next_p.as_mut(), Accum::Add, jxz.as_ref(), gz.as_ref(), -1.0, Par::Seq);
-            symmetrize_in_place(next_p);
-            std::mem::swap(p, next_p);
-            let g = &mut gains[t];
-            g.copy_from(&*gz);
-            *g *= faer::Scale(-1.0);
-            check_finite_cost(t, p)?;
+            self.joseph_step(&stage, t, ws)?;
         }
         Ok(())
+    }
+
+    /// `R <-` the factor of `(F + B G)' R' R (F + B G)` plus the stage cost of `G = G_t`.
+    fn joseph_step(&self, stage: &Stage<'_>, t: usize, ws: &mut Workspace) -> Result<()> {
+        let n = self.n();
+        let Workspace { gains, r, p, closed, joseph, joseph_qr, gram, chol_stack, .. } = ws;
+        let g = gains[t].as_ref();
+        // closed = F + B G = A^' + C^' G.
+        closed.copy_from(self.a.transpose());
+        matmul(closed.as_mut(), Accum::Add, self.c.transpose(), g, 1.0, Par::Seq);
+        matmul(joseph.as_mut().subrows_mut(0, n), Accum::Replace, r.as_ref(), closed.as_ref(), 1.0, Par::Seq);
+        stage.factor_rows(joseph.as_mut(), g, n);
+        if n < factor::BLOCKED_FROM {
+            // Small: the stack's QR by the plain loop, then P = R' R.
+            joseph_qr.run(joseph);
+            r.copy_from(joseph.as_ref().subrows(0, n));
+            matmul(p.as_mut(), Accum::Replace, r.transpose(), r.as_ref(), 1.0, Par::Seq);
+        } else {
+            // Large: the stack's Gram matrix P = M' M by blocks (positive semidefinite to
+            // rounding, no cancellation; the identity block adds wn I without a product), and
+            // R from its Cholesky factor: products and n^3 / 3 flops, where the stack's QR
+            // costs 2 n^2 (rows - n / 3) at a lower rate. Where P is too near singular for
+            // Cholesky (the norm weight off), the QR of the stack.
+            let m = self.m();
+            let top = joseph.as_ref().subrows(0, n);
+            let (kg, gg) = (joseph.as_ref().subrows(n, m), joseph.as_ref().subrows(2 * n + m, m));
+            matmul(gram.as_mut(), Accum::Replace, top.transpose(), top, 1.0, Par::Seq);
+            matmul(gram.as_mut(), Accum::Add, kg.transpose(), kg, 1.0, Par::Seq);
+            matmul(gram.as_mut(), Accum::Add, gg.transpose(), gg, 1.0, Par::Seq);
+            for i in 0..n {
+                gram[(i, i)] += stage.wn;
+            }
+            p.copy_from(&*gram);
+            let factored = cholesky_in_place(
+                gram.as_mut(),
+                Default::default(),
+                Par::Seq,
+                MemStack::new(chol_stack),
+                Default::default(),
+            )
+            .is_ok();
+            if factored {
+                // gram's lower triangle holds L (P = L L'); R = L'.
+                for j in 0..n {
+                    for i in 0..n {
+                        r[(i, j)] = if i <= j { gram[(j, i)] } else { 0.0 };
+                    }
+                }
+            } else {
+                joseph_qr.run(joseph);
+                r.copy_from(joseph.as_ref().subrows(0, n));
+            }
+        }
+        check_finite_cost(t, r)?;
+        check_finite_cost(t, p)
     }
 
     /// The responses of the gains in `ws`: `Phi_w,1 = I`, `Phi_v,t = Phi_w,t G_t'`,
@@ -268,18 +385,6 @@ fn flush_tiny(m: &mut Mat<f64>) {
     }
 }
 
-/// J_zz >= I in exact arithmetic; a failed factorisation is a cost-to-go destroyed by rounding.
-fn not_positive(t: usize, p: &Mat<f64>) -> Error {
-    Error::Verification {
-        what: "problem (7)".into(),
-        detail: format!(
-            "the stage Hessian I + B' P B of the Riccati recursion is not positive definite at tap {} (||P||_F = {:e})",
-            t + 1,
-            p.norm_l2()
-        ),
-    }
-}
-
 fn check_finite_cost(t: usize, p: &Mat<f64>) -> Result<()> {
     if p.is_all_finite() {
         return Ok(());
@@ -291,22 +396,34 @@ fn check_finite_cost(t: usize, p: &Mat<f64>) -> Result<()> {
 }
 
 /// Splits the constraint `H (F x + B u) = 0` (H: r x n, orthonormal rows) into the part the
-/// input meets, `u = L x + V2 z` with `z` free, and the state constraint `H_t x = 0` left
-/// for the previous stage (orthonormal rows; numerically dependent rows dropped).
+/// input meets, `u = L x + V2 z` with `z` free (`V2` orthonormal), and the state constraint
+/// `H_t x = 0` left for the previous stage (orthonormal rows; numerically dependent rows
+/// dropped).
+///
+/// The rank of `H B` is decided with the input channels equilibrated: `B`'s columns (the rows
+/// of `C^`, one per output) are scaled by powers of two to unit root mean square, `u = D u~`,
+/// and the singular values of `H B D` are cut at `rank_tol ||B D||_F`. Then an output in
+/// units far smaller than another's (a column of `B` 1e10 times the other's) is not taken for
+/// a rounding-level direction; with equal units `D` is a common power of two and the cut is
+/// the unscaled one.
 fn split_constraint(
     h: MatRef<'_, f64>,
     f: MatRef<'_, f64>,
     b: MatRef<'_, f64>,
-    tol_d: f64,
+    rank_tol: f64,
     tol_e: f64,
 ) -> Result<(Mat<f64>, Mat<f64>, Mat<f64>)> {
     let (r, n, m) = (h.nrows(), f.ncols(), b.ncols());
-    let d = h * b; // r x m
+    let scales: Vec<f64> =
+        (0..m).map(|j| crate::linalg::unit_scale(b.col(j).squared_norm_l2() / n as f64).unwrap_or(1.0)).collect();
+    let bd = Mat::from_fn(n, m, |i, j| b[(i, j)] * scales[j]);
+    let tol_d = rank_tol * bd.norm_l2();
+    let d = h * &bd; // r x m
     let e = h * f; // r x n
     let svd = d.svd().map_err(|_| Error::Decomposition { what: "SVD of the SLS terminal constraint map".into() })?;
     let (u, v, sv) = (svd.U(), svd.V(), svd.S().column_vector());
     let rank = (0..sv.nrows()).filter(|&p| sv[p] > tol_d).count();
-    // L = -V1 diag(s1)^{-1} U1' E.
+    // u~ = L~ x with L~ = -V1 diag(s1)^{-1} U1' E, and u = D u~.
     let mut coef = u.subcols(0, rank).transpose() * &e; // rank x n
     for p in 0..rank {
         let inv = 1.0 / sv[p];
@@ -314,8 +431,20 @@ fn split_constraint(
             coef[(p, j)] *= -inv;
         }
     }
-    let l = v.subcols(0, rank) * &coef;
-    let v2 = v.subcols(rank, m - rank).to_owned();
+    let mut l = v.subcols(0, rank) * &coef;
+    for i in 0..m {
+        for j in 0..n {
+            l[(i, j)] *= scales[i];
+        }
+    }
+    // The free inputs u = D V2~ z~: an orthonormal basis of their span.
+    let v2 = if rank == m {
+        Mat::zeros(m, 0)
+    } else {
+        let dv2 = Mat::from_fn(m, m - rank, |i, j| scales[i] * v[(i, rank + j)]);
+        let svd = dv2.thin_svd().map_err(|_| Error::Decomposition { what: "SVD of the SLS free inputs".into() })?;
+        svd.U().to_owned()
+    };
     let rest = u.subcols(rank, r - rank).transpose() * &e; // (r - rank) x n
     let h_next = if rest.nrows() == 0 {
         Mat::zeros(0, n)
@@ -328,3 +457,7 @@ fn split_constraint(
     };
     Ok((l, v2, h_next))
 }
+
+#[cfg(test)]
+#[path = "lq_tests.rs"]
+mod tests;

@@ -77,6 +77,7 @@ use crate::error::{Error, Result};
 use crate::linalg::{check_finite, check_shape};
 
 mod clarabel;
+mod factor;
 mod fir;
 mod lq;
 mod verify;

@@ -716,3 +716,26 @@ fn solver_parses_and_prints() {
         Err(Error::InvalidOption { name, .. }) if name == "solver"
     ));
 }
+
+#[test]
+fn robust_design_holds_with_outputs_in_units_far_apart() {
+    // The same two-output model with its second output in units 1e8-1e12 times smaller
+    // (C -> D C, K -> K D^{-1}): the difference form of the Riccati recursion lost the
+    // definiteness of its cost-to-go here ("stage Hessian not positive definite"); the
+    // square-root form designs, and the design meets the identities (the terminal residual
+    // in absolute terms, so that the large row of C^ cannot hide a miss; with the constraint
+    // split's rank test unequilibrated it was 1.4e-6 at 1e12). Problem (7) is posed in the
+    // user's units, so the responses differ from the unscaled model's.
+    let (a, c, k) = two_output_model(0.7);
+    for scale in [1e8, 1e10, 1e12] {
+        let d = [1.0, scale];
+        let cs = Mat::from_fn(2, 3, |i, j| d[i] * c[(i, j)]);
+        let ks = Mat::from_fn(3, 2, |i, j| k[(i, j)] / d[j]);
+        for horizon in [30, 200] {
+            let opts = RobustOptions { horizon, ..RobustOptions::default() };
+            let design = design_robust(a.as_ref(), cs.as_ref(), ks.as_ref(), &opts)
+                .unwrap_or_else(|e| panic!("scale {scale:e}, T = {horizon}: {e}"));
+            assert_solution_identities(design.solution.as_ref().unwrap(), &a, &cs, &ks);
+        }
+    }
+}

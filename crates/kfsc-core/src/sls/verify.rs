@@ -8,7 +8,7 @@ use crate::error::{Error, Result};
 use super::FirResponses;
 
 /// Largest accepted residual of the recursion and of the terminal constraint, relative to
-/// `||[Phi_w Phi_v]||_H2 (||A^||_F + ||C^||_F)`, the size of the terms that must cancel.
+/// the size of the terms that must cancel ([`equality_scale`]).
 /// The recursion itself produces residuals at rounding level (about 1e-16); the terminal
 /// constraint is met through gains that divide by singular values of at least `1e-11`
 /// relative, so a miss above this tolerance is a failure, not rounding.
@@ -21,7 +21,8 @@ pub(super) const NORM_TOL: f64 = 1e-9;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ResponseChecks {
     /// `max_t ||Phi_w,t+1 - Phi_w,t A^ - Phi_v,t C^||_F` and `||Phi_w,1 - I||_F`, relative to
-    /// `||[Phi_w Phi_v]||_H2 (||A^||_F + ||C^||_F)`.
+    /// `||Phi_w||_H2 ||A^||_F + sum_j ||Phi_v e_j||_H2 ||e_j' C^||`, the size of the terms
+    /// that cancel, per output channel.
     pub recursion_residual: f64,
     /// `||Phi_w,T A^ + Phi_v,T C^||_F`, relative to the same scale.
     pub terminal_residual: f64,
@@ -45,12 +46,12 @@ pub(super) fn verify(
     if !finite || !norm.is_finite() {
         return Err(fail("the responses are not finite".into()));
     }
-    let scale = norm * (a.norm_l2() + c.norm_l2());
     let (phi_w, phi_v) = (&responses.phi_w, &responses.phi_v);
     let horizon = phi_w.len();
-    if horizon == 0 || phi_v.len() != horizon {
+    if horizon == 0 || phi_v.len() != horizon || phi_v.iter().any(|v| v.ncols() != c.nrows()) {
         return Err(fail(format!("{} Phi_w and {} Phi_v taps", horizon, phi_v.len())));
     }
+    let scale = equality_scale(responses, a, c);
     let mut first = phi_w[0].to_owned();
     for i in 0..n {
         first[(i, i)] -= 1.0;
@@ -87,4 +88,21 @@ pub(super) fn verify(
         None => f64::NAN,
     };
     Ok(ResponseChecks { recursion_residual: recursion, terminal_residual: terminal, norm_excess })
+}
+
+/// The size of the terms of the FIR equalities, `||Phi_w||_H2 ||A^||_F + sum_j ||Phi_v e_j||_H2
+/// ||e_j' C^||` (`e_j' C^` the row of output `j`): a bound on `Phi_w,t A^` and `Phi_v,t C^`
+/// summed over the taps, per output channel, so that an output in units far smaller than
+/// another's (a row of `C^` 1e10 times the other's, its column of `Phi_v` as much smaller)
+/// does not inflate the scale and hide a miss; at most `||[Phi_w Phi_v]||_H2 (||A^||_F +
+/// ||C^||_F)`.
+fn equality_scale(responses: &FirResponses, a: MatRef<'_, f64>, c: MatRef<'_, f64>) -> f64 {
+    let phi_w2: f64 = responses.phi_w.iter().map(|w| w.squared_norm_l2()).sum();
+    let per_output: f64 = (0..c.nrows())
+        .map(|j| {
+            let col2: f64 = responses.phi_v.iter().map(|v| v.col(j).squared_norm_l2()).sum();
+            col2.sqrt() * c.row(j).norm_l2()
+        })
+        .sum();
+    phi_w2.sqrt() * a.norm_l2() + per_output
 }
