@@ -291,12 +291,18 @@ def mle_trial(args):
         return {"trial": trial, "J_mle": math.inf, "J_default": j_default}
 
 
-def mle(a):
+def per_trial(a, trial_fn):
+    """`trial_fn` on every trial of the cell of `a`, in `a.jobs` processes; saved to `a.out`."""
     jobs = [(a.system, a.samples, t) for t in range(a.trials)]
     with Pool(a.jobs) as pool:
-        rows = pool.map(mle_trial, jobs)
+        rows = pool.map(trial_fn, jobs)
     if a.out:
         pathlib.Path(a.out).write_text(json.dumps(rows))
+    return rows
+
+
+def mle(a):
+    rows = per_trial(a, mle_trial)
     v = np.array([r["J_mle"] for r in rows])
     k = np.array([r["J_default"] for r in rows])
     print(f"{a.system} T={a.samples}, {a.trials} fresh trials: SARIMAX MLE median {q(v, .5):.4g}  "
@@ -346,11 +352,7 @@ def exact_trial(args):
 
 def exact(a):
     """Would the exact likelihood be the better criterion for PEM? (docs/accuracy.md)"""
-    jobs = [(a.system, a.samples, t) for t in range(a.trials)]
-    with Pool(a.jobs) as pool:
-        rows = pool.map(exact_trial, jobs)
-    if a.out:
-        pathlib.Path(a.out).write_text(json.dumps(rows))
+    rows = per_trial(a, exact_trial)
     k = np.array([r["J_default"] for r in rows])
     v = np.array([r["J_exact"] for r in rows])
     gap = np.array([r["loglik_exact"] - r["loglik_default"] for r in rows])

@@ -40,8 +40,14 @@ impl Triangularizer {
         debug_assert!(a.nrows() == self.copy.nrows() && cols == self.copy.ncols());
         if cols < BLOCKED_FROM {
             triangularize(a, &mut self.v);
-            return;
+        } else {
+            self.blocked(a);
         }
+    }
+
+    /// faer's blocked QR, redone by [`triangularize`] for a stack of less than full rank.
+    fn blocked(&mut self, a: &mut Mat<f64>) {
+        let cols = a.ncols();
         self.copy.copy_from(&*a);
         let info = qr_in_place(
             a.as_mut(),
@@ -153,22 +159,7 @@ mod tests {
         let mut plain = a.clone();
         triangularize(&mut plain, &mut vec![0.0; a.nrows()]);
         let mut blocked = a.clone();
-        let mut t = Triangularizer::new(a.nrows(), a.ncols());
-        let info = qr_in_place(
-            blocked.as_mut(),
-            t.coefficients.as_mut(),
-            Par::Seq,
-            MemStack::new(&mut t.stack),
-            Default::default(),
-        );
-        if info.rank < a.ncols() {
-            blocked.copy_from(a);
-            triangularize(&mut blocked, &mut t.v);
-        } else {
-            for j in 0..a.ncols() {
-                blocked.col_as_slice_mut(j)[j + 1..a.ncols()].fill(0.0);
-            }
-        }
+        Triangularizer::new(a.nrows(), a.ncols()).blocked(&mut blocked);
         [plain, blocked]
     }
 
