@@ -95,6 +95,20 @@ pub fn symmetric_eigenvalues(m: MatRef<'_, f64>) -> Result<Vec<f64>> {
     Ok(ev)
 }
 
+/// `log det M` of a symmetric positive definite `M`, from its Cholesky factor
+/// (`2 sum_i log L_ii`): accurate however its variables are scaled (Cholesky's error is
+/// relative to `sqrt(M_ii M_jj)` entry by entry), where a sum of logarithms of eigenvalues is
+/// not (a covariance of outputs in units 1e10 apart has eigenvalues 1e20 apart, and the small
+/// one is lost to `1e20 eps`). Falls back to the eigenvalues when Cholesky fails (a singular
+/// or indefinite `M`), so that it is `-inf` or NaN there as before, not an error.
+pub fn log_det_spd(m: MatRef<'_, f64>) -> Result<f64> {
+    if let Ok(llt) = symmetrize(m).llt(Side::Lower) {
+        let l = llt.L();
+        return Ok((0..l.nrows()).map(|i| 2.0 * l[(i, i)].ln()).sum());
+    }
+    Ok(symmetric_eigenvalues(m)?.iter().map(|v| v.ln()).sum())
+}
+
 /// Errors unless the symmetric matrix `m` is positive definite: a positive diagonal, and the
 /// smallest eigenvalue of the equilibrated `D^{-1/2} m D^{-1/2}` (`D` its diagonal, a
 /// correlation matrix) above `1e-14` of its largest, so that a covariance of quantities in
@@ -302,6 +316,22 @@ mod tests {
             zero[(i, 1)] = 0.0;
         }
         assert!(matches!(check_positive_definite("R", zero.as_ref()), Err(Error::NotPositiveDefinite { .. })));
+    }
+
+    /// log det by Cholesky is unit-invariant where the eigenvalue sum is not.
+    #[test]
+    fn log_det_holds_at_outputs_in_units_far_apart() {
+        let r = Mat::from_fn(2, 2, |i, j| [[1.7607, 0.68462], [0.68462, 2.03896]][i][j]);
+        let base = log_det_spd(r.as_ref()).unwrap();
+        let direct = r[(0, 0)] * r[(1, 1)] - r[(0, 1)] * r[(1, 0)];
+        assert!((base - direct.ln()).abs() < 1e-14);
+        for s in [1e4, 1e10, 1e-10] {
+            let d = [1.0, s];
+            let scaled = Mat::from_fn(2, 2, |i, j| d[i] * r[(i, j)] * d[j]);
+            let want = base + 2.0 * f64::ln(s);
+            let got = log_det_spd(scaled.as_ref()).unwrap();
+            assert!((got - want).abs() < 1e-12 * want.abs().max(1.0), "units {s:e}: {got} vs {want}");
+        }
     }
 
     /// The channel scales are powers of two, one per channel over the blocks.

@@ -72,7 +72,7 @@ pub fn information_criteria(
                 }
             }
             let cov = cov * (1.0 / used as f64);
-            let log_det = crate::linalg::symmetric_eigenvalues(cov.as_ref())?.iter().map(|v| v.ln()).sum::<f64>();
+            let log_det = crate::linalg::log_det_spd(cov.as_ref())?;
             let tp = used as f64;
             let log_likelihood = -0.5 * tp * (log_det + m as f64 * (1.0 + (2.0 * std::f64::consts::PI).ln()));
             let parameters = 2 * n * m + m * (m + 1) / 2;
