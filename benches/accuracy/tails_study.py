@@ -137,7 +137,7 @@ def main():
     ap.add_argument("mode", choices=["diagnose", "candidates", "lr", "mle", "exact", "kfold", "scipy", "distance"])
     ap.add_argument("--namespace", default=NAMESPACE, help="seed namespace (crc32 of 'NAMESPACE/system/T/trial')")
     ap.add_argument("--peers", action="store_true")
-    ap.add_argument("--first", type=int, default=0, help="first trial (kfold, scipy)")
+    ap.add_argument("--first", type=int, default=0, help="first trial (kfold, scipy, mle, exact)")
     ap.add_argument("--folds", type=int, default=5)
     ap.add_argument("--fractions", default="0.2,0.3")
     ap.add_argument("--system", default="paper")
@@ -291,18 +291,8 @@ def mle_trial(args):
         return {"trial": trial, "J_mle": math.inf, "J_default": j_default}
 
 
-def per_trial(a, trial_fn):
-    """`trial_fn` on every trial of the cell of `a`, in `a.jobs` processes; saved to `a.out`."""
-    jobs = [(a.system, a.samples, t) for t in range(a.trials)]
-    with Pool(a.jobs) as pool:
-        rows = pool.map(trial_fn, jobs)
-    if a.out:
-        pathlib.Path(a.out).write_text(json.dumps(rows))
-    return rows
-
-
 def mle(a):
-    rows = per_trial(a, mle_trial)
+    rows = rows_of(a, mle_trial)
     v = np.array([r["J_mle"] for r in rows])
     k = np.array([r["J_default"] for r in rows])
     print(f"{a.system} T={a.samples}, {a.trials} fresh trials: SARIMAX MLE median {q(v, .5):.4g}  "
@@ -352,7 +342,7 @@ def exact_trial(args):
 
 def exact(a):
     """Would the exact likelihood be the better criterion for PEM? (docs/accuracy.md)"""
-    rows = per_trial(a, exact_trial)
+    rows = rows_of(a, exact_trial)
     k = np.array([r["J_default"] for r in rows])
     v = np.array([r["J_exact"] for r in rows])
     gap = np.array([r["loglik_exact"] - r["loglik_default"] for r in rows])

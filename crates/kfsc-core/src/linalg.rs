@@ -95,18 +95,38 @@ pub fn symmetric_eigenvalues(m: MatRef<'_, f64>) -> Result<Vec<f64>> {
     Ok(ev)
 }
 
+/// `a' b` with eight partial sums, so that the compiler can keep them in vector registers (a
+/// single running sum fixes the order of the additions and cannot be vectorised).
+pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let tail: f64 = ca.remainder().iter().zip(cb.remainder()).map(|(u, v)| u * v).sum();
+    for (u, v) in ca.zip(cb) {
+        for l in 0..8 {
+            acc[l] += u[l] * v[l];
+        }
+    }
+    acc.iter().sum::<f64>() + tail
+}
+
 /// `log det M` of a symmetric positive definite `M`, from its Cholesky factor
 /// (`2 sum_i log L_ii`): accurate however its variables are scaled (Cholesky's error is
 /// relative to `sqrt(M_ii M_jj)` entry by entry), where a sum of logarithms of eigenvalues is
 /// not (a covariance of outputs in units 1e10 apart has eigenvalues 1e20 apart, and the small
-/// one is lost to `1e20 eps`). Falls back to the eigenvalues when Cholesky fails (a singular
-/// or indefinite `M`), so that it is `-inf` or NaN there as before, not an error.
+/// one is lost to `1e20 eps`). `None` when Cholesky fails (a singular or indefinite `M`).
+pub fn log_det_cholesky(m: MatRef<'_, f64>) -> Option<f64> {
+    let llt = symmetrize(m).llt(Side::Lower).ok()?;
+    let l = llt.L();
+    Some((0..l.nrows()).map(|i| 2.0 * l[(i, i)].ln()).sum())
+}
+
+/// [`log_det_cholesky`], falling back to the sum of the logarithms of the eigenvalues when
+/// Cholesky fails, so that it is `-inf` or NaN there as before, not an error.
 pub fn log_det_spd(m: MatRef<'_, f64>) -> Result<f64> {
-    if let Ok(llt) = symmetrize(m).llt(Side::Lower) {
-        let l = llt.L();
-        return Ok((0..l.nrows()).map(|i| 2.0 * l[(i, i)].ln()).sum());
+    match log_det_cholesky(m) {
+        Some(v) => Ok(v),
+        None => Ok(symmetric_eigenvalues(m)?.iter().map(|v| v.ln()).sum()),
     }
-    Ok(symmetric_eigenvalues(m)?.iter().map(|v| v.ln()).sum())
 }
 
 /// Errors unless the symmetric matrix `m` is positive definite: a positive diagonal, and the

@@ -7,6 +7,8 @@ use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::qr::no_pivoting::factor::{qr_in_place, qr_in_place_scratch, recommended_block_size};
 use faer::{Mat, MatMut, Par};
 
+use crate::linalg::dot;
+
 /// Columns from which the blocked QR is the faster (`cargo bench --bench sls`: the plain
 /// loop was 2x faster at 10 columns, the blocked QR 2x faster at 50).
 pub(super) const BLOCKED_FROM: usize = 24;
@@ -110,19 +112,6 @@ pub(super) fn triangularize(a: &mut Mat<f64>, v: &mut [f64]) {
             }
         }
     }
-}
-
-/// `x' y` with four partial sums (so that the loop vectorises).
-fn dot(x: &[f64], y: &[f64]) -> f64 {
-    let mut acc = [0.0; 4];
-    let (xc, yc) = (x.chunks_exact(4), y.chunks_exact(4));
-    let tail: f64 = xc.remainder().iter().zip(yc.remainder()).map(|(a, b)| a * b).sum();
-    for (a, b) in xc.zip(yc) {
-        for l in 0..4 {
-            acc[l] += a[l] * b[l];
-        }
-    }
-    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
 }
 
 /// Solves `R' R y = rhs` in place (`R` the upper-triangular `k x k` top block of `r`, with a

@@ -224,10 +224,11 @@ impl Problem<'_> {
             let mut g = l;
             if free > 0 {
                 // z minimises (S + L')V2 and the cost-to-go along B V2: with X = R B V2,
-                // J_xz = (S + L') V2 + (R F_L)' X, J_zz = I + X' X, z = -J_zz^{-1} J_xz' x.
+                // J_xz = (S + L') V2 + F_L' P B V2, J_zz = I + X' X, z = -J_zz^{-1} J_xz' x.
                 let fl = f + b * &g;
-                let x = &ws.r * (b * &v2);
-                let jxz = (&stage.s + g.transpose()) * &v2 + (&ws.r * &fl).transpose() * &x;
+                let bv2 = b * &v2;
+                let x = &ws.r * &bv2;
+                let jxz = (&stage.s + g.transpose()) * &v2 + fl.transpose() * (&ws.p * &bv2);
                 let mut hess = Mat::<f64>::zeros(free + n, free);
                 for i in 0..free {
                     hess[(i, i)] = 1.0;

@@ -49,7 +49,7 @@ use super::coords::{unpack, Layout};
 use super::lagged_inputs::joint_samples;
 use super::recursion::Problem;
 use super::Linearisation;
-use crate::linalg::symmetrize;
+use crate::linalg::{dot, symmetrize};
 
 /// Truncation of the cost: `||U C F^L||_F x_rms <= COST_TAIL sqrt(m)`.
 pub(super) const COST_TAIL: f64 = 1e-10;
@@ -474,18 +474,4 @@ impl Products {
         }
         self.filled = Some(lags);
     }
-}
-
-/// `a' b` with eight partial sums, so that the compiler can keep them in vector registers (a
-/// single running sum fixes the order of the additions and cannot be vectorised).
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    let mut acc = [0.0; 8];
-    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
-    let tail: f64 = ca.remainder().iter().zip(cb.remainder()).map(|(u, v)| u * v).sum();
-    for (u, v) in ca.zip(cb) {
-        for l in 0..8 {
-            acc[l] += u[l] * v[l];
-        }
-    }
-    acc.iter().sum::<f64>() + tail
 }

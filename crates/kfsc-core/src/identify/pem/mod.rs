@@ -666,11 +666,11 @@ fn whitening(r0: MatRef<'_, f64>) -> Result<Mat<f64>> {
     Ok(crate::linalg::solve_left(l.as_ref(), Mat::<f64>::identity(m, m).as_ref()))
 }
 
-/// `log det R` of a residual covariance, by Cholesky (unit-invariant; [`crate::linalg::log_det_spd`]),
+/// `log det R` of a residual covariance, by Cholesky (unit-invariant; [`crate::linalg::log_det_cholesky`]),
 /// its eigenvalues floored at the smallest positive number where that fails.
 fn log_det(r: MatRef<'_, f64>) -> Result<f64> {
-    if symmetrize(r).llt(faer::Side::Lower).is_ok() {
-        return crate::linalg::log_det_spd(r);
+    if let Some(v) = crate::linalg::log_det_cholesky(r) {
+        return Ok(v);
     }
     let ev = crate::linalg::symmetric_eigenvalues(r)?;
     Ok(ev.iter().map(|v| v.max(f64::MIN_POSITIVE).ln()).sum())
