@@ -86,6 +86,8 @@ fn load(name: &'static str) -> Fixture {
         weighting: json["weighting"].as_str().unwrap().parse().unwrap(),
         noise: kfsc_core::identify::NoiseRoute::Algorithm1,
         refine: kfsc_core::identify::Refine::None,
+        // The reference is Algorithm 1 as method.md states it, on the outputs as given.
+        balance_outputs: false,
     };
     Fixture { name, json, truth, data, options }
 }

@@ -236,6 +236,10 @@ pub struct ModelDoc {
     /// What `--refine auto` (the default) decided; absent when `--refine` was explicit.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub auto_refine: Option<AutoRefineDoc>,
+    /// The power-of-two factors the outputs were multiplied by for identification (the model
+    /// is in the units given); absent when they were used as given.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub output_scales: Option<Vec<f64>>,
 }
 
 /// `--refine auto`'s decision.
@@ -292,6 +296,7 @@ impl ModelDoc {
             auto_refine: id
                 .auto_refine
                 .map(|a| AutoRefineDoc { samples_per_parameter: a.samples_per_parameter, refined: a.refined }),
+            output_scales: id.output_scales.clone(),
         }
     }
 

@@ -160,7 +160,13 @@ pub fn run(args: &IdentifyArgs) -> CliResult<()> {
             NoiseRouteArg::Algorithm1 => NoiseRoute::Algorithm1,
         },
         refine,
+        balance_outputs: !args.no_balance,
     };
+    if with_inputs && args.no_balance {
+        return Err(CliError::input(
+            "--no-balance applies to output-only identification (with --inputs the outputs are used as given)",
+        ));
+    }
     let names: Vec<String> = args.data.iter().map(|p| p.display().to_string()).collect();
     let id = if with_inputs {
         let inputs = args.inputs.iter().map(|p| read_csv(p)).collect::<CliResult<Vec<_>>>()?;
@@ -193,6 +199,12 @@ pub fn run(args: &IdentifyArgs) -> CliResult<()> {
         }
         id
     };
+    if let Some(e) = &id.output_scales {
+        eprintln!(
+            "kfsc: identified on the outputs balanced by {} (model in the units given; --no-balance to turn off)",
+            fmt_list(e)
+        );
+    }
     if let Some(sel) = &id.order_selection {
         eprintln!("kfsc: --order auto chose n = {} (Bauer's singular value criterion)", sel.order);
         eprintln!("  singular values of G^ W:  {}", fmt_list(&id.singular_values));

@@ -121,6 +121,44 @@ fn identify_auto_order_reports_its_choice() {
     assert_eq!(m["order_selection"]["order"], m["A"].as_array().unwrap().len());
 }
 
+/// Two outputs 1e-3 apart: identified balanced (the factors recorded in the model file and
+/// named on stderr), the outputs as given with `--no-balance`; and the balanced model is
+/// the one from the data rescaled by the recorded factors, balancing off, mapped back.
+#[test]
+fn outputs_in_units_far_apart_are_balanced() {
+    let d = scratch("balance");
+    let y = d.join("y.csv").display().to_string();
+    let noise2x3 = repo().join("examples").join("noise2x3.toml").display().to_string();
+    ok(&kfsc(&["simulate", &noise2x3, "--samples", "2000", "--seed", "7", "-o", &y]));
+    let rows: Vec<Vec<f64>> = std::fs::read_to_string(&y)
+        .unwrap()
+        .lines()
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    let scaled = |units: [f64; 2]| -> String {
+        rows.iter().map(|r| format!("{:e},{:e}\n", r[0] * units[0], r[1] * units[1])).collect()
+    };
+    let far = write(&d, "far.csv", &scaled([1.0, 1e-3]));
+    let out = kfsc(&["identify", &far, "--order", "3", "--refine", "none"]);
+    let m: Value = serde_json::from_str(&ok(&out)).unwrap();
+    assert_eq!(m["output_scales"], serde_json::json!([1.0, 1024.0]));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("balanced by"), "{}", String::from_utf8_lossy(&out.stderr));
+    let given: Value =
+        serde_json::from_str(&ok(&kfsc(&["identify", &far, "--order", "3", "--refine", "none", "--no-balance"])))
+            .unwrap();
+    assert!(given.get("output_scales").is_none(), "{given}");
+    let rescaled = write(&d, "rescaled.csv", &scaled([1.0, 1e-3 * 1024.0]));
+    let plain: Value =
+        serde_json::from_str(&ok(&kfsc(&["identify", &rescaled, "--order", "3", "--refine", "none", "--no-balance"])))
+            .unwrap();
+    let c = |v: &Value, i: usize, j: usize| v["C"][i][j].as_f64().unwrap();
+    for j in 0..3 {
+        assert_eq!(c(&m, 0, j), c(&plain, 0, j));
+        assert_eq!(c(&m, 1, j), c(&plain, 1, j) / 1024.0);
+    }
+    assert_eq!(m["A"], plain["A"]);
+}
+
 #[test]
 fn several_trajectories_are_one_identification() {
     let d = scratch("multi");

@@ -25,6 +25,8 @@
 //! refine = "auto"          # PEM from 100 output values per parameter; or "pem", "none"
 //! # feedthrough = false     # with a measured input: fix D = 0 (default true: D estimated)
 //! # detrend = "none"        # [data] with inputs: keep the means (default "mean": removed)
+//! # balance_outputs = false # output-only: identify on y as given (default true: outputs
+//! #                         # balanced per channel by powers of two, model mapped back)
 //!
 //! [robust]
 //! regularization = 10.0    # or "auto": Theorem 3's admissible C on each identified model
@@ -628,6 +630,11 @@ pub struct IdentificationSpec {
     /// `[system]` or without an input. Not serialized when absent.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub detrend: Option<String>,
+    /// Output-only identification on the outputs balanced per channel by powers of two
+    /// ([`IdentifyOptions::balance_outputs`]; `None`: the default, true). Not serialized
+    /// when absent.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub balance_outputs: Option<bool>,
 }
 
 impl Default for IdentificationSpec {
@@ -642,6 +649,7 @@ impl Default for IdentificationSpec {
             refine: d.refine.to_string(),
             feedthrough: None,
             detrend: None,
+            balance_outputs: None,
         }
     }
 }
@@ -874,6 +882,7 @@ impl IdentificationSpec {
                 weighting,
                 noise,
                 refine,
+                balance_outputs: self.balance_outputs.unwrap_or(true),
             })
         };
         build().map_err(|e| in_table("identification", e))
@@ -895,6 +904,12 @@ impl IdentificationSpec {
                     "the key left out: it applies only to identification with a measured input",
                 ));
             }
+        } else if self.balance_outputs.is_some() {
+            return Err(Error::invalid(
+                "identification.balance_outputs",
+                "given with a measured input",
+                "the key left out: it applies only to output-only identification (with an input the outputs are used as given)",
+            ));
         }
         let detrend = match &self.detrend {
             Some(d) => d.parse::<Detrend>().map_err(|e| in_table("identification", e))?,
@@ -1121,6 +1136,10 @@ mod tests {
                     .into(),
                 "identification.detrend",
             ),
+            (
+                format!(r#"{{"data": {{"path": "y.csv", "inputs": "u.csv"}}, {id}, "balance_outputs": false}}}}"#),
+                "identification.balance_outputs",
+            ),
         ] {
             let msg = e(&json);
             assert!(msg.contains(needle), "{json}: {msg}");
@@ -1128,6 +1147,17 @@ mod tests {
         // Absent keys are not serialized: output-only specs (and their hashes) are unchanged.
         let text = serde_json::to_string(&Spec::default()).unwrap();
         assert!(!text.contains("feedthrough") && !text.contains("detrend") && !text.contains("input"), "{text}");
+        assert!(!text.contains("balance"), "{text}");
+        // Output-only, balance_outputs is read (default on).
+        ok(&format!(r#"{{"data": {{"path": "y.csv"}}, {id}, "balance_outputs": false}}}}"#));
+        let spec: Spec = toml_like(&format!(r#"{{"data": {{"path": "y.csv"}}, {id}, "balance_outputs": false}}}}"#));
+        assert!(!spec.identification.to_options(None).unwrap().balance_outputs);
+        assert!(
+            IdentificationSpec { order: Some(OrderSpec::Fixed(2)), ..Default::default() }
+                .to_options(None)
+                .unwrap()
+                .balance_outputs
+        );
         let data: Spec = toml_like(r#"{"data": {"path": "y.csv"}}"#);
         assert_eq!(serde_json::to_string(&data.data).unwrap(), r#"{"path":"y.csv","train_fraction":0.7}"#);
         // The defaults: D estimated, the given default detrend.

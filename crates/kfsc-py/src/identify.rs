@@ -69,6 +69,13 @@ use crate::model::PyInnovationsModel;
 /// detrend : {"none", "mean"}, default "none"
 ///     With ``u``: ``"mean"`` removes the means of ``y`` and ``u`` and records them
 ///     (``y_mean``, ``u_mean``); the filters' ``predict`` applies them.
+/// balance_outputs : bool, default True
+///     Without ``u``: identify on the outputs multiplied per channel by powers of two, so
+///     that each output's mean square is within a factor two of the largest one's, and map
+///     the model back to the units given (recorded as ``output_scales``). The estimate then
+///     does not depend on the outputs' relative units. False uses them as given; a
+///     single-output record is never changed. With ``u`` it must be left at True (the
+///     outputs are used as given).
 ///
 /// Returns
 /// -------
@@ -94,10 +101,10 @@ use crate::model::PyInnovationsModel;
 #[pyo3(
     signature = (
         y, order, past = None, future = None, weighting = "moesp", noise = "covariance", refine = None, u = None,
-        feedthrough = true, detrend = "none"
+        feedthrough = true, detrend = "none", balance_outputs = true
     ),
     text_signature = "(y, order, past=5, future=5, weighting='moesp', noise='covariance', refine=None, u=None, \
-                      feedthrough=True, detrend='none')"
+                      feedthrough=True, detrend='none', balance_outputs=True)"
 )]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn identify(
@@ -112,6 +119,7 @@ pub(crate) fn identify(
     u: Option<&Bound<'_, PyAny>>,
     feedthrough: bool,
     detrend: &str,
+    balance_outputs: bool,
 ) -> PyResult<PyIdentifiedModel> {
     let unmasked = crate::validate::unmask(y)?;
     let data = trajectory_views("y", &unmasked)?;
@@ -126,6 +134,7 @@ pub(crate) fn identify(
         weighting: weighting.parse().map_err(to_py)?,
         noise: noise.parse().map_err(to_py)?,
         refine,
+        balance_outputs,
     };
     let detrend: Detrend = detrend.parse().map_err(to_py)?;
     let m = data.first().map_or(1, |y| y.ncols());
@@ -140,6 +149,11 @@ pub(crate) fn identify(
             }
             // NaN (or a masked entry) is a missing value: windows with one are dropped (issue 15).
             core_call(py, || kfsc_core::identify::identify_with_gaps(&views, &options).map(|(id, _)| id))?
+        }
+        Some(_) if !balance_outputs => {
+            return Err(pyo3::exceptions::PyValueError::new_err(
+                "`balance_outputs=False` applies to output-only identification (with `u` the outputs are used as given)",
+            ));
         }
         Some(u) => {
             let inputs = trajectories("u", u)?;
@@ -313,6 +327,14 @@ impl PyIdentifiedModel {
         self.inner.inputs.as_ref().map(|r| r.bd_route.to_string())
     }
 
+    /// The power-of-two factors by which each output was multiplied for identification
+    /// (``balance_outputs``; the model is in the units given), or ``None`` when the outputs
+    /// were used as given (balancing off, measured inputs, or every factor 1).
+    #[getter]
+    fn output_scales(&self) -> Option<Vec<f64>> {
+        self.inner.output_scales.clone()
+    }
+
     /// How ``order="auto"`` chose the order; ``None`` for a fixed order.
     #[getter]
     fn order_selection(&self) -> Option<PyOrderSelection> {
@@ -343,6 +365,7 @@ impl PyIdentifiedModel {
             }),
             id.refinement.as_ref().and_then(|r| r.check).map(|c| (c.gain, c.shift, c.accepted)),
             id.auto_refine.map(|a| (a.samples_per_parameter, a.refined)),
+            id.output_scales.clone(),
         );
         let restore = py.import("kfsc._kfsc")?.getattr("_restore_identified_model")?;
         (restore, state).into_pyobject(py)
@@ -440,7 +463,10 @@ fn refinement_dict<'py>(py: Python<'py>, r: &PemReport) -> PyResult<Bound<'py, p
 /// Rebuilds an `IdentifiedModel` from the state `__reduce__` gives (pickling only).
 #[pyfunction]
 #[pyo3(name = "_restore_identified_model")]
-#[pyo3(signature = (matrices, singular_values, observability, settings, selection, extras, inputs, check = None, auto_refine = None))]
+#[pyo3(signature = (
+    matrices, singular_values, observability, settings, selection, extras, inputs, check = None, auto_refine = None,
+    output_scales = None
+))]
 #[allow(clippy::too_many_arguments)]
 fn restore_identified_model(
     matrices: Matrices<'_>,
@@ -452,6 +478,7 @@ fn restore_identified_model(
     inputs: Option<InputState<'_>>,
     check: Option<(f64, f64, bool)>,
     auto_refine: Option<(f64, bool)>,
+    output_scales: Option<Vec<f64>>,
 ) -> PyResult<PyIdentifiedModel> {
     let (a, c, k, r) = matrices;
     let model = InnovationsModel::new(
@@ -511,6 +538,7 @@ fn restore_identified_model(
         }),
         auto_refine: auto_refine.map(|(samples_per_parameter, refined)| AutoRefine { samples_per_parameter, refined }),
         inputs,
+        output_scales,
     };
     Ok(PyIdentifiedModel { inner })
 }

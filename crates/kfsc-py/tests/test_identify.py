@@ -116,3 +116,31 @@ def test_refinement_reports_its_consistency_check(paper: kfsc.InnovationsModel, 
     u = np.random.default_rng(3).standard_normal((500, 1))
     with_u = kfsc.identify(paper.simulate(500, seed=1), 3, u=u).refinement
     assert with_u is not None and (with_u["gain"], with_u["shift"], with_u["accepted"]) == (None, None, None)
+
+
+def test_outputs_in_units_far_apart_are_balanced() -> None:
+    # Two outputs, 1e-3 apart in their units: identified on the outputs balanced by powers of
+    # two (recorded, pickled), the model in the units given, and the same model (to the last
+    # bit) as from the data the user rescaled by those factors, balancing off.
+    truth = kfsc.InnovationsModel(
+        np.array([[0.7, 0.2, 0.0], [0.0, -0.5, 0.3], [0.0, 0.0, 0.3]]),
+        np.array([[1.0, 0.0, 1.0], [0.0, 1.0, 0.5]]),
+        np.array([[0.4, 0.1], [0.0, 0.3], [0.2, 0.0]]),
+        np.array([[1.0, 0.2], [0.2, 0.5]]),
+    )
+    y = truth.simulate(2000, seed=4) * np.array([1.0, 1e-3])
+    m = kfsc.identify(y, 3, refine="pem")
+    assert m.output_scales == [1.0, 1024.0]
+    plain = kfsc.identify(y * np.array(m.output_scales), 3, refine="pem", balance_outputs=False)
+    assert plain.output_scales is None
+    e = np.array(m.output_scales)
+    assert np.array_equal(m.A, plain.A)
+    assert np.array_equal(m.C, plain.C / e[:, None]) and np.array_equal(m.K, plain.K * e[None, :])
+    assert np.array_equal(m.R, plain.R / np.outer(e, e))
+    assert pickle.loads(pickle.dumps(m)).output_scales == m.output_scales
+    # One output, or outputs of comparable size: used as given.
+    assert kfsc.identify(truth.simulate(500, seed=1), 3).output_scales is None
+    # With measured inputs the outputs are used as given; turning balancing off there is an error.
+    u = np.random.default_rng(0).standard_normal((500, 1))
+    with pytest.raises(ValueError, match="balance_outputs"):
+        kfsc.identify(y[:500], 3, u=u, balance_outputs=False)

@@ -108,6 +108,7 @@ mod tests {
             weighting: Weighting::Moesp,
             noise,
             refine: Refine::None,
+            balance_outputs: true,
         }
     }
 

@@ -259,6 +259,7 @@ pub fn identify_with_inputs(
         refinement: None,
         auto_refine: None,
         inputs: Some(report),
+        output_scales: None,
     };
     let counted = super::counted_residuals(trajectories, opts.past);
     let (n, m, mu) = (id.model.n(), id.model.m(), id.model.inputs());

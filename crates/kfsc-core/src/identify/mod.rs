@@ -35,7 +35,9 @@ use faer::{Mat, MatRef};
 use crate::error::{Error, Result};
 use crate::linalg::{channel_scales, check_finite, pseudo_inverse, scale_rows_cols, symmetric_function, symmetrize};
 use crate::model::InnovationsModel;
+use balance::OutputBalance;
 
+mod balance;
 pub mod covariance;
 pub mod gaps;
 pub mod inputs;
@@ -246,6 +248,14 @@ pub struct IdentifyOptions {
     /// Refinement of the subspace estimate (default [`Refine::Auto`]; the paper's is
     /// [`Refine::None`]).
     pub refine: Refine,
+    /// Identify output-only data on the outputs rescaled per channel by powers of two, so
+    /// that every output's mean square is within a factor two of the largest one's, and map
+    /// the model back (default `true`; the paper's is `false`). The estimate then does not
+    /// depend on the outputs' relative units; data whose outputs are already within a
+    /// factor of about two of each other, and every single-output record, are not touched.
+    /// The factors applied are [`IdentifiedModel::output_scales`]. Not applied with measured
+    /// inputs ([`inputs`]), which uses the outputs as given.
+    pub balance_outputs: bool,
 }
 
 impl IdentifyOptions {
@@ -260,13 +270,14 @@ impl IdentifyOptions {
             weighting: Weighting::Moesp,
             noise: NoiseRoute::default(),
             refine: Refine::default(),
+            balance_outputs: true,
         }
     }
 
-    /// The paper's pipeline: Algorithm 1 exactly as stated (its `K^, R^`, no refinement),
-    /// `p = f = 5`, MOESP.
+    /// The paper's pipeline: Algorithm 1 exactly as stated (its `K^, R^`, no refinement, the
+    /// outputs as given), `p = f = 5`, MOESP.
     pub fn paper(order: Order) -> Self {
-        Self { noise: NoiseRoute::Algorithm1, refine: Refine::None, ..Self::with_order(order) }
+        Self { noise: NoiseRoute::Algorithm1, refine: Refine::None, balance_outputs: false, ..Self::with_order(order) }
     }
 }
 
@@ -286,7 +297,8 @@ pub struct OrderSelection {
 pub struct IdentifiedModel {
     /// `A^, C^, K^, R^` in the identified state basis.
     pub model: InnovationsModel,
-    /// All singular values of `G^ W`, descending.
+    /// All singular values of `G^ W`, descending (of the balanced outputs when
+    /// `output_scales` is set).
     pub singular_values: Vec<f64>,
     /// `O^_f = U1 S1^{1/2}` (`mf x n`), which maps the identified basis to the true one in
     /// evaluation (28).
@@ -316,6 +328,11 @@ pub struct IdentifiedModel {
     /// What identification with measured inputs ([`inputs`]) recorded: the means removed,
     /// whether `D` was estimated, the initial states (`None` for output-only data).
     pub inputs: Option<InputReport>,
+    /// The power-of-two factors `e` by which output `c` was multiplied for identification
+    /// ([`IdentifyOptions::balance_outputs`]; the model is mapped back to the units given).
+    /// `None` when the outputs were used as given: balancing off, measured inputs, or every
+    /// factor 1.
+    pub output_scales: Option<Vec<f64>>,
 }
 
 impl IdentifiedModel {
@@ -609,7 +626,12 @@ pub fn identify(trajectories: &[MatRef<'_, f64>], opts: &IdentifyOptions) -> Res
     // Only the upper block triangle was accumulated; mirror it and normalise.
     let big_n = columns as f64;
     let covariance = Mat::from_fn(m * s, m * s, |i, j| if i <= j { gram[(i, j)] } else { gram[(j, i)] } / big_n);
-    let id = realize(covariance.as_ref(), m, opts, samples, columns)?;
+    let balance = if opts.balance_outputs { OutputBalance::of_covariance(covariance.as_ref(), m) } else { None };
+    let id = match &balance {
+        // The covariance of the balanced data, to the last bit (powers of two).
+        Some(b) => b.restore(realize(b.covariance(covariance.as_ref()).as_ref(), m, opts, samples, columns)?)?,
+        None => realize(covariance.as_ref(), m, opts, samples, columns)?,
+    };
     let counted = counted_residuals(trajectories, opts.past);
     let (refine, auto_refine) = opts.refine.resolve(counted, m, 2 * id.model.n() * m, AUTO_SAMPLES_PER_PARAMETER);
     let id = IdentifiedModel { auto_refine, ..id };
@@ -627,7 +649,31 @@ pub fn identify(trajectories: &[MatRef<'_, f64>], opts: &IdentifyOptions) -> Res
 /// judged with the start model as the truth, is worse by more than
 /// [`SHIFT_RATIO`] times the in-sample gain, the start model is returned
 /// (the report's `check` says so).
+///
+/// When `id` was identified on balanced outputs (`output_scales`), the refinement runs on
+/// the trajectories balanced the same way, and the result is mapped back.
 pub fn refine_identified(
+    trajectories: &[MatRef<'_, f64>],
+    id: IdentifiedModel,
+    options: &PemOptions,
+) -> Result<IdentifiedModel> {
+    let Some(factors) = id.output_scales.clone() else {
+        return refine_as_given(trajectories, id, options);
+    };
+    let balance = OutputBalance::new(factors)?;
+    if trajectories.iter().any(|y| y.ncols() != balance.outputs()) {
+        // The refinement names the mismatch itself.
+        return refine_as_given(trajectories, id, options);
+    }
+    // Into the balanced units (the inverse map, exact for powers of two), and back.
+    let balanced = IdentifiedModel { output_scales: None, ..balance.inverse().restore(id)? };
+    let data: Vec<Mat<f64>> = trajectories.iter().map(|y| balance.data(*y)).collect();
+    let views: Vec<MatRef<'_, f64>> = data.iter().map(|y| y.as_ref()).collect();
+    balance.restore(refine_as_given(&views, balanced, options)?)
+}
+
+/// [`refine_identified`] on the trajectories as given.
+fn refine_as_given(
     trajectories: &[MatRef<'_, f64>],
     id: IdentifiedModel,
     options: &PemOptions,
@@ -772,6 +818,7 @@ pub fn realize(
         refinement: None,
         auto_refine: None,
         inputs: None,
+        output_scales: None,
     })
 }
 
@@ -787,6 +834,8 @@ pub fn markov_parameters(a: MatRef<'_, f64>, c: MatRef<'_, f64>, k: MatRef<'_, f
     out
 }
 
+#[cfg(test)]
+mod balance_tests;
 #[cfg(test)]
 mod units_tests;
 

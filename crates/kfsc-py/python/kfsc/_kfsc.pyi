@@ -173,6 +173,8 @@ class IdentifiedModel:
     @property
     def order_selection(self) -> OrderSelection | None: ...
     @property
+    def output_scales(self) -> list[float] | None: ...
+    @property
     def noise(self) -> Literal["covariance", "algorithm1"]: ...
     @property
     def refinement(self) -> _Refinement | None: ...
@@ -266,6 +268,7 @@ def identify(
     u: ArrayLike | Sequence[NDArray[np.generic]] | None = None,
     feedthrough: bool = True,
     detrend: Literal["none", "mean"] = "none",
+    balance_outputs: bool = True,
 ) -> IdentifiedModel: ...
 def dare(
     A: ArrayLike, C: ArrayLike, Q: ArrayLike, R: ArrayLike, S: ArrayLike | None = None
@@ -311,6 +314,7 @@ def _restore_identified_model(
     | None,
     check: tuple[float, float, bool] | None = None,
     auto_refine: tuple[float, bool] | None = None,
+    output_scales: Sequence[float] | None = None,
 ) -> IdentifiedModel: ...
 
 # Validation on held-out data and forecasting (issue 15).
