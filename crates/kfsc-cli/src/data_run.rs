@@ -208,6 +208,10 @@ pub fn run(prepared: &DataRun, out: &Path) -> CliResult<()> {
         "baseline_mean": { "mse": err(&baseline) },
         "trace_R_hat": trace_r,
     });
+    if let Some(e) = &id.output_scales {
+        // Only when the outputs were balanced, so that other reports are unchanged.
+        doc["output_scales"] = json!(e);
+    }
     if let (Some(i), Some((_, u_mean))) = (input, &uc) {
         // Only with an input, so that the report of an output-only recording is unchanged.
         doc["inputs"] = json!({

@@ -157,6 +157,12 @@ fn outputs_in_units_far_apart_are_balanced() {
         assert_eq!(c(&m, 1, j), c(&plain, 1, j) / 1024.0);
     }
     assert_eq!(m["A"], plain["A"]);
+    // A recorded-data run reports the factors too.
+    let out = d.join("run").display().to_string();
+    ok(&kfsc(&["run", "--data", &far, "--order", "3", "--out", &out]));
+    let report: Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("run").join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["output_scales"], serde_json::json!([1.0, 1024.0]), "{report}");
 }
 
 #[test]
