@@ -26,6 +26,10 @@
 //! ([`NoiseRoute`]: Algorithm 1's `K^, R^` above, or the covariance route of [`covariance`],
 //! noise covariances of an estimated state sequence and the regular Riccati equation), and
 //! whether the model is then refined by prediction-error minimisation ([`Refine`], [`pem`]).
+//! Before either, output-only data whose outputs are in different binades are balanced per
+//! channel by powers of two and the result mapped back
+//! ([`IdentifyOptions::balance_outputs`], [`IdentifiedModel::output_scales`]), so that the
+//! estimate does not depend on the outputs' relative units.
 
 use std::fmt;
 use std::str::FromStr;
