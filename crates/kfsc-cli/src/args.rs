@@ -225,7 +225,7 @@ pub struct IdentifyArgs {
     /// parameter, else none (with --inputs too: over A, C, K, B, D).
     #[arg(long, value_enum)]
     pub refine: Option<RefineArg>,
-    /// Without --inputs: identify on the outputs as given. By default they are balanced per
+    /// Identify on the outputs as given. By default they are balanced per
     /// channel by powers of two (each within a factor two of the largest output's mean
     /// square) and the model is mapped back, so that it does not depend on their relative
     /// units; the factors are recorded as `output_scales`.

@@ -162,11 +162,6 @@ pub fn run(args: &IdentifyArgs) -> CliResult<()> {
         refine,
         balance_outputs: !args.no_balance,
     };
-    if with_inputs && args.no_balance {
-        return Err(CliError::input(
-            "--no-balance applies to output-only identification (with --inputs the outputs are used as given)",
-        ));
-    }
     let names: Vec<String> = args.data.iter().map(|p| p.display().to_string()).collect();
     let id = if with_inputs {
         let inputs = args.inputs.iter().map(|p| read_csv(p)).collect::<CliResult<Vec<_>>>()?;

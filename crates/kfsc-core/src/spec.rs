@@ -25,8 +25,8 @@
 //! refine = "auto"          # PEM from 100 output values per parameter; or "pem", "none"
 //! # feedthrough = false     # with a measured input: fix D = 0 (default true: D estimated)
 //! # detrend = "none"        # [data] with inputs: keep the means (default "mean": removed)
-//! # balance_outputs = false # output-only: identify on y as given (default true: outputs
-//! #                         # balanced per channel by powers of two, model mapped back)
+//! # balance_outputs = false # identify on y as given (default true: the outputs balanced
+//! #                         # per channel by powers of two, the model mapped back)
 //!
 //! [robust]
 //! regularization = 10.0    # or "auto": Theorem 3's admissible C on each identified model
@@ -630,7 +630,7 @@ pub struct IdentificationSpec {
     /// `[system]` or without an input. Not serialized when absent.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub detrend: Option<String>,
-    /// Output-only identification on the outputs balanced per channel by powers of two
+    /// Identification on the outputs balanced per channel by powers of two
     /// ([`IdentifyOptions::balance_outputs`]; `None`: the default, true). Not serialized
     /// when absent.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -904,12 +904,6 @@ impl IdentificationSpec {
                     "the key left out: it applies only to identification with a measured input",
                 ));
             }
-        } else if self.balance_outputs.is_some() {
-            return Err(Error::invalid(
-                "identification.balance_outputs",
-                "given with a measured input",
-                "the key left out: it applies only to output-only identification (with an input the outputs are used as given)",
-            ));
         }
         let detrend = match &self.detrend {
             Some(d) => d.parse::<Detrend>().map_err(|e| in_table("identification", e))?,
@@ -1136,10 +1130,6 @@ mod tests {
                     .into(),
                 "identification.detrend",
             ),
-            (
-                format!(r#"{{"data": {{"path": "y.csv", "inputs": "u.csv"}}, {id}, "balance_outputs": false}}}}"#),
-                "identification.balance_outputs",
-            ),
         ] {
             let msg = e(&json);
             assert!(msg.contains(needle), "{json}: {msg}");
@@ -1148,8 +1138,9 @@ mod tests {
         let text = serde_json::to_string(&Spec::default()).unwrap();
         assert!(!text.contains("feedthrough") && !text.contains("detrend") && !text.contains("input"), "{text}");
         assert!(!text.contains("balance"), "{text}");
-        // Output-only, balance_outputs is read (default on).
+        // balance_outputs is read (default on), with or without an input.
         ok(&format!(r#"{{"data": {{"path": "y.csv"}}, {id}, "balance_outputs": false}}}}"#));
+        ok(&format!(r#"{{"data": {{"path": "y.csv", "inputs": "u.csv"}}, {id}, "balance_outputs": false}}}}"#));
         let spec: Spec = toml_like(&format!(r#"{{"data": {{"path": "y.csv"}}, {id}, "balance_outputs": false}}}}"#));
         assert!(!spec.identification.to_options(None).unwrap().balance_outputs);
         assert!(

@@ -70,12 +70,11 @@ use crate::model::PyInnovationsModel;
 ///     With ``u``: ``"mean"`` removes the means of ``y`` and ``u`` and records them
 ///     (``y_mean``, ``u_mean``); the filters' ``predict`` applies them.
 /// balance_outputs : bool, default True
-///     Without ``u``: identify on the outputs multiplied per channel by powers of two, so
-///     that each output's mean square is within a factor two of the largest one's, and map
-///     the model back to the units given (recorded as ``output_scales``). The estimate then
-///     does not depend on the outputs' relative units. False uses them as given; a
-///     single-output record is never changed. With ``u`` it must be left at True (the
-///     outputs are used as given).
+///     Identify on the outputs multiplied per channel by powers of two, so that each
+///     output's root mean square is within a factor two of the largest one's, and map the
+///     model back to the units given (recorded as ``output_scales``; with ``u`` also ``D``
+///     and ``y_mean``). The estimate then does not depend on the outputs' relative units.
+///     False uses them as given; a single-output record is never changed.
 ///
 /// Returns
 /// -------
@@ -149,11 +148,6 @@ pub(crate) fn identify(
             }
             // NaN (or a masked entry) is a missing value: windows with one are dropped (issue 15).
             core_call(py, || kfsc_core::identify::identify_with_gaps(&views, &options).map(|(id, _)| id))?
-        }
-        Some(_) if !balance_outputs => {
-            return Err(pyo3::exceptions::PyValueError::new_err(
-                "`balance_outputs=False` applies to output-only identification (with `u` the outputs are used as given)",
-            ));
         }
         Some(u) => {
             let inputs = trajectories("u", u)?;
@@ -329,7 +323,7 @@ impl PyIdentifiedModel {
 
     /// The power-of-two factors by which each output was multiplied for identification
     /// (``balance_outputs``; the model is in the units given), or ``None`` when the outputs
-    /// were used as given (balancing off, measured inputs, or every factor 1).
+    /// were used as given (balancing off, or every factor 1).
     #[getter]
     fn output_scales(&self) -> Option<Vec<f64>> {
         self.inner.output_scales.clone()

@@ -140,7 +140,13 @@ def test_outputs_in_units_far_apart_are_balanced() -> None:
     assert pickle.loads(pickle.dumps(m)).output_scales == m.output_scales
     # One output, or outputs of comparable size: used as given.
     assert kfsc.identify(truth.simulate(500, seed=1), 3).output_scales is None
-    # With measured inputs the outputs are used as given; turning balancing off there is an error.
-    u = np.random.default_rng(0).standard_normal((500, 1))
-    with pytest.raises(ValueError, match="balance_outputs"):
-        kfsc.identify(y[:500], 3, u=u, balance_outputs=False)
+    # With measured inputs too: also D and the removed output means.
+    u = np.random.default_rng(0).standard_normal((1500, 2))
+    with_inputs = kfsc.InnovationsModel(truth.A, truth.C, truth.K, truth.R, B=[[1.0, 0.0], [0.5, 1.0], [-1.0, 0.3]])
+    y_u = with_inputs.simulate(1500, seed=2, u=u) * np.array([1e3, 1.0]) + np.array([4.0, 0.0])
+    mu = kfsc.identify(y_u, 3, u=u, detrend="mean", refine="none")
+    assert mu.output_scales == [1.0, 1024.0]
+    e = np.array(mu.output_scales)
+    given = kfsc.identify(y_u * e, 3, u=u, detrend="mean", refine="none", balance_outputs=False)
+    assert np.array_equal(mu.C, given.C / e[:, None]) and np.array_equal(mu.D, given.D / e[:, None])
+    assert np.array_equal(mu.B, given.B) and np.array_equal(mu.y_mean, given.y_mean / e)

@@ -10,6 +10,8 @@
 //! ```text
 //! C = E^{-1} C~,   K = K~ E,   R = E^{-1} R~ E^{-1},   O_f = (I_f (x) E^{-1}) O~_f
 //! S = S~ E^{-1} (the covariance route's cross covariance),   log det R = log det R~ - 2 sum log e_c
+//! with measured inputs also D = E^{-1} D~ and the removed output means E^{-1} y~_mean (B,
+//! the initial states and the state basis are the same)
 //! ```
 //!
 //! Why: MOESP weights the past stacks (any invertible change of the past's units leaves the
@@ -39,9 +41,21 @@ impl OutputBalance {
     /// has no variance (the identification then reports that itself, as without balancing).
     pub(crate) fn of_covariance(covariance: MatRef<'_, f64>, m: usize) -> Option<Self> {
         let d = channel_scales(covariance, m, "joint covariance").ok()?;
-        // d_c = 2^{-round(log2 sd_c)}: the largest output has the smallest d.
-        let smallest = d[..m].iter().copied().fold(f64::INFINITY, f64::min);
-        let factors: Vec<f64> = d[..m].iter().map(|&x| x / smallest).collect();
+        Self::of_channel_scales(&d[..m])
+    }
+
+    /// The balancing of outputs with the given mean squares (one per output), with the same
+    /// `None` cases.
+    pub(crate) fn of_mean_squares(mean_squares: &[f64]) -> Option<Self> {
+        let diagonal =
+            Mat::from_fn(mean_squares.len(), mean_squares.len(), |i, j| if i == j { mean_squares[i] } else { 0.0 });
+        Self::of_covariance(diagonal.as_ref(), mean_squares.len())
+    }
+
+    /// From `d_c = 2^{-round(log2 sd_c)}`: the largest output has the smallest `d`.
+    fn of_channel_scales(d: &[f64]) -> Option<Self> {
+        let smallest = d.iter().copied().fold(f64::INFINITY, f64::min);
+        let factors: Vec<f64> = d.iter().map(|&x| x / smallest).collect();
         factors.iter().any(|&e| e != 1.0).then_some(Self { factors })
     }
 
@@ -88,12 +102,21 @@ impl OutputBalance {
         let (n, m) = (id.model.n(), inv.len());
         let ones = vec![1.0; n];
         let model = &id.model;
-        let restored = InnovationsModel::new(
+        let mut restored = InnovationsModel::new(
             model.a().to_owned(),
             scale_rows_cols(model.c(), &inv, &ones),
             scale_rows_cols(model.k(), &ones, &self.factors),
             scale_rows_cols(model.r(), &inv, &inv),
         )?;
+        if model.inputs() > 0 {
+            // D = E^{-1} D~; B is in the state equation, which balancing does not touch.
+            let d = scale_rows_cols(model.d(), &inv, &vec![1.0; model.inputs()]);
+            restored = restored.with_inputs(model.b().to_owned(), d)?;
+        }
+        let inputs = id.inputs.map(|report| super::InputReport {
+            y_mean: report.y_mean.iter().zip(&inv).map(|(y, i)| y * i).collect(),
+            ..report
+        });
         let observability = scale_rows_cols(id.observability.as_ref(), &stacked(&inv, id.observability.nrows()), &ones);
         let noise_covariances = match id.noise_covariances {
             Some(noise) => {
@@ -123,6 +146,7 @@ impl OutputBalance {
             observability,
             noise_covariances,
             refinement,
+            inputs,
             output_scales: Some(self.factors.clone()),
             ..id
         })

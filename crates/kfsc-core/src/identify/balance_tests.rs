@@ -146,3 +146,89 @@ fn mismatched_or_inexact_factors_are_errors() {
     let err = refine_identified(&[y.as_ref()], inexact, &PemOptions::default()).unwrap_err();
     assert!(err.to_string().contains("output_scales[1]"), "{err}");
 }
+
+/// `model` (with inputs) of `y` mapped to the outputs `diag(units) y`: also `D`.
+fn with_inputs_in_units(model: &InnovationsModel, units: &[f64]) -> InnovationsModel {
+    let d = Mat::from_fn(model.m(), model.inputs(), |i, j| model.d()[(i, j)] * units[i]);
+    in_output_units(model, units).with_inputs(model.b().to_owned(), d).unwrap()
+}
+
+/// With measured inputs: the same identity (`D = E^{-1} D~`, the removed output means
+/// `E^{-1} y~_mean`, `B` and the initial states unchanged), the refinement included, from
+/// the outputs' mean squares about their means.
+#[test]
+fn balancing_with_inputs_is_identifying_the_rescaled_data_mapped_back() {
+    use crate::identify::{identify_with_inputs, Detrend, InputOptions};
+    use crate::simulate::simulate_with_inputs;
+    use crate::test_systems::white_input;
+    let truth = mimo_with_inputs(true);
+    let u = white_input(1200, 2, 21);
+    let y = simulate_with_inputs(&crate::SystemModel::Innovations(truth), u.as_ref(), 21, false).unwrap().outputs;
+    // Outputs 1e6 apart, and an offset that mean removal takes off.
+    let y = Mat::from_fn(1200, 2, |k, j| [1e3, 1e-3][j] * y[(k, j)] + [5.0, -0.002][j]);
+    let input_opts = InputOptions { detrend: Detrend::Mean, ..InputOptions::default() };
+    for refine in [Refine::None, Refine::Pem] {
+        let id = identify_with_inputs(&[y.as_ref()], &[u.as_ref()], &options(refine, true), &input_opts).unwrap();
+        let e = id.output_scales.clone().expect("outputs 1e6 apart are balanced");
+        assert_eq!(e, vec![1.0, 2f64.powi(20)]);
+        let balanced = in_units(y.as_ref(), &e);
+        let plain =
+            identify_with_inputs(&[balanced.as_ref()], &[u.as_ref()], &options(refine, false), &input_opts).unwrap();
+        let back = with_inputs_in_units(&plain.model, &[1.0, 1.0 / e[1]]);
+        assert_eq!(
+            (id.model.a(), id.model.c(), id.model.k(), id.model.r(), id.model.b(), id.model.d()),
+            (back.a(), back.c(), back.k(), back.r(), back.b(), back.d()),
+            "{refine:?}"
+        );
+        let (ours, theirs) = (id.inputs.as_ref().unwrap(), plain.inputs.as_ref().unwrap());
+        assert_eq!(ours.y_mean, vec![theirs.y_mean[0], theirs.y_mean[1] / e[1]]);
+        assert_eq!((&ours.u_mean, &ours.initial_states), (&theirs.u_mean, &theirs.initial_states));
+        assert_eq!(id.refinement.as_ref().map(|r| r.iterations), plain.refinement.as_ref().map(|r| r.iterations));
+    }
+}
+
+/// With measured inputs the outputs' relative units cost more still (the input path's
+/// least squares for `B, D` inherits the subspace): outputs 1e3 apart, 20 records,
+/// `T = 500`, the subspace estimate; balanced within 2 % of the comparable units' mean
+/// `J_output`, as given far worse.
+#[test]
+fn balanced_estimate_with_inputs_is_as_accurate_as_in_comparable_units() {
+    use crate::evaluate::inputs::evaluate_with_inputs;
+    use crate::identify::{identify_with_inputs, InputOptions};
+    use crate::simulate::simulate_with_inputs;
+    use crate::test_systems::white_input;
+    let truth = mimo_with_inputs(true);
+    let units = [1.0, 1e-3];
+    let j = |model: &InnovationsModel| {
+        let filter = crate::filter::design_ce(model).unwrap();
+        let s = Mat::<f64>::identity(3, model.n());
+        let cov = Mat::<f64>::identity(2, 2);
+        evaluate_with_inputs(&truth, &crate::Predictor::Static(filter.predictor), s.as_ref(), cov.as_ref())
+            .unwrap()
+            .j_output
+    };
+    let (mut plain, mut balanced, mut raw) = (0.0, 0.0, 0.0);
+    for seed in 0..20 {
+        let u = white_input(500, 2, 300 + seed);
+        let sys = crate::SystemModel::Innovations(truth.clone());
+        let y = simulate_with_inputs(&sys, u.as_ref(), 300 + seed, false).unwrap().outputs;
+        let scaled = in_units(y.as_ref(), &units);
+        let fit = |y: MatRef<'_, f64>, balance: bool| {
+            identify_with_inputs(&[y], &[u.as_ref()], &options(Refine::None, balance), &InputOptions::default())
+                .unwrap()
+                .model
+        };
+        let back = |m: InnovationsModel| with_inputs_in_units(&m, &[1.0 / units[0], 1.0 / units[1]]);
+        plain += j(&fit(y.as_ref(), true));
+        balanced += j(&back(fit(scaled.as_ref(), true)));
+        raw += j(&back(fit(scaled.as_ref(), false)));
+    }
+    println!(
+        "mean J_output with inputs: comparable {:.4}, balanced {:.4}, as given {:.4}",
+        plain / 20.0,
+        balanced / 20.0,
+        raw / 20.0
+    );
+    assert!(balanced <= 1.02 * plain, "balanced {balanced} against {plain}");
+    assert!(raw > 1.5 * balanced, "as given {raw} against balanced {balanced}: the test no longer separates them");
+}

@@ -215,7 +215,49 @@ const RANK_TOL: f64 = 1e-10;
 /// with inputs (Algorithm 1's `K^` has no counterpart here). With [`super::Refine::Pem`]
 /// (and [`super::Refine::Auto`], which always refines here) the covariance route's model is
 /// refined (step 4 of the module) and the result's `refinement` is the report.
+///
+/// With [`IdentifyOptions::balance_outputs`] the outputs are balanced per channel by powers
+/// of two, from their mean squares (about their means with [`Detrend::Mean`]), and the
+/// model mapped back, as without inputs ([`IdentifiedModel::output_scales`]).
 pub fn identify_with_inputs(
+    trajectories: &[MatRef<'_, f64>],
+    inputs: &[MatRef<'_, f64>],
+    opts: &IdentifyOptions,
+    input_opts: &InputOptions,
+) -> Result<IdentifiedModel> {
+    let balance = if opts.balance_outputs { output_balance(trajectories, input_opts.detrend) } else { None };
+    let Some(balance) = balance else {
+        return identify_as_given(trajectories, inputs, opts, input_opts);
+    };
+    let balanced: Vec<Mat<f64>> = trajectories.iter().map(|y| balance.data(*y)).collect();
+    let views: Vec<MatRef<'_, f64>> = balanced.iter().map(|y| y.as_ref()).collect();
+    balance.restore(identify_as_given(&views, inputs, opts, input_opts)?)
+}
+
+/// The balancing of the outputs `trajectories` (all of one width, finite, at least one
+/// sample; else `None`, and [`identify_as_given`] reports what is wrong).
+fn output_balance(trajectories: &[MatRef<'_, f64>], detrend: Detrend) -> Option<super::balance::OutputBalance> {
+    let m = trajectories.first()?.ncols();
+    let samples: usize = trajectories.iter().map(|y| y.nrows()).sum();
+    if samples == 0 || trajectories.iter().any(|y| y.ncols() != m) {
+        return None;
+    }
+    let mean = match detrend {
+        Detrend::Mean => column_means(trajectories, samples),
+        Detrend::None => vec![0.0; m],
+    };
+    let mean_squares: Vec<f64> = (0..m)
+        .map(|c| {
+            let sum: f64 =
+                trajectories.iter().map(|y| y.col(c).iter().map(|v| (v - mean[c]).powi(2)).sum::<f64>()).sum();
+            sum / samples as f64
+        })
+        .collect();
+    super::balance::OutputBalance::of_mean_squares(&mean_squares)
+}
+
+/// [`identify_with_inputs`] on the outputs as given.
+fn identify_as_given(
     trajectories: &[MatRef<'_, f64>],
     inputs: &[MatRef<'_, f64>],
     opts: &IdentifyOptions,

@@ -26,7 +26,7 @@
 //! ([`NoiseRoute`]: Algorithm 1's `K^, R^` above, or the covariance route of [`covariance`],
 //! noise covariances of an estimated state sequence and the regular Riccati equation), and
 //! whether the model is then refined by prediction-error minimisation ([`Refine`], [`pem`]).
-//! Before either, output-only data whose outputs are in different binades are balanced per
+//! Before either, data whose outputs are in different binades are balanced per
 //! channel by powers of two and the result mapped back
 //! ([`IdentifyOptions::balance_outputs`], [`IdentifiedModel::output_scales`]), so that the
 //! estimate does not depend on the outputs' relative units.
@@ -42,7 +42,7 @@ use crate::model::InnovationsModel;
 use balance::OutputBalance;
 pub(crate) use gram::accumulate_gram;
 
-mod balance;
+pub(crate) mod balance;
 pub mod covariance;
 pub mod gaps;
 mod gram;
@@ -254,13 +254,12 @@ pub struct IdentifyOptions {
     /// Refinement of the subspace estimate (default [`Refine::Auto`]; the paper's is
     /// [`Refine::None`]).
     pub refine: Refine,
-    /// Identify output-only data on the outputs rescaled per channel by powers of two, so
-    /// that every output's mean square is within a factor two of the largest one's, and map
-    /// the model back (default `true`; the paper's is `false`). The estimate then does not
-    /// depend on the outputs' relative units; data whose outputs are already within a
-    /// factor of about two of each other, and every single-output record, are not touched.
-    /// The factors applied are [`IdentifiedModel::output_scales`]. Not applied with measured
-    /// inputs ([`inputs`]), which uses the outputs as given.
+    /// Identify on the outputs rescaled per channel by powers of two, so that every output's
+    /// root mean square is within a factor two of the largest one's, and map the model back
+    /// (default `true`; the paper's is `false`). The estimate then does not depend on the
+    /// outputs' relative units; outputs whose root mean squares round to the same power of
+    /// two, and every single-output record, are not touched. The factors applied are
+    /// [`IdentifiedModel::output_scales`]. With measured inputs ([`inputs`]) too.
     pub balance_outputs: bool,
 }
 
@@ -336,8 +335,7 @@ pub struct IdentifiedModel {
     pub inputs: Option<InputReport>,
     /// The power-of-two factors `e` by which output `c` was multiplied for identification
     /// ([`IdentifyOptions::balance_outputs`]; the model is mapped back to the units given).
-    /// `None` when the outputs were used as given: balancing off, measured inputs, or every
-    /// factor 1.
+    /// `None` when the outputs were used as given: balancing off, or every factor 1.
     pub output_scales: Option<Vec<f64>>,
 }
 
