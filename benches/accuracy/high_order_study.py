@@ -26,6 +26,11 @@ of the candidate rule "refine only if n <= a + 1" (a the order of order="auto").
 benchmark system at the same 200 values per parameter, both routes' J_output and the
 covariance estimate's predictor memory rho(A^ - K^ C^) and singular values, as JSON lines.
 
+`--memory-summary FILE`: the table of docs/accuracy.md ("The predictor's memory is not the
+statistic") from `--memory`'s JSON lines: per band of rho(A^ - K^ C^), the records and the
+median PEM / route ratio (PEM better in), for the random systems and the benchmark's; the
+correlation of log(PEM / route) with rho; the ratio by quarter of z = sigma_n sqrt(N).
+
 `--mle`: the first shape (4 states, 1 output, T = 1609) against statsmodels' SARIMAX(4, 0, 4)
 exact maximum likelihood (benches/accuracy/compare.py's conversion), per system.
 """
@@ -169,7 +174,34 @@ def memory():
             print(json.dumps(memory_row(f"{name} #{trial}", truth, y, truth.n, 5)), flush=True)
 
 
+def memory_summary(path):
+    """`--memory-summary` (module docs)."""
+    import json
+
+    rows = [json.loads(line) for line in pathlib.Path(path).read_text().splitlines() if line.strip()]
+    bands = [(0.0, 0.5, "below 0.5"), (0.5, 0.6, "0.5-0.6"), (0.6, 0.7, "0.6-0.7"), (0.7, 0.8, "0.7-0.8"),
+             (0.8, 0.9, "0.8-0.9"), (0.9, math.inf, "0.9 and above")]
+    for kind in ("random", "benchmark"):
+        sel = [r for r in rows if r["system"].startswith("random") == (kind == "random")]
+        ratio = np.array([r["j_pem"] / r["j_cov"] for r in sel])
+        rho = np.array([r["rho_cov"] for r in sel])
+        print(f"{kind}: {len(sel)} records")
+        for lo, hi, name in bands:
+            q = ratio[(rho >= lo) & (rho < hi)]
+            if q.size:
+                print(f"  rho {name}: {q.size}, median PEM / route {np.median(q):.3f} (PEM better in {int((q < 1).sum())})")
+        print(f"  correlation of log(PEM / route) with rho: {np.corrcoef(np.log(ratio), rho)[0, 1]:.2f}")
+        z = np.array([r["singular_values"][r["n"] - 1] * math.sqrt(r["T"] - 2 * r["p"] + 1) for r in sel])
+        cuts = np.quantile(z, [0.25, 0.5, 0.75])
+        edges = [-math.inf, *cuts, math.inf]
+        quarters = [np.median(ratio[(z > a) & (z <= b)]) for a, b in zip(edges, edges[1:])]
+        print(f"  z: {z.min():.1f}-{z.max():.1f}, median {np.median(z):.1f}, quartiles {', '.join(f'{c:.1f}' for c in cuts)}; "
+              f"median ratio by quarter {' / '.join(f'{x:.3f}' for x in quarters)}, lower half {np.median(ratio[z <= cuts[1]]):.3f}")
+
+
 def main():
+    if "--memory-summary" in sys.argv[1:]:
+        return memory_summary(sys.argv[sys.argv.index("--memory-summary") + 1])
     if "--memory" in sys.argv[1:]:
         return memory()
     if "--orders" in sys.argv[1:]:
