@@ -131,6 +131,10 @@ fn bad_inputs_are_clear_errors() {
     assert_eq!(doc["inputs"]["refine"], "none");
     assert!(doc["inputs"].get("refinement").is_none(), "{doc}");
     bad(&kfsc(&["identify", &y, "--order", "3", "--no-feedthrough"]), 2, "apply to identification with --inputs");
+    // --no-balance applies with inputs too (one output here: nothing to balance either way).
+    let given: Value =
+        serde_json::from_str(&ok(&kfsc(&["identify", &y, "--inputs", &u, "--order", "3", "--no-balance"]))).unwrap();
+    assert!(given.get("output_scales").is_none(), "{given}");
     let constant = path(&d, "constant.csv");
     write_csv(&constant, &vec![1.0; 3000]);
     bad(&kfsc(&["identify", &y, "--inputs", &constant, "--order", "3"]), 2, "not persistently exciting of order 10");
