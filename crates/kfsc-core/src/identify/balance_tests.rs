@@ -232,3 +232,30 @@ fn balanced_estimate_with_inputs_is_as_accurate_as_in_comparable_units() {
     assert!(balanced <= 1.02 * plain, "balanced {balanced} against {plain}");
     assert!(raw > 1.5 * balanced, "as given {raw} against balanced {balanced}: the test no longer separates them");
 }
+
+/// The same identity through the other entry points: the automatic order (its canonical
+/// correlations are those of the rescaled data) and a record with missing values
+/// (`identify_with_gaps`, whose refinement runs on the complete segments, balanced too).
+#[test]
+fn balancing_holds_with_the_automatic_order_and_with_gaps() {
+    use crate::identify::identify_with_gaps;
+    let y = simulate_innovations(&two_outputs(), 3000, 17, false).unwrap().outputs;
+    let mut y = in_units(y.as_ref(), &[1e-2, 1e2]);
+    let auto = |balance| IdentifyOptions { order: Order::Auto, ..options(Refine::None, balance) };
+    let id = identify(&[y.as_ref()], &auto(true)).unwrap();
+    let e = id.output_scales.clone().unwrap();
+    let rescaled = in_units(y.as_ref(), &e);
+    let plain = identify(&[rescaled.as_ref()], &auto(false)).unwrap();
+    assert_eq!(id.order_selection, plain.order_selection);
+    for k in [400, 401, 402, 1700] {
+        y[(k, k % 2)] = f64::NAN;
+    }
+    let (gapped, report) = identify_with_gaps(&[y.as_ref()], &options(Refine::Pem, true)).unwrap();
+    assert!(report.rows_with_gaps == 4 && gapped.refinement.is_some(), "{report:?}");
+    let e = gapped.output_scales.clone().unwrap();
+    let rescaled = in_units(y.as_ref(), &e);
+    let (plain, _) = identify_with_gaps(&[rescaled.as_ref()], &options(Refine::Pem, false)).unwrap();
+    let back = in_output_units(&plain.model, &[1.0 / e[0], 1.0 / e[1]]);
+    assert_eq!((gapped.model.a(), gapped.model.c(), gapped.model.k()), (back.a(), back.c(), back.k()));
+    assert_eq!(gapped.model.r(), back.r());
+}
