@@ -225,10 +225,10 @@ pub struct IdentifyArgs {
     /// parameter, else none (with --inputs too: over A, C, K, B, D).
     #[arg(long, value_enum)]
     pub refine: Option<RefineArg>,
-    /// Identify on the outputs as given. By default they are balanced per
-    /// channel by powers of two (each within a factor two of the largest output's mean
-    /// square) and the model is mapped back, so that it does not depend on their relative
-    /// units; the factors are recorded as `output_scales`.
+    /// Identify on the outputs as given. By default they are balanced per channel by powers
+    /// of two (each output's root mean square within a factor two of the largest output's)
+    /// and the model is mapped back, so that it does not depend on their relative units; the
+    /// factors are recorded as `output_scales`.
     #[arg(long)]
     pub no_balance: bool,
     /// Write the model JSON here instead of stdout.
