@@ -122,14 +122,21 @@ fn balanced_estimate_is_as_accurate_as_in_comparable_units() {
         balanced += j_output(&truth, &back(identify(&[scaled.as_ref()], &options(Refine::None, true)).unwrap()));
         raw += j_output(&truth, &back(identify(&[scaled.as_ref()], &options(Refine::None, false)).unwrap()));
     }
+    assert_as_accurate("output-only", [plain, balanced, raw], 1.1);
+}
+
+/// The accuracy tests' verdict from the summed `J_output` of 20 records, `[comparable
+/// units, balanced, as given]`: balanced within 2 % of the comparable units, and as given
+/// worse than balanced by more than `separation` (so the test can tell them apart).
+fn assert_as_accurate(what: &str, [plain, balanced, raw]: [f64; 3], separation: f64) {
     println!(
-        "mean J_output: comparable units {:.4}, balanced {:.4}, as given {:.4}",
+        "{what}: mean J_output comparable {:.4}, balanced {:.4}, as given {:.4}",
         plain / 20.0,
         balanced / 20.0,
         raw / 20.0
     );
-    assert!(balanced <= 1.02 * plain, "balanced {balanced} against {plain}");
-    assert!(raw > 1.1 * balanced, "as given {raw} against balanced {balanced}: the test no longer separates them");
+    assert!(balanced <= 1.02 * plain, "{what}: balanced {balanced} against {plain}");
+    assert!(raw > separation * balanced, "{what}: as given {raw} against balanced {balanced}: no longer separated");
 }
 
 /// A record whose output count differs from the factors' is an error from the refinement,
@@ -223,14 +230,7 @@ fn balanced_estimate_with_inputs_is_as_accurate_as_in_comparable_units() {
         balanced += j(&back(fit(scaled.as_ref(), true)));
         raw += j(&back(fit(scaled.as_ref(), false)));
     }
-    println!(
-        "mean J_output with inputs: comparable {:.4}, balanced {:.4}, as given {:.4}",
-        plain / 20.0,
-        balanced / 20.0,
-        raw / 20.0
-    );
-    assert!(balanced <= 1.02 * plain, "balanced {balanced} against {plain}");
-    assert!(raw > 1.5 * balanced, "as given {raw} against balanced {balanced}: the test no longer separates them");
+    assert_as_accurate("with inputs", [plain, balanced, raw], 1.5);
 }
 
 /// The same identity through the other entry points: the automatic order (its canonical
