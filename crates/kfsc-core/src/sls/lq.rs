@@ -29,7 +29,7 @@
 //! dropped). With `u = L x + V2 z`, `L = -V1 diag(s1)^{-1} U1' H F`, the free part `z` is
 //! minimised in closed form; `P` and the gain `u = G_t x` follow. A constraint left at
 //! `t = 1` cannot hold for every `x_1 = e_i`: the horizon is below the observability index.
-//! `P` is carried with its factor `R` (`P = R' R`) in the Joseph form, every Gram matrix from
+//! `P` is carried as its factor `R` (`P = R' R`) in the Joseph form, every Gram matrix from
 //! an orthogonal triangularisation or a Cholesky factor (`sls/factor.rs`, [`Problem::backward`]),
 //! so that it stays positive semidefinite in floating point however the outputs are scaled.
 //!
@@ -68,9 +68,7 @@ pub(super) struct Workspace {
     gains: Vec<Mat<f64>>,
     /// The cost-to-go's factor `R` (n x n), `P = R' R`.
     r: Mat<f64>,
-    /// The cost-to-go `P` (n x n), the Joseph form's Gram matrix that `R` factors.
-    p: Mat<f64>,
-    /// `P B` (n x m).
+    /// `P B = R' X` (n x m).
     pb: Mat<f64>,
     /// `X = R B` (n x m).
     x: Mat<f64>,
@@ -100,7 +98,6 @@ impl Workspace {
         Self {
             gains: vec![Mat::zeros(m, n); horizon],
             r: Mat::zeros(n, n),
-            p: Mat::zeros(n, n),
             pb: Mat::zeros(n, m),
             x: Mat::zeros(n, m),
             jxz: Mat::zeros(n, m),
@@ -204,7 +201,6 @@ impl Problem<'_> {
         let tol_e = RANK_TOL * self.a.norm_l2();
 
         ws.r.fill(0.0);
-        ws.p.fill(0.0);
         let mut h = Mat::<f64>::identity(n, n);
         let mut t = horizon;
         // Constrained stages (at most n for an observable pair): u = L x + V2 z meets this
@@ -224,19 +220,13 @@ impl Problem<'_> {
             let mut g = l;
             if free > 0 {
                 // z minimises (S + L')V2 and the cost-to-go along B V2: with X = R B V2,
-                // J_xz = (S + L') V2 + F_L' P B V2, J_zz = I + X' X, z = -J_zz^{-1} J_xz' x.
+                // J_xz = (S + L') V2 + F_L' R' X, J_zz = I + X' X, z = -J_zz^{-1} J_xz' x.
                 let fl = f + b * &g;
-                let bv2 = b * &v2;
-                let x = &ws.r * &bv2;
-                let jxz = (&stage.s + g.transpose()) * &v2 + fl.transpose() * (&ws.p * &bv2);
-                let mut hess = Mat::<f64>::zeros(free + n, free);
-                for i in 0..free {
-                    hess[(i, i)] = 1.0;
-                }
-                hess.subrows_mut(free, n).copy_from(&x);
-                factor::Triangularizer::new(free + n, free).run(&mut hess);
-                let mut gz = jxz.transpose().to_owned();
-                factor::solve_gram(hess.as_ref(), gz.as_mut());
+                let x = &ws.r * (b * &v2);
+                let jxz = (&stage.s + g.transpose()) * &v2 + fl.transpose() * (ws.r.transpose() * &x);
+                let (mut hess, mut gz) = (Mat::<f64>::zeros(free + n, free), Mat::<f64>::zeros(free, n));
+                let mut qr = factor::Triangularizer::new(free + n, free);
+                stage_gain(x.as_ref(), jxz.as_ref(), &mut hess, &mut qr, &mut gz);
                 g -= &v2 * &gz;
             }
             ws.gains[t].copy_from(&g);
@@ -247,25 +237,18 @@ impl Problem<'_> {
         if h.nrows() > 0 {
             return Err(Error::HorizonTooShort { horizon });
         }
-        // Unconstrained stages: u = -gz x, gz = (I + X'X)^{-1} J_xz', X = R B, J_xz = S + F' P B
+        // Unconstrained stages: u = -gz x, gz = (I + X'X)^{-1} J_xz', X = R B, J_xz = S + F' R' X
         // (the cross term does not cancel; the Hessian I + B'PB, which did, is factored from
         // [I; X]).
         while t > 0 {
             t -= 1;
             {
-                let Workspace { gains, r, p, pb, x, jxz, gz, hessian, hessian_qr, .. } = &mut *ws;
+                let Workspace { gains, r, pb, x, jxz, gz, hessian, hessian_qr, .. } = &mut *ws;
                 matmul(x.as_mut(), Accum::Replace, r.as_ref(), b, 1.0, Par::Seq);
-                matmul(pb.as_mut(), Accum::Replace, p.as_ref(), b, 1.0, Par::Seq);
+                matmul(pb.as_mut(), Accum::Replace, r.transpose(), x.as_ref(), 1.0, Par::Seq);
                 jxz.copy_from(&stage.s);
                 matmul(jxz.as_mut(), Accum::Add, f.transpose(), pb.as_ref(), 1.0, Par::Seq);
-                hessian.fill(0.0);
-                for i in 0..m {
-                    hessian[(i, i)] = 1.0;
-                }
-                hessian.subrows_mut(m, n).copy_from(&*x);
-                hessian_qr.run(hessian);
-                gz.copy_from(jxz.transpose());
-                factor::solve_gram(hessian.as_ref(), gz.as_mut());
+                stage_gain(x.as_ref(), jxz.as_ref(), hessian, hessian_qr, gz);
                 let g = &mut gains[t];
                 g.copy_from(&*gz);
                 *g *= faer::Scale(-1.0);
@@ -278,7 +261,7 @@ impl Problem<'_> {
     /// `R <-` the factor of `(F + B G)' R' R (F + B G)` plus the stage cost of `G = G_t`.
     fn joseph_step(&self, stage: &Stage<'_>, t: usize, ws: &mut Workspace) -> Result<()> {
         let n = self.n();
-        let Workspace { gains, r, p, closed, joseph, joseph_qr, gram, chol_stack, .. } = ws;
+        let Workspace { gains, r, closed, joseph, joseph_qr, gram, chol_stack, .. } = ws;
         let g = gains[t].as_ref();
         // closed = F + B G = A^' + C^' G.
         closed.copy_from(self.a.transpose());
@@ -286,10 +269,9 @@ impl Problem<'_> {
         matmul(joseph.as_mut().subrows_mut(0, n), Accum::Replace, r.as_ref(), closed.as_ref(), 1.0, Par::Seq);
         stage.factor_rows(joseph.as_mut(), g, n);
         if n < factor::BLOCKED_FROM {
-            // Small: the stack's QR by the plain loop, then P = R' R.
+            // Small: the stack's QR by the plain loop.
             joseph_qr.run(joseph);
             r.copy_from(joseph.as_ref().subrows(0, n));
-            matmul(p.as_mut(), Accum::Replace, r.transpose(), r.as_ref(), 1.0, Par::Seq);
         } else {
             // Large: the stack's Gram matrix P = M' M by blocks (positive semidefinite to
             // rounding, no cancellation; the identity block adds wn I without a product), and
@@ -305,7 +287,6 @@ impl Problem<'_> {
             for i in 0..n {
                 gram[(i, i)] += stage.wn;
             }
-            p.copy_from(&*gram);
             let factored = cholesky_in_place(
                 gram.as_mut(),
                 Default::default(),
@@ -326,8 +307,7 @@ impl Problem<'_> {
                 r.copy_from(joseph.as_ref().subrows(0, n));
             }
         }
-        check_finite_cost(t, r)?;
-        check_finite_cost(t, p)
+        check_finite_cost(t, r)
     }
 
     /// The responses of the gains in `ws`: `Phi_w,1 = I`, `Phi_v,t = Phi_w,t G_t'`,
@@ -386,8 +366,30 @@ fn flush_tiny(m: &mut Mat<f64>) {
     }
 }
 
-fn check_finite_cost(t: usize, p: &Mat<f64>) -> Result<()> {
-    if p.is_all_finite() {
+/// `gz = (I + X' X)^{-1} J_xz'` (`k x n`, `X` `n x k`, `J_xz` `n x k`) from the factor of
+/// `[I; X]` (`hess`, `(k + n) x k`, triangularised in place by `qr`): the stage Hessian
+/// without forming `X' X`.
+fn stage_gain(
+    x: MatRef<'_, f64>,
+    jxz: MatRef<'_, f64>,
+    hess: &mut Mat<f64>,
+    qr: &mut factor::Triangularizer,
+    gz: &mut Mat<f64>,
+) {
+    let k = x.ncols();
+    hess.fill(0.0);
+    for i in 0..k {
+        hess[(i, i)] = 1.0;
+    }
+    hess.subrows_mut(k, x.nrows()).copy_from(x);
+    qr.run(hess);
+    gz.copy_from(jxz.transpose());
+    factor::solve_gram(hess.as_ref(), gz.as_mut());
+}
+
+/// Errors unless the cost-to-go's factor is finite.
+fn check_finite_cost(t: usize, r: &Mat<f64>) -> Result<()> {
+    if r.is_all_finite() {
         return Ok(());
     }
     Err(Error::Verification {
