@@ -26,7 +26,7 @@ use faer::{Mat, MatRef};
 
 use super::IdentifiedModel;
 use crate::error::{Error, Result};
-use crate::linalg::{channel_scales, scale_rows_cols, symmetric_eigenvalues, symmetrize};
+use crate::linalg::{channel_scales, scale_rows_cols, unit_scale};
 use crate::model::InnovationsModel;
 
 /// The per-output factors `e` of a balancing (at least one is 1, every one a power of two).
@@ -47,9 +47,8 @@ impl OutputBalance {
     /// The balancing of outputs with the given mean squares (one per output), with the same
     /// `None` cases.
     pub(crate) fn of_mean_squares(mean_squares: &[f64]) -> Option<Self> {
-        let diagonal =
-            Mat::from_fn(mean_squares.len(), mean_squares.len(), |i, j| if i == j { mean_squares[i] } else { 0.0 });
-        Self::of_covariance(diagonal.as_ref(), mean_squares.len())
+        let d = mean_squares.iter().map(|&v| unit_scale(v)).collect::<Option<Vec<f64>>>()?;
+        Self::of_channel_scales(&d)
     }
 
     /// From `d_c = 2^{-round(log2 sd_c)}`: the largest output has the smallest `d`.
@@ -99,7 +98,7 @@ impl OutputBalance {
     /// docs). The singular values stay those of the balanced problem.
     pub(crate) fn restore(&self, id: IdentifiedModel) -> Result<IdentifiedModel> {
         let inv: Vec<f64> = self.factors.iter().map(|e| 1.0 / e).collect();
-        let (n, m) = (id.model.n(), inv.len());
+        let n = id.model.n();
         let ones = vec![1.0; n];
         let model = &id.model;
         let mut restored = InnovationsModel::new(
@@ -118,20 +117,12 @@ impl OutputBalance {
             ..report
         });
         let observability = scale_rows_cols(id.observability.as_ref(), &stacked(&inv, id.observability.nrows()), &ones);
-        let noise_covariances = match id.noise_covariances {
+        let noise_covariances = match &id.noise_covariances {
+            // [[Q, S], [S', R]] with the output rows and columns scaled by E^{-1}.
             Some(noise) => {
-                let s = scale_rows_cols(noise.s.as_ref(), &ones, &inv);
-                let r = scale_rows_cols(noise.r.as_ref(), &inv, &inv);
-                let joint = Mat::from_fn(n + m, n + m, |i, j| match (i < n, j < n) {
-                    (true, true) => noise.q[(i, j)],
-                    (true, false) => s[(i, j - n)],
-                    (false, true) => s[(j, i - n)],
-                    (false, false) => r[(i - n, j - n)],
-                });
-                let min_eigenvalue = symmetric_eigenvalues(symmetrize(joint.as_ref()).as_ref())?
-                    .into_iter()
-                    .fold(f64::INFINITY, f64::min);
-                Some(super::NoiseCovariances { q: noise.q, s, r, min_eigenvalue })
+                let w: Vec<f64> = ones.iter().chain(&inv).copied().collect();
+                let joint = scale_rows_cols(noise.joint().as_ref(), &w, &w);
+                Some(super::NoiseCovariances::from_joint(joint.as_ref(), n)?)
             }
             None => None,
         };

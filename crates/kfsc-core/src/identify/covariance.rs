@@ -46,6 +46,30 @@ pub struct NoiseCovariances {
     pub min_eigenvalue: f64,
 }
 
+impl NoiseCovariances {
+    /// From the joint covariance `[[Q, S], [S', R]]` (symmetric, `n` states first).
+    pub(crate) fn from_joint(joint: MatRef<'_, f64>, n: usize) -> Result<Self> {
+        let m = joint.nrows() - n;
+        Ok(Self {
+            q: joint.submatrix(0, 0, n, n).to_owned(),
+            s: joint.submatrix(0, n, n, m).to_owned(),
+            r: joint.submatrix(n, n, m, m).to_owned(),
+            min_eigenvalue: symmetric_eigenvalues(joint)?.first().copied().unwrap_or(0.0),
+        })
+    }
+
+    /// The joint covariance `[[Q, S], [S', R]]`.
+    pub(crate) fn joint(&self) -> Mat<f64> {
+        let (n, m) = (self.q.nrows(), self.r.nrows());
+        Mat::from_fn(n + m, n + m, |i, j| match (i < n, j < n) {
+            (true, true) => self.q[(i, j)],
+            (true, false) => self.s[(i, j - n)],
+            (false, true) => self.s[(j, i - n)],
+            (false, false) => self.r[(i - n, j - n)],
+        })
+    }
+}
+
 /// What the covariance route returns: the regressed `A, C`, the noise covariances, and the
 /// innovations-form gain and covariance of the Riccati equation (4) on them.
 #[derive(Debug, Clone, PartialEq)]
@@ -80,15 +104,9 @@ pub(crate) fn covariance_route(window_factor: MatRef<'_, f64>, k_p: MatRef<'_, f
     let theta = theta_t.transpose().to_owned();
     let residual = &target - &theta * &lx;
     let joint = symmetrize((&residual * residual.transpose()).as_ref());
-    let min_eigenvalue = symmetric_eigenvalues(joint.as_ref())?.first().copied().unwrap_or(0.0);
     let a = theta.as_ref().subrows(0, n).to_owned();
     let c = theta.as_ref().subrows(n, m).to_owned();
-    let noise = NoiseCovariances {
-        q: joint.as_ref().submatrix(0, 0, n, n).to_owned(),
-        s: joint.as_ref().submatrix(0, n, n, m).to_owned(),
-        r: joint.as_ref().submatrix(n, n, m, m).to_owned(),
-        min_eigenvalue,
-    };
+    let noise = NoiseCovariances::from_joint(joint.as_ref(), n)?;
     let sol = dare(a.as_ref(), c.as_ref(), noise.q.as_ref(), noise.r.as_ref(), Some(noise.s.as_ref()))?;
     Ok(CovarianceRoute { a, c, k: sol.gain, r: sol.innovation_covariance, noise })
 }

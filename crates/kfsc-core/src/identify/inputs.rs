@@ -236,7 +236,7 @@ pub fn identify_with_inputs(
 
 /// The balancing of the outputs `trajectories` (all of one width, finite, at least one
 /// sample; else `None`, and [`identify_as_given`] reports what is wrong).
-fn output_balance(trajectories: &[MatRef<'_, f64>], detrend: Detrend) -> Option<super::balance::OutputBalance> {
+fn output_balance(trajectories: &[MatRef<'_, f64>], detrend: Detrend) -> Option<super::OutputBalance> {
     let m = trajectories.first()?.ncols();
     let samples: usize = trajectories.iter().map(|y| y.nrows()).sum();
     if samples == 0 || trajectories.iter().any(|y| y.ncols() != m) {
@@ -253,7 +253,7 @@ fn output_balance(trajectories: &[MatRef<'_, f64>], detrend: Detrend) -> Option<
             sum / samples as f64
         })
         .collect();
-    super::balance::OutputBalance::of_mean_squares(&mean_squares)
+    super::OutputBalance::of_mean_squares(&mean_squares)
 }
 
 /// [`identify_with_inputs`] on the outputs as given.
@@ -987,13 +987,7 @@ fn residual_covariances(real: &InputRealization) -> Result<NoiseCovariances> {
         mm[(n + i, pq + mu + i)] += 1.0;
     }
     let joint = symmetrize((&mm * sigma * mm.transpose()).as_ref());
-    let min_eigenvalue = symmetric_eigenvalues(joint.as_ref())?.first().copied().unwrap_or(0.0);
-    Ok(NoiseCovariances {
-        q: joint.as_ref().submatrix(0, 0, n, n).to_owned(),
-        s: joint.as_ref().submatrix(0, n, n, m).to_owned(),
-        r: joint.as_ref().submatrix(n, n, m, m).to_owned(),
-        min_eigenvalue,
-    })
+    NoiseCovariances::from_joint(joint.as_ref(), n)
 }
 
 #[cfg(test)]

@@ -42,7 +42,7 @@ use crate::model::InnovationsModel;
 use balance::OutputBalance;
 pub(crate) use gram::accumulate_gram;
 
-pub(crate) mod balance;
+mod balance;
 pub mod covariance;
 pub mod gaps;
 mod gram;
