@@ -89,9 +89,9 @@ impl OutputBalance {
         scale_rows_cols(covariance, &e, &e)
     }
 
-    /// The balanced trajectory `y E` (`T x m`, one sample per row).
-    pub(crate) fn data(&self, y: MatRef<'_, f64>) -> Mat<f64> {
-        Mat::from_fn(y.nrows(), y.ncols(), |k, c| y[(k, c)] * self.factors[c])
+    /// The balanced trajectories `y_i E` (each `T_i x m`, one sample per row).
+    pub(crate) fn trajectories(&self, ys: &[MatRef<'_, f64>]) -> Vec<Mat<f64>> {
+        ys.iter().map(|y| Mat::from_fn(y.nrows(), y.ncols(), |k, c| y[(k, c)] * self.factors[c])).collect()
     }
 
     /// The identification of the balanced outputs mapped back to the units given (module

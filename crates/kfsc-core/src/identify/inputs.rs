@@ -229,7 +229,7 @@ pub fn identify_with_inputs(
     let Some(balance) = balance else {
         return identify_as_given(trajectories, inputs, opts, input_opts);
     };
-    let balanced: Vec<Mat<f64>> = trajectories.iter().map(|y| balance.data(*y)).collect();
+    let balanced = balance.trajectories(trajectories);
     let views: Vec<MatRef<'_, f64>> = balanced.iter().map(|y| y.as_ref()).collect();
     balance.restore(identify_as_given(&views, inputs, opts, input_opts)?)
 }

@@ -493,18 +493,22 @@ pub fn identify(trajectories: &[MatRef<'_, f64>], opts: &IdentifyOptions) -> Res
     let big_n = columns as f64;
     let covariance = Mat::from_fn(m * s, m * s, |i, j| if i <= j { gram[(i, j)] } else { gram[(j, i)] } / big_n);
     let balance = if opts.balance_outputs { OutputBalance::of_covariance(covariance.as_ref(), m) } else { None };
+    // In the balanced units (the covariance of the balanced data, to the last bit) until the
+    // end, so that the model is mapped back once.
     let id = match &balance {
-        // The covariance of the balanced data, to the last bit (powers of two).
-        Some(b) => b.restore(realize(b.covariance(covariance.as_ref()).as_ref(), m, opts, samples, columns)?)?,
+        Some(b) => realize(b.covariance(covariance.as_ref()).as_ref(), m, opts, samples, columns)?,
         None => realize(covariance.as_ref(), m, opts, samples, columns)?,
     };
     let counted = counted_residuals(trajectories, opts.past);
     let (refine, auto_refine) = opts.refine.resolve(counted, m, 2 * id.model.n() * m, AUTO_SAMPLES_PER_PARAMETER);
     let id = IdentifiedModel { auto_refine, ..id };
-    if !refine {
-        return Ok(id);
+    let pem = PemOptions { burn_in: opts.past, ..PemOptions::default() };
+    match &balance {
+        Some(b) if refine => refine_balanced(trajectories, id, b, &pem),
+        Some(b) => b.restore(id),
+        None if refine => refine_as_given(trajectories, id, &pem),
+        None => Ok(id),
     }
-    refine_identified(trajectories, id, &PemOptions { burn_in: opts.past, ..PemOptions::default() })
 }
 
 /// Prediction-error refinement of an identified model ([`pem::refine`]), from a stable
@@ -533,9 +537,20 @@ pub fn refine_identified(
     }
     // Into the balanced units (the inverse map, exact for powers of two), and back.
     let balanced = IdentifiedModel { output_scales: None, ..balance.inverse().restore(id)? };
-    let data: Vec<Mat<f64>> = trajectories.iter().map(|y| balance.data(*y)).collect();
+    refine_balanced(trajectories, balanced, &balance, options)
+}
+
+/// [`refine_as_given`] on the trajectories balanced by `balance`, from `id` in the balanced
+/// units, mapped back.
+fn refine_balanced(
+    trajectories: &[MatRef<'_, f64>],
+    id: IdentifiedModel,
+    balance: &OutputBalance,
+    options: &PemOptions,
+) -> Result<IdentifiedModel> {
+    let data = balance.trajectories(trajectories);
     let views: Vec<MatRef<'_, f64>> = data.iter().map(|y| y.as_ref()).collect();
-    balance.restore(refine_as_given(&views, balanced, options)?)
+    balance.restore(refine_as_given(&views, id, options)?)
 }
 
 /// [`refine_identified`] on the trajectories as given.
