@@ -203,7 +203,8 @@ fn kappa(cell: &Cell<'_>) -> Result<(), Box<dyn std::error::Error>> {
         let report = checked.refinement.as_ref().ok_or("refine_identified gave no report")?;
         // The refined model before the check: the result when the check kept it, else (the
         // covariance route's predictor is stable, so refine_identified started from the model
-        // itself) pem::refine from the same start, which gives it again.
+        // itself, and these systems' outputs need no balancing: output_scales is None)
+        // pem::refine from the same start, which gives it again.
         let refined = match report.check {
             Some(c) if !c.accepted => refine(&[y.as_ref()], &start.model, &pem)?.0,
             _ => checked.model.clone(),
