@@ -94,6 +94,9 @@ fn auto_refines_from_100_counted_output_values_per_free_parameter() {
         let decision = id.auto_refine.unwrap();
         assert_eq!(decision.refined, refined, "T = {t}");
         assert_eq!(decision.samples_per_parameter, (t - 5) as f64 / 6.0);
+        // Past the threshold the order test is made, with the order `Order::Auto` chooses.
+        let supported = identify(&[y.as_ref()], &IdentifyOptions::with_order(Order::Auto)).unwrap().model.n();
+        assert_eq!(decision.supported_order, refined.then_some(supported), "T = {t}");
         let same = identify(&[y.as_ref()], &opts(if refined { Refine::Pem } else { Refine::None })).unwrap();
         assert_eq!((&id.model, &id.refinement), (&same.model, &same.refinement), "T = {t}");
         assert_eq!(id.refinement.is_some(), refined);

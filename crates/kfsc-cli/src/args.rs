@@ -222,7 +222,9 @@ pub struct IdentifyArgs {
     pub noise_route: NoiseRouteArg,
     /// Refinement of the subspace estimate: prediction-error minimisation, or none (the paper's).
     /// Default auto: pem when the record holds at least 100 counted output values per free
-    /// parameter, else none (with --inputs too: over A, C, K, B, D).
+    /// parameter and (without --inputs) the order is at most one above the order the
+    /// canonical correlations support (--order auto's choice), else none (with --inputs: pem,
+    /// over A, C, K, B, D).
     #[arg(long, value_enum)]
     pub refine: Option<RefineArg>,
     /// Identify on the outputs as given. By default they are balanced per channel by powers

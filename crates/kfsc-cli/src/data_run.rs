@@ -196,6 +196,7 @@ pub fn run(prepared: &DataRun, out: &Path) -> CliResult<()> {
         "refine": id.applied_refinement().to_string(),
         "auto_refine": id.auto_refine.map(|a| json!({
             "samples_per_parameter": a.samples_per_parameter,
+            "supported_order": a.supported_order,
             "refined": a.refined,
         })),
         "ce": { "rho_closed_loop": ce.rho_closed_loop, "used_riccati": ce.used_riccati, "mse": err(&y_ce) },

@@ -248,7 +248,12 @@ pub struct ModelDoc {
 pub struct AutoRefineDoc {
     /// Counted output values per free parameter of the refinement, `N m / d`.
     pub samples_per_parameter: f64,
-    /// Whether that reached the threshold (100 without inputs), so that PEM ran.
+    /// The order `a` the canonical correlations support (`--order auto`'s choice), when the
+    /// order test was made (output-only data past the threshold); absent otherwise and from
+    /// older files.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub supported_order: Option<usize>,
+    /// Whether PEM ran: the threshold reached (100 without inputs) and `n <= a + 1`.
     pub refined: bool,
 }
 
@@ -293,9 +298,11 @@ impl ModelDoc {
             d: (m.inputs() > 0).then(|| mat_to_rows(m.d())),
             inputs: id.inputs.as_ref().map(|r| crate::identify::InputsDoc::from_report(r, id)),
             refine: id.inputs.is_none().then(|| id.applied_refinement().to_string()),
-            auto_refine: id
-                .auto_refine
-                .map(|a| AutoRefineDoc { samples_per_parameter: a.samples_per_parameter, refined: a.refined }),
+            auto_refine: id.auto_refine.map(|a| AutoRefineDoc {
+                samples_per_parameter: a.samples_per_parameter,
+                supported_order: a.supported_order,
+                refined: a.refined,
+            }),
             output_scales: id.output_scales.clone(),
         }
     }

@@ -207,12 +207,19 @@ pub fn run(args: &IdentifyArgs) -> CliResult<()> {
         eprintln!("  criterion for n = 1, ...: {}", fmt_list(&sel.criterion));
     }
     if let Some(a) = id.auto_refine.filter(|a| !a.refined) {
-        eprintln!(
-            "kfsc: --refine auto: not refined ({:.0} counted output values per free parameter, below {}; \
-             --refine pem to refine anyway)",
-            a.samples_per_parameter,
-            kfsc_core::identify::AUTO_SAMPLES_PER_PARAMETER
-        );
+        let why = match a.supported_order {
+            Some(supported) => format!(
+                "order {} is more than {} above the order {supported} the canonical correlations support",
+                id.model.n(),
+                kfsc_core::identify::AUTO_EXCESS_ORDER
+            ),
+            None => format!(
+                "{:.0} counted output values per free parameter, below {}",
+                a.samples_per_parameter,
+                kfsc_core::identify::AUTO_SAMPLES_PER_PARAMETER
+            ),
+        };
+        eprintln!("kfsc: --refine auto: not refined ({why}; --refine pem to refine anyway)");
     }
     if let Some(r) = &id.refinement {
         eprintln!(

@@ -300,6 +300,30 @@ fn design_solvers_agree_and_clarabel_is_refused_when_too_large() {
 }
 
 #[test]
+fn identify_says_when_the_order_is_above_what_the_record_supports() {
+    // 2000 samples of the paper's system at order 6 with p = f = 10: 166 counted output values
+    // per parameter, but more than one state above the order the canonical correlations
+    // support, so --refine auto keeps the subspace estimate and says why.
+    let d = scratch("auto_refine_order");
+    let y = d.join("y.csv").display().to_string();
+    ok(&kfsc(&["simulate", &paper_toml(), "--samples", "2000", "--seed", "3", "-o", &y]));
+    let horizons = ["--past", "10", "--future", "10"];
+    let chosen: Value = serde_json::from_str(&ok(&kfsc(
+        &[&["identify", &y, "--order", "auto", "--refine", "none"][..], &horizons].concat(),
+    )))
+    .unwrap();
+    let a = chosen["order_selection"]["order"].as_u64().unwrap();
+    assert!(a + 1 < 6, "order auto chose {a}");
+    let out = kfsc(&[&["identify", &y, "--order", "6"][..], &horizons].concat());
+    let doc: Value = serde_json::from_str(&ok(&out)).unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    let why = format!("not refined (order 6 is more than 1 above the order {a} the canonical correlations support");
+    assert!(err.contains(&why), "{err}");
+    assert_eq!((doc["refine"].as_str(), doc["auto_refine"]["supported_order"].as_u64()), (Some("none"), Some(a)));
+    assert_eq!(doc["auto_refine"]["refined"].as_bool(), Some(false));
+}
+
+#[test]
 fn identify_says_when_the_default_auto_refinement_does_not_refine() {
     // 500 samples of the paper's system: 82.5 counted output values per free parameter, below
     // the 100 that --refine auto (the default) needs; the model is --refine none's.
@@ -316,6 +340,7 @@ fn identify_says_when_the_default_auto_refinement_does_not_refine() {
     let doc: Value = serde_json::from_str(&auto).unwrap();
     assert_eq!((doc["refine"].as_str(), doc["auto_refine"]["refined"].as_bool()), (Some("none"), Some(false)));
     assert_eq!(doc["auto_refine"]["samples_per_parameter"].as_f64(), Some(495.0 / 6.0));
+    assert!(doc["auto_refine"].get("supported_order").is_none(), "no order test below the threshold");
     let none: Value = serde_json::from_str(&ok(&kfsc(&["identify", &y, "--order", "3", "--refine", "none"]))).unwrap();
     assert_eq!((&doc["A"], &doc["K"], &doc["R"]), (&none["A"], &none["K"], &none["R"]));
     assert!(none.get("auto_refine").is_none() && none["refine"] == "none");

@@ -22,7 +22,7 @@
 //! future = 5
 //! weighting = "moesp"      # or "identity"
 //! noise = "covariance"     # or "algorithm1" (the paper's K^, R^)
-//! refine = "auto"          # PEM from 100 output values per parameter; or "pem", "none"
+//! refine = "auto"          # PEM from 100 output values per parameter (order <= a + 1); or "pem", "none"
 //! # feedthrough = false     # with a measured input: fix D = 0 (default true: D estimated)
 //! # detrend = "none"        # [data] with inputs: keep the means (default "mean": removed)
 //! # balance_outputs = false # identify on y as given (default true: the outputs balanced
@@ -618,7 +618,8 @@ pub struct IdentificationSpec {
     /// How `K, R` are obtained: `"covariance"` (default) or `"algorithm1"` (the paper's).
     pub noise: String,
     /// `"auto"` (default: prediction-error refinement from 100 counted output values per free
-    /// parameter), `"pem"` (always) or `"none"` (the paper's).
+    /// parameter, at an order at most one above the one the canonical correlations support),
+    /// `"pem"` (always) or `"none"` (the paper's).
     pub refine: String,
     /// With a measured input: estimate the feedthrough `D` (`None`: the default, true);
     /// false fixes `D = 0`. Given without an input it is an error. Not serialized when

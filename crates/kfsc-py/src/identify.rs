@@ -56,7 +56,9 @@ use crate::model::PyInnovationsModel;
 ///     held at 0 without feedthrough) from the subspace estimate (Levenberg-Marquardt), or
 ///     none (the paper's). ``"auto"`` refines when the record holds at least
 ///     :data:`AUTO_SAMPLES_PER_PARAMETER` (100) counted output values per free parameter
-///     (``N m >= 100 d``, ``d = 2 n m`` plus the input parameters); shorter records keep the
+///     (``N m >= 100 d``, ``d = 2 n m`` plus the input parameters) and, without ``u``, the
+///     order is at most one above the order ``a`` the canonical correlations support (the
+///     choice of ``order="auto"``); shorter records, and orders above ``a + 1``, keep the
 ///     subspace estimate, which is the more accurate there (docs/accuracy.md). See
 ///     ``refinement`` and ``auto_refine`` of the result. Default (``None``) ``"auto"``,
 ///     with or without ``u``.
@@ -271,9 +273,12 @@ impl PyIdentifiedModel {
     }
 
     /// What ``refine="auto"`` (the default) decided: a dict with ``samples_per_parameter``
-    /// (the counted output values per free parameter of the refinement, ``N m / d``) and
-    /// ``refined`` (whether it was at least :data:`AUTO_SAMPLES_PER_PARAMETER`, so that the
-    /// refinement ran); ``None`` when ``refine`` was ``"pem"`` or ``"none"``.
+    /// (the counted output values per free parameter of the refinement, ``N m / d``),
+    /// ``supported_order`` (the order ``a`` the canonical correlations support, the choice of
+    /// ``order="auto"``; ``None`` unless ``samples_per_parameter`` reached the threshold on
+    /// output-only data) and ``refined`` (whether the refinement ran: at least
+    /// :data:`AUTO_SAMPLES_PER_PARAMETER` and ``n <= a + 1``); ``None`` when ``refine`` was
+    /// ``"pem"`` or ``"none"``.
     #[getter]
     fn auto_refine<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, pyo3::types::PyDict>>> {
         use pyo3::types::PyDictMethods;
@@ -282,6 +287,7 @@ impl PyIdentifiedModel {
             .map(|a| {
                 let d = pyo3::types::PyDict::new(py);
                 d.set_item("samples_per_parameter", a.samples_per_parameter)?;
+                d.set_item("supported_order", a.supported_order)?;
                 d.set_item("refined", a.refined)?;
                 Ok(d)
             })
@@ -360,6 +366,7 @@ impl PyIdentifiedModel {
             id.refinement.as_ref().and_then(|r| r.check).map(|c| (c.gain, c.shift, c.accepted)),
             id.auto_refine.map(|a| (a.samples_per_parameter, a.refined)),
             id.output_scales.clone(),
+            id.auto_refine.and_then(|a| a.supported_order),
         );
         let restore = py.import("kfsc._kfsc")?.getattr("_restore_identified_model")?;
         (restore, state).into_pyobject(py)
@@ -459,7 +466,7 @@ fn refinement_dict<'py>(py: Python<'py>, r: &PemReport) -> PyResult<Bound<'py, p
 #[pyo3(name = "_restore_identified_model")]
 #[pyo3(signature = (
     matrices, singular_values, observability, settings, selection, extras, inputs, check = None, auto_refine = None,
-    output_scales = None
+    output_scales = None, supported_order = None
 ))]
 #[allow(clippy::too_many_arguments)]
 fn restore_identified_model(
@@ -473,6 +480,7 @@ fn restore_identified_model(
     check: Option<(f64, f64, bool)>,
     auto_refine: Option<(f64, bool)>,
     output_scales: Option<Vec<f64>>,
+    supported_order: Option<usize>,
 ) -> PyResult<PyIdentifiedModel> {
     let (a, c, k, r) = matrices;
     let model = InnovationsModel::new(
@@ -530,7 +538,12 @@ fn restore_identified_model(
             // Older pickles have no check (the state had seven entries).
             check: check.map(|(gain, shift, accepted)| ConsistencyCheck { gain, shift, accepted }),
         }),
-        auto_refine: auto_refine.map(|(samples_per_parameter, refined)| AutoRefine { samples_per_parameter, refined }),
+        // Older pickles have no supported order (the order test did not exist).
+        auto_refine: auto_refine.map(|(samples_per_parameter, refined)| AutoRefine {
+            samples_per_parameter,
+            supported_order,
+            refined,
+        }),
         inputs,
         output_scales,
     };

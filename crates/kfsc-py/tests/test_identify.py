@@ -83,12 +83,15 @@ def test_data_errors() -> None:
 def test_auto_refines_from_100_output_values_per_parameter(paper: kfsc.InnovationsModel) -> None:
     # The paper's system: d = 2 n m = 6, so the default refine="auto" refines from N = T - past
     # = 600 counted residuals (T = 605) and keeps the subspace estimate below; either way the
-    # model is the explicit choice's, and the decision is recorded (and pickled).
+    # model is the explicit choice's, and the decision is recorded (and pickled). Past the
+    # threshold the order test is made: its order is order="auto"'s on the same data.
     assert kfsc.AUTO_SAMPLES_PER_PARAMETER == 100.0
     for t, refined in [(604, False), (605, True)]:
         y = paper.simulate(t, seed=31)
         auto = kfsc.identify(y, 3)
-        assert auto.auto_refine == {"samples_per_parameter": (t - 5) / 6, "refined": refined}
+        supported = np.asarray(kfsc.identify(y, "auto", refine="none").A).shape[0] if refined else None
+        assert supported is None or supported >= 2
+        assert auto.auto_refine == {"samples_per_parameter": (t - 5) / 6, "supported_order": supported, "refined": refined}
         explicit = kfsc.identify(y, 3, refine="pem" if refined else "none")
         assert explicit.auto_refine is None
         assert np.array_equal(auto.A, explicit.A) and np.array_equal(auto.K, explicit.K)
@@ -97,6 +100,34 @@ def test_auto_refines_from_100_output_values_per_parameter(paper: kfsc.Innovatio
     assert kfsc.identify(paper.simulate(700, seed=2), 3, refine="auto").auto_refine["refined"] is True
     with pytest.raises(ValueError, match="auto"):
         kfsc.identify(paper.simulate(700, seed=2), 3, refine="lm")
+
+
+def test_auto_does_not_refine_an_order_the_record_does_not_support() -> None:
+    # A random 8-state, 2-output system with fast, spread poles (docs/accuracy.md, "Outside the
+    # benchmark"), 200 counted output values per parameter at n = 8: the canonical
+    # correlations support far fewer states, so refine="auto" keeps the subspace estimate at
+    # n = 8, and refines at the order they support; with gaps too.
+    rng = np.random.default_rng(4)
+    a = rng.standard_normal((8, 8))
+    a *= 0.9 / max(abs(np.linalg.eigvals(a)))
+    c = rng.standard_normal((2, 8))
+    g = rng.standard_normal((8, 8))
+    truth = kfsc.NoiseModel(a, c, 0.2 * g @ g.T / 8 + 0.05 * np.eye(8), np.eye(2)).to_innovations()
+    y = truth.simulate(200 * 2 * 8 + 5, seed=4)
+    supported = np.asarray(kfsc.identify(y, "auto", refine="none").A).shape[0]
+    assert supported + 1 < 8
+    high = kfsc.identify(y, 8)
+    expected = {"samples_per_parameter": (y.shape[0] - 5) * 2 / 32, "supported_order": supported, "refined": False}
+    assert high.auto_refine == expected
+    assert high.refinement is None and np.array_equal(high.A, kfsc.identify(y, 8, refine="none").A)
+    assert pickle.loads(pickle.dumps(high)).auto_refine == high.auto_refine
+    low = kfsc.identify(y, supported + 1)
+    assert low.auto_refine["refined"] is True and low.auto_refine["supported_order"] == supported
+    assert np.array_equal(low.A, kfsc.identify(y, supported + 1, refine="pem").A)
+    assert kfsc.identify(y, "auto").auto_refine["supported_order"] == supported
+    gappy = y.copy()
+    gappy[1000, 0] = np.nan
+    assert kfsc.identify(gappy, 8).auto_refine["refined"] is False
 
 
 def test_refinement_reports_its_consistency_check(paper: kfsc.InnovationsModel, paper_id: kfsc.IdentifiedModel) -> None:

@@ -22,9 +22,7 @@ use std::ops::Range;
 
 use faer::MatRef;
 
-use super::{
-    identify, refine_identified, IdentifiedModel, IdentifyOptions, PemOptions, Refine, AUTO_SAMPLES_PER_PARAMETER,
-};
+use super::{identify, IdentifiedModel, IdentifyOptions, Refine, Unrefined};
 
 /// Segments shorter than this many windows (`p + f` rows each) are left out of the
 /// prediction-error refinement: its predictor restarts from `x~ = 0` at every gap.
@@ -117,20 +115,17 @@ pub fn identify_with_gaps(
             window,
         });
     }
-    let base = identify(&pieces, &IdentifyOptions { refine: Refine::None, ..*opts })?;
+    let stage = Unrefined::identify(&pieces, opts)?;
     if opts.refine == Refine::None {
-        return Ok((base, report));
+        return Ok((stage.finish(&pieces, false, None, opts)?, report));
     }
     let long: Vec<MatRef<'_, f64>> = pieces.iter().copied().filter(|p| p.nrows() >= PEM_MIN_SEGMENT * window).collect();
-    let counted = super::counted_residuals(&long, opts.past);
-    let (refine, auto_refine) = opts.refine.resolve(counted, m, 2 * base.model.n() * m, AUTO_SAMPLES_PER_PARAMETER);
-    let base = IdentifiedModel { auto_refine, ..base };
-    if !refine || long.is_empty() {
-        return Ok((base, report));
+    let (refine, auto_refine) = stage.decide(opts, super::counted_residuals(&long, opts.past))?;
+    let refine = refine && !long.is_empty();
+    if refine {
+        report.refined_on_rows = long.iter().map(|p| p.nrows()).sum();
     }
-    report.refined_on_rows = long.iter().map(|p| p.nrows()).sum();
-    let id = refine_identified(&long, base, &PemOptions { burn_in: opts.past, ..PemOptions::default() })?;
-    Ok((id, report))
+    Ok((stage.finish(&long, refine, auto_refine, opts)?, report))
 }
 
 #[cfg(test)]

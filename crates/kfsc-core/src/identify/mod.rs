@@ -39,9 +39,14 @@ use faer::{Mat, MatRef};
 use crate::error::{Error, Result};
 use crate::linalg::{channel_scales, check_finite, pseudo_inverse, scale_rows_cols, symmetric_function, symmetrize};
 use crate::model::InnovationsModel;
+pub(crate) use auto_refine::counted_residuals;
+pub use auto_refine::{
+    AutoRefine, AUTO_EXCESS_ORDER, AUTO_SAMPLES_PER_PARAMETER, AUTO_SAMPLES_PER_PARAMETER_WITH_INPUTS,
+};
 use balance::OutputBalance;
 pub(crate) use gram::accumulate_gram;
 
+mod auto_refine;
 mod balance;
 pub mod covariance;
 pub mod gaps;
@@ -128,56 +133,13 @@ pub enum Refine {
     /// the subspace estimate ([`pem`]), with [`PemOptions::default`].
     Pem,
     /// [`Refine::Pem`] when the record holds at least [`AUTO_SAMPLES_PER_PARAMETER`] counted
-    /// output values per free parameter of the refinement, else [`Refine::None`]; with
-    /// measured inputs always [`Refine::Pem`] ([`AUTO_SAMPLES_PER_PARAMETER_WITH_INPUTS`]).
-    /// The default; the result's [`IdentifiedModel::auto_refine`] says which and why.
+    /// output values per free parameter of the refinement and the order is at most
+    /// [`AUTO_EXCESS_ORDER`] above the one the canonical correlations support (the order
+    /// [`Order::Auto`] chooses), else [`Refine::None`]; with measured inputs always
+    /// [`Refine::Pem`] ([`AUTO_SAMPLES_PER_PARAMETER_WITH_INPUTS`]). The default; the
+    /// result's [`IdentifiedModel::auto_refine`] says which and why.
     #[default]
     Auto,
-}
-
-/// [`Refine::Auto`] refines output-only data when `N m >= AUTO_SAMPLES_PER_PARAMETER d`: `N`
-/// the residuals PEM would count (each trajectory's samples past the burn-in `p`), `m` the
-/// outputs, `d = 2 n m` PEM's free parameters. Below it, on the accuracy benchmark's systems,
-/// PEM's own small-sample variance outweighs the subspace estimate's bias (docs/accuracy.md,
-/// "Where PEM starts to pay").
-pub const AUTO_SAMPLES_PER_PARAMETER: f64 = 100.0;
-
-/// The same threshold with measured inputs: 0, so `auto` always refines there (PEM measured
-/// better than the subspace estimate at 45-50 samples per parameter already, docs/inputs.md;
-/// `d` then also counts `B` and, with feedthrough, `D`).
-pub const AUTO_SAMPLES_PER_PARAMETER_WITH_INPUTS: f64 = 0.0;
-
-/// What [`Refine::Auto`] decided.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct AutoRefine {
-    /// Counted output values per free parameter of the refinement, `N m / d`.
-    pub samples_per_parameter: f64,
-    /// Whether the refinement ran (`samples_per_parameter` at least the threshold,
-    /// [`AUTO_SAMPLES_PER_PARAMETER`] or, with inputs, [`AUTO_SAMPLES_PER_PARAMETER_WITH_INPUTS`]).
-    pub refined: bool,
-}
-
-impl Refine {
-    /// Whether to refine a model of `d` free parameters on `counted` residuals of `m`
-    /// outputs, [`Refine::Auto`] by the samples per parameter `threshold`, and the record of
-    /// its decision (`None` for the other two).
-    pub fn resolve(self, counted: usize, m: usize, d: usize, threshold: f64) -> (bool, Option<AutoRefine>) {
-        match self {
-            Refine::None => (false, None),
-            Refine::Pem => (true, None),
-            Refine::Auto => {
-                let samples_per_parameter = (counted * m) as f64 / d.max(1) as f64;
-                let refined = samples_per_parameter >= threshold;
-                (refined, Some(AutoRefine { samples_per_parameter, refined }))
-            }
-        }
-    }
-}
-
-/// Residuals PEM counts over `trajectories` with a burn-in of `burn_in` samples each (the
-/// `N` of [`Refine::resolve`] and of the consistency check).
-pub(crate) fn counted_residuals(trajectories: &[MatRef<'_, f64>], burn_in: usize) -> usize {
-    trajectories.iter().map(|y| y.nrows().saturating_sub(burn_in)).sum()
 }
 
 impl fmt::Display for Refine {
@@ -473,42 +435,101 @@ pub(crate) fn select_order(
 /// Several trajectories: each one's stacks are built within itself, the Gram matrices of
 /// (19) are summed, and `Sigma` and `R^` are normalised by the total column count `N`.
 pub fn identify(trajectories: &[MatRef<'_, f64>], opts: &IdentifyOptions) -> Result<IdentifiedModel> {
-    // Every sample enters the first block row of the Gram matrix, so a NaN or an infinity
-    // in the data makes it non-finite: the data are scanned for them (to name the first) only
-    // then, instead of in a pass of their own before it. The full checks also run whenever
-    // another one fails, so the error reported is the one of the full checks in order.
-    let (m, samples, columns) = match validate(trajectories, opts, false) {
-        Ok(sizes) => sizes,
-        Err(e) => return Err(validate(trajectories, opts, true).err().unwrap_or(e)),
-    };
-    let s = opts.past + opts.future;
-    let mut gram = Mat::zeros(m * s, m * s);
-    for y in trajectories {
-        accumulate_gram(*y, s, &mut gram);
+    let stage = Unrefined::identify(trajectories, opts)?;
+    let (refine, auto_refine) = stage.decide(opts, counted_residuals(trajectories, opts.past))?;
+    stage.finish(trajectories, refine, auto_refine, opts)
+}
+
+/// Algorithm 1 before the refinement: the model (in the balanced units when `balance`) and
+/// the joint covariance it was realised from, which [`Refine::Auto`]'s order test reads.
+pub(crate) struct Unrefined {
+    id: IdentifiedModel,
+    balance: Option<OutputBalance>,
+    covariance: Mat<f64>,
+}
+
+impl Unrefined {
+    /// Validation, the Gram matrices, the balancing and [`realize`] (`opts.refine` unused).
+    pub(crate) fn identify(trajectories: &[MatRef<'_, f64>], opts: &IdentifyOptions) -> Result<Self> {
+        // Every sample enters the first block row of the Gram matrix, so a NaN or an infinity
+        // in the data makes it non-finite: the data are scanned for them (to name the first)
+        // only then, instead of in a pass of their own before it. The full checks also run
+        // whenever another one fails, so the error reported is the one of the full checks in
+        // order.
+        let (m, samples, columns) = match validate(trajectories, opts, false) {
+            Ok(sizes) => sizes,
+            Err(e) => return Err(validate(trajectories, opts, true).err().unwrap_or(e)),
+        };
+        let s = opts.past + opts.future;
+        let mut gram = Mat::zeros(m * s, m * s);
+        for y in trajectories {
+            accumulate_gram(*y, s, &mut gram);
+        }
+        if !gram.is_all_finite() {
+            validate(trajectories, opts, true)?;
+        }
+        // Only the upper block triangle was accumulated; mirror it and normalise.
+        let big_n = columns as f64;
+        let covariance = Mat::from_fn(m * s, m * s, |i, j| if i <= j { gram[(i, j)] } else { gram[(j, i)] } / big_n);
+        let balance = if opts.balance_outputs { OutputBalance::of_covariance(covariance.as_ref(), m) } else { None };
+        // In the balanced units (the covariance of the balanced data, to the last bit) until
+        // the end, so that the model is mapped back once.
+        let covariance = match &balance {
+            Some(b) => b.covariance(covariance.as_ref()),
+            None => covariance,
+        };
+        let id = realize(covariance.as_ref(), m, opts, samples, columns)?;
+        Ok(Self { id, balance, covariance })
     }
-    if !gram.is_all_finite() {
-        validate(trajectories, opts, true)?;
+
+    /// `opts.refine`'s decision on `counted` residuals (output-only data): the threshold of
+    /// [`Refine::resolve`], then, when it would refine, [`AUTO_EXCESS_ORDER`]'s order test.
+    pub(crate) fn decide(&self, opts: &IdentifyOptions, counted: usize) -> Result<(bool, Option<AutoRefine>)> {
+        let (n, m) = (self.id.model.n(), self.id.model.m());
+        let (refine, decision) = opts.refine.resolve(counted, m, 2 * n * m, AUTO_SAMPLES_PER_PARAMETER);
+        match decision {
+            Some(d) if d.refined => {
+                let d = d.with_supported_order(n, self.supported_order(m)?);
+                Ok((d.refined, Some(d)))
+            }
+            other => Ok((refine, other)),
+        }
     }
-    // Only the upper block triangle was accumulated; mirror it and normalise.
-    let big_n = columns as f64;
-    let covariance = Mat::from_fn(m * s, m * s, |i, j| if i <= j { gram[(i, j)] } else { gram[(j, i)] } / big_n);
-    let balance = if opts.balance_outputs { OutputBalance::of_covariance(covariance.as_ref(), m) } else { None };
-    // In the balanced units (the covariance of the balanced data, to the last bit) until the
-    // end, so that the model is mapped back once.
-    let id = match &balance {
-        Some(b) => realize(b.covariance(covariance.as_ref()).as_ref(), m, opts, samples, columns)?,
-        None => realize(covariance.as_ref(), m, opts, samples, columns)?,
-    };
-    let counted = counted_residuals(trajectories, opts.past);
-    let (refine, auto_refine) = opts.refine.resolve(counted, m, 2 * id.model.n() * m, AUTO_SAMPLES_PER_PARAMETER);
-    let id = IdentifiedModel { auto_refine, ..id };
-    let pem = PemOptions { burn_in: opts.past, ..PemOptions::default() };
-    match &balance {
-        Some(b) if refine => refine_balanced(trajectories, id, b, &pem),
-        Some(b) => b.restore(id),
-        None if refine => refine_as_given(trajectories, id, &pem),
-        None => Ok(id),
+
+    /// The order [`Order::Auto`] chooses on the same covariance and horizons.
+    fn supported_order(&self, m: usize) -> Result<usize> {
+        if let Some(sel) = &self.id.order_selection {
+            return Ok(sel.order);
+        }
+        let (mp, mf) = (m * self.id.past, m * self.id.future);
+        let c = self.covariance.as_ref();
+        let (pp, fp, ff) = (c.submatrix(0, 0, mp, mp), c.submatrix(mp, 0, mf, mp), c.submatrix(mp, mp, mf, mf));
+        Ok(select_order(pp, fp, ff, (m, m), self.id.columns, max_order(m, self.id.past, self.id.future))?.order)
     }
+
+    /// The refinement on `trajectories` when `refine`, with `auto_refine` recorded, and the
+    /// model in the units given.
+    pub(crate) fn finish(
+        self,
+        trajectories: &[MatRef<'_, f64>],
+        refine: bool,
+        auto_refine: Option<AutoRefine>,
+        opts: &IdentifyOptions,
+    ) -> Result<IdentifiedModel> {
+        let id = IdentifiedModel { auto_refine, ..self.id };
+        let pem = PemOptions { burn_in: opts.past, ..PemOptions::default() };
+        match &self.balance {
+            Some(b) if refine => refine_balanced(trajectories, id, b, &pem),
+            Some(b) => b.restore(id),
+            None if refine => refine_as_given(trajectories, id, &pem),
+            None => Ok(id),
+        }
+    }
+}
+
+/// The largest order the horizons determine: `min(m p, m f, m (f - 1))`.
+fn max_order(m: usize, p: usize, f: usize) -> usize {
+    (m * p).min(m * f).min(m * (f - 1))
 }
 
 /// Prediction-error refinement of an identified model ([`pem::refine`]), from a stable
@@ -634,7 +655,7 @@ pub fn realize(
         }
     };
 
-    let n_max = mp.min(mf).min(m * (f - 1));
+    let n_max = max_order(m, p, f);
     let (n, order_selection) = match opts.order {
         Order::Fixed(n) => (n, None),
         Order::Auto => {

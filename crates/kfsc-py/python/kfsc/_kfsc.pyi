@@ -248,6 +248,7 @@ class _Refinement(TypedDict):
 
 class _AutoRefine(TypedDict):
     samples_per_parameter: float
+    supported_order: int | None
     refined: bool
 
 class _Evaluation(TypedDict):
@@ -315,6 +316,7 @@ def _restore_identified_model(
     check: tuple[float, float, bool] | None = None,
     auto_refine: tuple[float, bool] | None = None,
     output_scales: Sequence[float] | None = None,
+    supported_order: int | None = None,
 ) -> IdentifiedModel: ...
 
 # Validation on held-out data and forecasting (issue 15).
