@@ -31,6 +31,14 @@ statistic") from `--memory`'s JSON lines: per band of rho(A^ - K^ C^), the recor
 median PEM / route ratio (PEM better in), for the random systems and the benchmark's; the
 correlation of log(PEM / route) with rho; the ratio by quarter of z = sigma_n sqrt(N).
 
+`--rule`: the rule "refine only if n <= a + 1" of `refine = "auto"` (a the order of
+order="auto"; candidate of `--shapes`, adopted 2026-12-24) on fresh seeds, as JSON lines: the
+ten shapes with 30 fresh systems each (default_rng(5000 + s), record seed 17_000_000 + s),
+and the benchmark's systems at lengths where the count of `refine = "auto"` refines (200
+fresh trials per cell, seeds 18_000_000 + i); per record both routes' J_output, the order
+`a` and the default's J_output and decision. `--rule-summary FILE` tabulates them and
+checks that the default is the rule on every record.
+
 `--mle`: the first shape (4 states, 1 output, T = 1609) against statsmodels' SARIMAX(4, 0, 4)
 exact maximum likelihood (benches/accuracy/compare.py's conversion), per system.
 """
@@ -83,11 +91,11 @@ def chosen_orders():
 SHAPES = [(4, 1), (6, 1), (6, 2), (8, 2), (8, 4), (10, 3), (6, 6), (12, 6), (16, 8), (4, 4)]
 
 
-def shape_record(n, m, s):
+def shape_record(n, m, s, system_seed=1000, record_seed=0):
     p = max(5, math.ceil(2 * n / m) + 1)
     samples = 200 * 2 * n + p  # N m / d = 200 at the true order, d = 2 n m
-    truth = system(n, m, 1000 + s)
-    return truth, truth.simulate(samples, seed=s), p, samples
+    truth = system(n, m, system_seed + s)
+    return truth, truth.simulate(samples, seed=record_seed + s), p, samples
 
 
 def j_of(truth, y, order, p, refine):
@@ -115,6 +123,67 @@ def shapes():
             f"{better} of 10 |",
             flush=True,
         )
+
+
+def rule_row(label, truth, y, n, p):
+    """Both routes on one record and the order a of order="auto" (same p, f)."""
+    a = np.asarray(kfsc.identify(y, "auto", past=p, future=p, refine="none").A).shape[0]
+    auto = kfsc.identify(y, n, past=p, future=p)
+    return {"system": label, "n": n, "T": y.shape[0], "a": a,
+            "j_cov": j_of(truth, y, n, p, "none"), "j_pem": j_of(truth, y, n, p, "pem"),
+            "j_default": kfsc.evaluate(truth, kfsc.ce_filter(auto))["j_output"],
+            "auto_refine": auto.auto_refine}
+
+
+RULE_CELLS = [("paper", 700), ("paper", 1000), ("paper", 2000), ("noise2x4", 1000), ("noise2x4", 2000),
+              ("arma22", 500), ("arma22", 1000), ("arma22", 2000), ("arma22", 10000)]
+
+
+def rule():
+    """`--rule` (module docs): fresh seeds for the candidate rule "refine only if n <= a + 1"."""
+    import json
+
+    for n, m in SHAPES:
+        for s in range(30):
+            truth, y, p, _ = shape_record(n, m, s, system_seed=5000, record_seed=17_000_000)
+            print(json.dumps(rule_row(f"random {n}x{m}", truth, y, n, p)), flush=True)
+    for name, samples in RULE_CELLS:
+        sim, truth = compare.truth_models(name)
+        for trial in range(200):
+            y = sim.simulate(samples, 18_000_000 + trial)
+            print(json.dumps(rule_row(f"{name} {samples}", truth, y, truth.n, 5)), flush=True)
+
+
+def rule_summary(path):
+    """`--rule-summary FILE`: per cell, median / p95 / max of the covariance route, PEM and
+    the rule, how often the rule refines and how often PEM is the better."""
+    import json
+
+    rows = [json.loads(line) for line in pathlib.Path(path).read_text().splitlines() if line.strip()]
+    cells = list(dict.fromkeys(r["system"] for r in rows))
+    stats = lambda v: " / ".join(f"{x:.4g}" for x in (np.median(v), np.quantile(v, 0.95), np.max(v)))  # noqa: E731
+    print("| cell (records) | covariance route | PEM | rule n <= a + 1 | rule refines in | PEM better in |")
+    print("|---|---|---|---|---|---|")
+    for cell in cells:
+        sel = [r for r in rows if r["system"] == cell]
+        cov = np.array([r["j_cov"] for r in sel])
+        pem = np.array([r["j_pem"] for r in sel])
+        on = np.array([r["n"] <= r["a"] + 1 for r in sel])
+        rule_j = np.where(on, pem, cov)
+        if "j_default" in sel[0]:  # the default (refine="auto") must be the rule, record by record
+            off = [r["system"] for r, j in zip(sel, rule_j) if r["j_default"] != j]
+            assert not off, f"{len(off)} records of {cell} where the default is not the rule"
+        print(f"| {cell} ({len(sel)}) | {stats(cov)} | {stats(pem)} | {stats(rule_j)} | {int(on.sum())} | "
+              f"{int((pem < cov).sum())} |")
+    for kind in ("random", "benchmark"):
+        sel = [r for r in rows if r["system"].startswith("random") == (kind == "random")]
+        cov, pem = np.array([r["j_cov"] for r in sel]), np.array([r["j_pem"] for r in sel])
+        on = np.array([r["n"] <= r["a"] + 1 for r in sel])
+        rule_j = np.where(on, pem, cov)
+        print(f"{kind}: {len(sel)} records; the rule refines in {int(on.sum())}; PEM better than the route in "
+              f"{int((pem < cov).sum())}; where the rule does not refine, PEM better in {int((pem < cov)[~on].sum())} "
+              f"of {int((~on).sum())}; median rule / PEM {np.median(rule_j / pem):.3f}, rule / route "
+              f"{np.median(rule_j / cov):.3f}")
 
 
 def mle():
@@ -202,6 +271,10 @@ def memory_summary(path):
 def main():
     if "--memory-summary" in sys.argv[1:]:
         return memory_summary(sys.argv[sys.argv.index("--memory-summary") + 1])
+    if "--rule-summary" in sys.argv[1:]:
+        return rule_summary(sys.argv[sys.argv.index("--rule-summary") + 1])
+    if "--rule" in sys.argv[1:]:
+        return rule()
     if "--memory" in sys.argv[1:]:
         return memory()
     if "--orders" in sys.argv[1:]:
