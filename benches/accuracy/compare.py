@@ -22,7 +22,8 @@ Methods:
   kfsc covariance  covariance route, regular DARE (noise="covariance", refine="none")
   kfsc covariance+pem  covariance route, then PEM refinement (refine="pem")
   kfsc default     the library default: covariance route, PEM when the record holds at least
-                   100 counted output values per free parameter (refine="auto")
+                   100 counted output values per free parameter and the order is at most one
+                   above the one the canonical correlations support (refine="auto")
   nfoursid i=5/10  N4SID (PO-MOESP) with num_block_rows 5 and 10; its (A, C, Q, R, S)
                    converted by the Riccati equation (4). Its SVD is computed with
                    full_matrices=False (identical result, without the T x T factor), which
