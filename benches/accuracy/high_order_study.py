@@ -39,6 +39,13 @@ fresh trials per cell, seeds 18_000_000 + i); per record both routes' J_output, 
 `a` and the default's J_output and decision. `--rule-summary FILE` tabulates them and
 checks that the default is the rule on every record.
 
+`--rule-inputs`: why the order test is not made with measured inputs. The ten shapes with
+one white unit input, 10 systems each (`system_with_input`: the random system from
+default_rng(7000 + s), then a Gaussian B from the same stream, D = 0), T at 200 counted output values per
+parameter (d = 2 n m + n + m), input and noise from seed 19_000_000 + s: median J_output of
+the covariance route, of PEM and of the rule, how often the rule would refine and how often
+PEM is the better.
+
 `--mle`: the first shape (4 states, 1 output, T = 1609) against statsmodels' SARIMAX(4, 0, 4)
 exact maximum likelihood (benches/accuracy/compare.py's conversion), per system.
 """
@@ -65,13 +72,23 @@ SYSTEMS = 8
 
 
 def system(n, m, s):
-    rng = np.random.default_rng(100 + s)
+    return random_system(n, m, np.random.default_rng(100 + s))
+
+
+def random_system(n, m, rng):
     a = rng.standard_normal((n, n))
     a *= 0.9 / max(abs(np.linalg.eigvals(a)))
     c = rng.standard_normal((m, n))
     g = rng.standard_normal((n, n))
     q = 0.2 * g @ g.T / n + 0.05 * np.eye(n)
     return kfsc.NoiseModel(a, c, q, np.eye(m)).to_innovations()
+
+
+def system_with_input(n, m, seed):
+    """`random_system` from default_rng(seed), then a Gaussian B (n x 1) from the same stream, D = 0."""
+    rng = np.random.default_rng(seed)
+    inn = random_system(n, m, rng)
+    return kfsc.InnovationsModel(inn.A, inn.C, inn.K, inn.R, B=rng.standard_normal((n, 1)), D=np.zeros((m, 1)))
 
 
 def chosen_orders():
@@ -186,6 +203,37 @@ def rule_summary(path):
               f"{np.median(rule_j / cov):.3f}")
 
 
+def rule_inputs():
+    """`--rule-inputs` (module docs)."""
+    print("| n, m | T | covariance route | PEM | rule n <= a + 1 (would refine in) | PEM better |")
+    print("|---|---|---|---|---|---|")
+    for n, m in SHAPES:
+        j = {"none": [], "pem": [], "rule": []}
+        would = 0
+        for s in range(10):
+            truth = system_with_input(n, m, 7000 + s)
+            p = max(5, math.ceil(2 * n / m) + 1)
+            samples = math.ceil(200 * (2 * n * m + n + m) / m) + p
+            u = np.random.default_rng(19_000_000 + s).standard_normal((samples, 1))
+            y = truth.simulate(samples, seed=19_000_000 + s, u=u)
+            score = lambda refine: kfsc.evaluate(  # noqa: E731
+                truth, kfsc.ce_filter(kfsc.identify(y, n, u=u, past=p, future=p, refine=refine)), input_covariance=np.eye(1)
+            )["j_output"]
+            j0, j1 = score("none"), score("pem")
+            a = np.asarray(kfsc.identify(y, "auto", u=u, past=p, future=p, refine="none").A).shape[0]
+            would += n <= a + 1
+            j["none"].append(j0)
+            j["pem"].append(j1)
+            j["rule"].append(j1 if n <= a + 1 else j0)
+        med = {k: np.median(v) for k, v in j.items()}
+        better = int(np.sum(np.array(j["pem"]) < np.array(j["none"])))
+        print(
+            f"| {n}, {m} | {samples} | {med['none']:.3f} | {med['pem']:.3f} | {med['rule']:.3f} ({would} of 10) | "
+            f"{better} of 10 |",
+            flush=True,
+        )
+
+
 def mle():
     import warnings
 
@@ -273,6 +321,8 @@ def main():
         return memory_summary(sys.argv[sys.argv.index("--memory-summary") + 1])
     if "--rule-summary" in sys.argv[1:]:
         return rule_summary(sys.argv[sys.argv.index("--rule-summary") + 1])
+    if "--rule-inputs" in sys.argv[1:]:
+        return rule_inputs()
     if "--rule" in sys.argv[1:]:
         return rule()
     if "--memory" in sys.argv[1:]:

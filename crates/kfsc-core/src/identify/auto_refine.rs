@@ -10,7 +10,9 @@
 //!   [`Order::Auto`](super::Order::Auto), `a = n`).
 //!
 //! With measured inputs the threshold is [`AUTO_SAMPLES_PER_PARAMETER_WITH_INPUTS`] and the
-//! order test does not apply.
+//! order test does not apply: on random systems driven by a white input PEM was the better
+//! in 91 of 100, and the test would have kept the covariance route in 63 of them
+//! (docs/accuracy.md, "With measured inputs the test is not made").
 
 use faer::MatRef;
 
