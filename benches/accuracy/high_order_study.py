@@ -17,7 +17,7 @@ order chosen by `order="auto"`; every filter is scored by the exact J_output aga
 `--orders`: how often `order="auto"` (defaults p = f = 5) chooses each order on the accuracy
 benchmark's systems, 100 fresh trials per cell (seeds 15_000_000 + i, off every other study's).
 
-`--shapes`: ten shapes (n, m) of random system, 10 systems each (default_rng(1000 + s),
+`--shapes`: ten shapes (n, m) of random system, 10 systems each (default_rng(1100 + s),
 record seed s), T such that the record holds 200 counted output values per parameter at the
 true order, p = max(5, ceil(2n/m) + 1): median J_output of the covariance route, of PEM and
 of the candidate rule "refine only if n <= a + 1" (a the order of order="auto").
@@ -33,7 +33,7 @@ correlation of log(PEM / route) with rho; the ratio by quarter of z = sigma_n sq
 
 `--rule`: the rule "refine only if n <= a + 1" of `refine = "auto"` (a the order of
 order="auto"; candidate of `--shapes`, adopted 2026-12-24) on fresh seeds, as JSON lines: the
-ten shapes with 30 fresh systems each (default_rng(5000 + s), record seed 17_000_000 + s),
+ten shapes with 30 fresh systems each (default_rng(5100 + s), record seed 17_000_000 + s),
 and the benchmark's systems at lengths where the count of `refine = "auto"` refines (200
 fresh trials per cell, seeds 18_000_000 + i); per record both routes' J_output, the order
 `a` and the default's J_output and decision. `--rule-summary FILE` tabulates them and
@@ -109,6 +109,8 @@ SHAPES = [(4, 1), (6, 1), (6, 2), (8, 2), (8, 4), (10, 3), (6, 6), (12, 6), (16,
 
 
 def shape_record(n, m, s, system_seed=1000, record_seed=0):
+    """System s of a shape (`system(n, m, system_seed + s)`, so default_rng(100 + system_seed + s))
+    and its record (seed record_seed + s)."""
     p = max(5, math.ceil(2 * n / m) + 1)
     samples = 200 * 2 * n + p  # N m / d = 200 at the true order, d = 2 n m
     truth = system(n, m, system_seed + s)
