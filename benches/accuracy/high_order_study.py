@@ -121,27 +121,32 @@ def j_of(truth, y, order, p, refine):
     return kfsc.evaluate(truth, kfsc.ce_filter(kfsc.identify(y, order, past=p, future=p, refine=refine)))["j_output"]
 
 
-def shapes():
-    print("| n, m | T | covariance route | PEM | rule n <= a + 1 (refines in) | PEM better |")
+def shape_table_header(refines):
+    print(f"| n, m | T | covariance route | PEM | rule n <= a + 1 ({refines}) | PEM better |")
     print("|---|---|---|---|---|---|")
+
+
+def shape_table_row(n, m, samples, records):
+    """One shape's row from its records' (J of the route, J of PEM, order a of order="auto")."""
+    j0, j1, a = (np.array(x) for x in zip(*records))
+    on = n <= a + 1
+    print(
+        f"| {n}, {m} | {samples} | {np.median(j0):.3f} | {np.median(j1):.3f} | "
+        f"{np.median(np.where(on, j1, j0)):.3f} ({int(on.sum())} of {len(records)}) | {int((j1 < j0).sum())} of "
+        f"{len(records)} |",
+        flush=True,
+    )
+
+
+def shapes():
+    shape_table_header("refines in")
     for n, m in SHAPES:
-        j = {"none": [], "pem": [], "rule": []}
-        refined = 0
+        records = []
         for s in range(10):
             truth, y, p, samples = shape_record(n, m, s)
-            j0, j1 = j_of(truth, y, n, p, "none"), j_of(truth, y, n, p, "pem")
             a = np.asarray(kfsc.identify(y, "auto", past=p, future=p, refine="none").A).shape[0]
-            refined += n <= a + 1
-            j["none"].append(j0)
-            j["pem"].append(j1)
-            j["rule"].append(j1 if n <= a + 1 else j0)
-        med = {k: np.median(v) for k, v in j.items()}
-        better = int(np.sum(np.array(j["pem"]) < np.array(j["none"])))
-        print(
-            f"| {n}, {m} | {samples} | {med['none']:.3f} | {med['pem']:.3f} | {med['rule']:.3f} ({refined} of 10) | "
-            f"{better} of 10 |",
-            flush=True,
-        )
+            records.append((j_of(truth, y, n, p, "none"), j_of(truth, y, n, p, "pem"), a))
+        shape_table_row(n, m, samples, records)
 
 
 def rule_row(label, truth, y, n, p):
@@ -207,11 +212,9 @@ def rule_summary(path):
 
 def rule_inputs():
     """`--rule-inputs` (module docs)."""
-    print("| n, m | T | covariance route | PEM | rule n <= a + 1 (would refine in) | PEM better |")
-    print("|---|---|---|---|---|---|")
+    shape_table_header("would refine in")
     for n, m in SHAPES:
-        j = {"none": [], "pem": [], "rule": []}
-        would = 0
+        records = []
         for s in range(10):
             truth = system_with_input(n, m, 7000 + s)
             p = max(5, math.ceil(2 * n / m) + 1)
@@ -221,19 +224,9 @@ def rule_inputs():
             score = lambda refine: kfsc.evaluate(  # noqa: E731
                 truth, kfsc.ce_filter(kfsc.identify(y, n, u=u, past=p, future=p, refine=refine)), input_covariance=np.eye(1)
             )["j_output"]
-            j0, j1 = score("none"), score("pem")
             a = np.asarray(kfsc.identify(y, "auto", u=u, past=p, future=p, refine="none").A).shape[0]
-            would += n <= a + 1
-            j["none"].append(j0)
-            j["pem"].append(j1)
-            j["rule"].append(j1 if n <= a + 1 else j0)
-        med = {k: np.median(v) for k, v in j.items()}
-        better = int(np.sum(np.array(j["pem"]) < np.array(j["none"])))
-        print(
-            f"| {n}, {m} | {samples} | {med['none']:.3f} | {med['pem']:.3f} | {med['rule']:.3f} ({would} of 10) | "
-            f"{better} of 10 |",
-            flush=True,
-        )
+            records.append((score("none"), score("pem"), a))
+        shape_table_row(n, m, samples, records)
 
 
 def mle():
