@@ -739,3 +739,26 @@ fn robust_design_holds_with_outputs_in_units_far_apart() {
         }
     }
 }
+
+#[test]
+fn a_zero_state_matrix_designs_with_both_solvers() {
+    // A^ = 0: the least-norm responses are Phi_w = (I, 0, ...), Phi_v = 0, so C_min = sqrt(n)
+    // exactly (Phi_w,1 = I in every feasible point), and every term of the equalities is
+    // zero, their scale too; the verification must not divide 0 by 0 (a fuzzing find).
+    for n in [1usize, 2] {
+        let a = Mat::<f64>::zeros(n, n);
+        let c = Mat::from_fn(1, n, |_, j| 1.0 + j as f64);
+        let k = Mat::from_fn(n, 1, |i, _| 0.5 / (1.0 + i as f64));
+        let least = c_min(a.as_ref(), c.as_ref(), 30).unwrap();
+        assert!((least.c_min - (n as f64).sqrt()).abs() < 1e-15, "n = {n}: C_min {}", least.c_min);
+        assert!(least.responses.phi_v.iter().all(|v| v.norm_l2() == 0.0));
+        for solver in [SlsSolver::Structured, SlsSolver::Clarabel] {
+            let opts = RobustOptions { horizon: 30, solver, ..RobustOptions::default() };
+            let design = design_robust(a.as_ref(), c.as_ref(), k.as_ref(), &opts).unwrap();
+            let sol = design.solution.unwrap();
+            let (recursion, terminal) = equality_residuals(&sol.responses, &a, &c);
+            assert!(recursion < 1e-9 && terminal < 1e-9, "n = {n}, {solver:?}: {recursion:e}, {terminal:e}");
+            assert!(sol.response_norm <= sol.regularization * (1.0 + 1e-9));
+        }
+    }
+}

@@ -62,7 +62,10 @@ pub(super) fn verify(
         recursion = recursion.max(miss.norm_l2());
     }
     let terminal = (&phi_w[horizon - 1] * a + &phi_v[horizon - 1] * c).norm_l2();
-    let (recursion, terminal) = (recursion / scale, terminal / scale);
+    // An exact zero is zero relative to any scale: with A^ = 0 the least-norm responses have
+    // Phi_v = 0 and every term is zero (the scale too), and 0 / 0 must not fail the check.
+    let relative = |r: f64| if r == 0.0 { 0.0 } else { r / scale };
+    let (recursion, terminal) = (relative(recursion), relative(terminal));
     if recursion.is_nan() || recursion > EQUALITY_TOL {
         return Err(fail(format!(
             "recursion residual {recursion:e} relative to the responses (tolerance {EQUALITY_TOL:e})"

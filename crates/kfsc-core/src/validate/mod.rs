@@ -210,7 +210,7 @@ pub fn validate_with_inputs(
         other => other?,
     };
     let steps: Vec<usize> = (options.skip..y.nrows()).filter(|&k| (0..m).all(|j| !y[(k, j)].is_nan())).collect();
-    if steps.len() < options.lags + 2 {
+    if steps.len() < options.lags.saturating_add(2) {
         return Err(Error::invalid(
             "lags",
             options.lags,

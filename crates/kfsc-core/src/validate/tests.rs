@@ -144,6 +144,9 @@ fn bad_options_are_errors() {
         ValidateOptions { skip: 25, ..Default::default() },
         ValidateOptions { horizon: 30, ..Default::default() },
         ValidateOptions { horizon: usize::MAX, ..Default::default() },
+        // lags + 2 overflowed: a panic (capacity overflow) before, found by fuzzing.
+        ValidateOptions { lags: usize::MAX, ..Default::default() },
+        ValidateOptions { lags: usize::MAX - 1, ..Default::default() },
     ] {
         assert!(matches!(validate(&truth, &f, y.as_ref(), &opts), Err(Error::InvalidOption { .. })), "{opts:?}");
     }
