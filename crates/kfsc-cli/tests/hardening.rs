@@ -251,12 +251,42 @@ fn no_silent_substitutions() {
 #[test]
 fn a_run_where_every_trial_fails_exits_1_with_the_reasons() {
     let d = scratch("allfail");
-    // 8 samples are fewer than past + future = 10: every identification fails.
-    let out = kfsc(&["run", &paper(), "--samples", "8", "--trials", "3", "--out", s(&d.join("out"))]);
-    fails(&out, 1, &["every one of the 3 trials failed", "3x identify: too few samples"]);
+    // An unstable system run on request: every simulation leaves the finite numbers (1.5^T
+    // overflows near T = 1750), so every trial fails, at run time.
+    let spec = d.join("unstable.toml");
+    std::fs::write(&spec, "[system]\nA = [[1.5]]\nC = [[1.0]]\nK = [[1.4]]\nR = [[1.0]]\nallow_unstable = true\n")
+        .unwrap();
+    let out = kfsc(&["run", s(&spec), "--samples", "2000", "--trials", "3", "--out", s(&d.join("out"))]);
+    fails(
+        &out,
+        1,
+        &["every one of the 3 trials failed", "simulate: the simulation of `A` produced a non-finite value"],
+    );
     // The rows and the report are still written.
     let rep: Value = serde_json::from_str(&std::fs::read_to_string(d.join("out/report.json")).unwrap()).unwrap();
     assert_eq!(rep["per_samples"][0]["failed"], 3);
+}
+
+#[test]
+fn what_every_trial_would_refuse_is_refused_up_front() {
+    // Too few samples for the horizons, or an order they do not allow, would fail every
+    // identification: bad input, exit 2 naming the key, from run and from check alike (it
+    // was exit 1 after simulating every trial, and check accepted it).
+    let d = scratch("upfront");
+    let out = kfsc(&["run", &paper(), "--samples", "8", "--trials", "3", "--out", s(&d.join("out"))]);
+    fails(&out, 2, &["experiment.samples (--samples)", "at least 14"]);
+    assert!(!d.join("out").exists(), "nothing is simulated or written");
+    let text = std::fs::read_to_string(paper()).unwrap();
+    for (from, to, key) in [
+        ("order = 3", "order = 100", "identification.order"),
+        ("future = 5", "future = 1", "identification.order"),
+        ("past = 5", "past = 4000", "experiment.samples"),
+    ] {
+        assert!(text.contains(from), "{from}");
+        let spec = d.join("spec.toml");
+        std::fs::write(&spec, text.replacen(from, to, 1)).unwrap();
+        fails(&kfsc(&["check", s(&spec)]), 2, &[key]);
+    }
 }
 
 #[test]

@@ -149,7 +149,8 @@ impl Spec {
                 let model = sys.to_model()?;
                 let truth = model.to_innovations().map_err(|e| in_table("system", e))?;
                 assumption_1(&truth, sys.allow_unstable)?;
-                self.identification.to_options(Some(truth.n()))?;
+                let opts = self.identification.to_options(Some(truth.n()))?;
+                self.identifiable(&opts, truth.m(), truth.inputs())?;
                 if let Some(detrend) = &self.identification.detrend {
                     return Err(Error::invalid(
                         "identification.detrend",
@@ -179,6 +180,37 @@ impl Spec {
         }
         self.robust.to_options()?;
         self.experiment.validate()
+    }
+}
+
+impl Spec {
+    /// What identification would refuse on every trial of a simulated run, refused up front
+    /// (naming the key): an order the horizons do not allow for `m` outputs, and a sample
+    /// length too short for the regression columns the horizons need (`m p` without inputs,
+    /// `(m + m_u) p + m_u f` with `m_u` of them; `T - p - f + 1` columns from `T` samples).
+    fn identifiable(&self, opts: &crate::identify::IdentifyOptions, m: usize, mu: usize) -> Result<()> {
+        let (p, f) = (opts.past, opts.future);
+        if let Err(Error::OrderTooLarge { order, reason, .. }) = crate::identify::check_order(opts.order, m, p, f) {
+            return Err(Error::invalid(
+                "identification.order",
+                order,
+                format!("an order that past = {p} and future = {f} allow with {m} output(s): {reason}"),
+            ));
+        }
+        let columns = if mu == 0 { m.saturating_mul(p) } else { (m + mu).saturating_mul(p).saturating_add(mu * f) };
+        let min_samples = columns.saturating_add(p).saturating_add(f).saturating_sub(1);
+        if let Some(t) = self.experiment.samples.lengths().into_iter().find(|&t| t < min_samples) {
+            return Err(Error::invalid(
+                "experiment.samples (--samples)",
+                t,
+                format!(
+                    "sample lengths of at least {min_samples}: identification with past = {p}, future = {f} and \
+                     {m} output(s){} needs {columns} regression columns, T - past - future + 1",
+                    if mu > 0 { format!(", {mu} input(s)") } else { String::new() }
+                ),
+            ));
+        }
+        Ok(())
     }
 }
 
