@@ -22,6 +22,8 @@
 //! J_state^2 = sum_j ||E_j R^{1/2}||_F^2 + tr(X Gamma X'),   Gamma = A Gamma A' + K R K'
 //! ```
 //!
+//! The convolution sums are carried by a recursion, linear in `T_h` (`evaluate/fir.rs`).
+//!
 //! An unstable joint system gives `J = +inf` and `stable = false`, never a huge number.
 //! Every result says how it was computed ([`Method`]), in particular when a static filter's
 //! `J` had to use the direct coordinates `[x; x~]` (orders differ, `S` ill-conditioned, or the
@@ -29,6 +31,7 @@
 //! for the doubling even when `S` is invertible). Each Lyapunov solution is checked by its
 //! relative residual before it is used.
 
+pub(crate) mod fir;
 pub mod inputs;
 pub mod prbs;
 pub mod signal;
@@ -298,52 +301,27 @@ fn static_joint_error(
 fn evaluate_fir(truth: &InnovationsModel, p: &FirPredictor, s: MatRef<'_, f64>) -> Result<Evaluation> {
     let (a, c, k, r) = (truth.a(), truth.c(), truth.k(), truth.r());
     let (n, m) = (truth.n(), truth.m());
-    let th = p.phi_v.len();
     let kr = k * r;
     let Some(gamma) = discrete_lyapunov(a, (&kr * k.transpose()).as_ref())? else {
         return Ok(Evaluation::UNSTABLE);
     };
-    // A^i K and C A^i (i = 0 .. T_h), and M_i = C A^{i-1} K (M_0 = I), computed once.
-    let mut a_pow = Mat::<f64>::identity(n, n);
-    let mut ak = Vec::with_capacity(th + 1);
-    let mut c_pow = Vec::with_capacity(th + 1);
-    for i in 0..=th {
-        ak.push(&a_pow * k);
-        c_pow.push(c * &a_pow);
-        if i < th {
-            a_pow = a * &a_pow;
-        }
-    }
-    let markov: Vec<Mat<f64>> =
-        (0..=th).map(|i| if i == 0 { Mat::identity(m, m) } else { &c_pow[i - 1] * k }).collect();
-    let s_phi: Vec<Mat<f64>> = p.phi_v.iter().map(|ph| s * ph).collect();
-    let c_phi: Vec<Mat<f64>> = p.phi_v.iter().map(|ph| &p.c * ph).collect();
-
-    // The O(T_h^2) sums accumulate into preallocated blocks.
-    let add = |acc: &mut Mat<f64>, lhs: &Mat<f64>, rhs: &Mat<f64>| {
-        matmul(acc.as_mut(), Accum::Add, lhs.as_ref(), rhs.as_ref(), 1.0, Par::Seq)
-    };
+    // E_j = A^{j-1} K + S (Phi_v,j + V_j K) and its output counterpart, by the recursion of
+    // evaluate/fir.rs, into preallocated blocks.
     let mut j_state2 = 0.0;
     let mut j_output2 = 0.0;
     let mut e_state = Mat::<f64>::zeros(n, m);
     let mut e_output = Mat::<f64>::zeros(m, m);
-    for j in 1..=th {
-        e_state.copy_from(&ak[j - 1]);
-        e_output.copy_from(&markov[j]);
-        for t in 1..=j {
-            add(&mut e_state, &s_phi[t - 1], &markov[j - t]);
-            add(&mut e_output, &c_phi[t - 1], &markov[j - t]);
-        }
+    let tail = fir::fir_response(a, c, k, None, &p.phi_v, |_, a_pow_k, inner| {
+        e_state.copy_from(a_pow_k);
+        matmul(e_state.as_mut(), Accum::Add, s, inner, 1.0, Par::Seq);
+        matmul(e_output.as_mut(), Accum::Replace, c, a_pow_k, 1.0, Par::Seq);
+        matmul(e_output.as_mut(), Accum::Add, p.c.as_ref(), inner, 1.0, Par::Seq);
         j_state2 += trace_quadratic(e_state.as_ref(), r);
         j_output2 += trace_quadratic(e_output.as_ref(), r);
-    }
-    // The tail: X = A^{T_h} + S sum_t Phi_v,t C A^{T_h - t} (a_pow is A^{T_h} here).
-    let mut x_state = a_pow;
-    let mut x_output = c_pow[th].clone();
-    for t in 1..=th {
-        add(&mut x_state, &s_phi[t - 1], &c_pow[th - t]);
-        add(&mut x_output, &c_phi[t - 1], &c_pow[th - t]);
-    }
+    });
+    // The tail: X = A^{T_h} + S V_{T_h+1} and C A^{T_h} + C~ V_{T_h+1}.
+    let x_state = &tail.a_pow + s * &tail.v;
+    let x_output = c * &tail.a_pow + &p.c * &tail.v;
     j_state2 += trace_quadratic(x_state.as_ref(), gamma.as_ref());
     j_output2 += trace_quadratic(x_output.as_ref(), gamma.as_ref());
     Ok(Evaluation {

@@ -257,36 +257,17 @@ pub(super) struct FirImpulse {
 pub(super) fn fir_impulse(truth: &InnovationsModel, p: &FirPredictor, s: MatRef<'_, f64>) -> FirImpulse {
     let (a, b, c, d) = (truth.a(), truth.b(), truth.c(), truth.d());
     let th = p.phi_v.len();
-    // H_0 = D, H_i = C A^{i-1} B; powers A^{j-1} B.
-    let mut a_pow_b = vec![b.to_owned()];
-    for _ in 1..=th {
-        let next = a * a_pow_b.last().expect("nonempty");
-        a_pow_b.push(next);
-    }
-    let markov = |i: usize| if i == 0 { d.to_owned() } else { c * &a_pow_b[i - 1] };
-    let markovs: Vec<Mat<f64>> = (0..th).map(markov).collect();
+    // sum_{t <= j} Phi_v,t H_{j-t} (H_0 = D, H_i = C A^{i-1} B) by the recursion of
+    // evaluate/fir.rs, less the filter's own input tap.
     let (mut state, mut output) = (Vec::with_capacity(th), Vec::with_capacity(th));
-    for j in 1..=th {
-        let mut inner = -p.input_taps[j - 1].clone();
-        for t in 1..=j {
-            inner += &p.phi_v[t - 1] * &markovs[j - t];
-        }
-        state.push(&a_pow_b[j - 1] + s * &inner);
-        output.push(c * &a_pow_b[j - 1] + &p.c * &inner);
-    }
+    let tail = super::fir::fir_response(a, c, b, Some(d), &p.phi_v, |j, a_pow_b, inner| {
+        let inner = inner - &p.input_taps[j - 1];
+        state.push(a_pow_b + s * &inner);
+        output.push(c * a_pow_b + &p.c * &inner);
+    });
     // The tail: X A^i B, X = A^{T_h} + S sum_t Phi_v,t C A^{T_h-t}.
-    let n = truth.n();
-    let mut a_pows = vec![Mat::<f64>::identity(n, n)];
-    for _ in 0..th {
-        let next = a * a_pows.last().expect("nonempty");
-        a_pows.push(next);
-    }
-    let mut sum = Mat::<f64>::zeros(p.c.ncols(), n);
-    for t in 1..=th {
-        sum += &p.phi_v[t - 1] * c * &a_pows[th - t];
-    }
-    let x = &a_pows[th] + s * &sum;
-    let xo = c * &a_pows[th] + &p.c * &sum;
+    let x = &tail.a_pow + s * &tail.v;
+    let xo = c * &tail.a_pow + &p.c * &tail.v;
     FirImpulse { state, output, x, xo }
 }
 

@@ -17,7 +17,8 @@
 //! CE filter with `L = K^`, `Sigma = 0` and the covariance is `R^`; with the Riccati gain of
 //! (4), `Sigma` is the stabilizing Riccati solution.
 
-use faer::Mat;
+use faer::linalg::matmul::matmul;
+use faer::{Accum, Mat, Par};
 
 use crate::error::{Error, Result};
 use crate::filter::Predictor;
@@ -64,32 +65,20 @@ pub fn predicted_error(model: &InnovationsModel, predictor: &Predictor) -> Resul
             })?
         }
         Predictor::Fir(f) => {
-            let th = f.phi_v.len();
+            // E_j = A^{j-1} K + Phi_v,j + V_j K and the tail X = A^{T_h} + V_{T_h+1}, by the
+            // recursion of evaluate/fir.rs (linear in T_h).
             let n = model.n();
-            // powers[i] = A^i, i = 0 .. T_h.
-            let mut powers = vec![Mat::<f64>::identity(n, n)];
-            for i in 0..th {
-                let next = a * &powers[i];
-                powers.push(next);
-            }
-            // markov[i] = M_i: M_0 = I, M_i = C A^{i-1} K.
-            let mut markov = vec![Mat::<f64>::identity(model.m(), model.m())];
-            for i in 1..th {
-                markov.push(c * &powers[i - 1] * k);
-            }
             let mut sigma = Mat::<f64>::zeros(n, n);
-            for j in 1..=th {
-                let mut e = &powers[j - 1] * k;
-                for t in 1..=j {
-                    e += &f.phi_v[t - 1] * &markov[j - t];
-                }
-                sigma += &e * r * e.transpose();
-            }
-            let mut x = powers[th].clone();
-            for t in 1..=th {
-                x += &f.phi_v[t - 1] * c * &powers[th - t];
-            }
-            let scale = powers[th].norm_l2().max(1.0);
+            let mut e = Mat::<f64>::zeros(n, model.m());
+            let mut er = Mat::<f64>::zeros(n, model.m());
+            let tail = crate::evaluate::fir::fir_response(a, c, k, None, &f.phi_v, |_, a_pow_k, inner| {
+                e.copy_from(a_pow_k);
+                e += inner;
+                matmul(er.as_mut(), Accum::Replace, e.as_ref(), r, 1.0, Par::Seq);
+                matmul(sigma.as_mut(), Accum::Add, er.as_ref(), e.transpose(), 1.0, Par::Seq);
+            });
+            let x = &tail.a_pow + &tail.v;
+            let scale = tail.a_pow.norm_l2().max(1.0);
             if x.norm_l2() > 1e-12 * scale {
                 let q = symmetrize((k * r * k.transpose()).as_ref());
                 let gamma = discrete_lyapunov(a, q.as_ref())?.ok_or_else(|| Error::Verification {
