@@ -132,7 +132,7 @@ impl Predictor {
         }
         crate::linalg::check_shape("y", y, y.nrows(), self.outputs(), "T x m")?;
         crate::linalg::check_finite("y", y)?;
-        Ok(match self {
+        checked_predictions(match self {
             // No inputs: the input loop has no terms, so these are the output-only numbers.
             Predictor::Static(s) => run_static_with_inputs(s, y, Mat::<f64>::zeros(y.nrows(), 0).as_ref()),
             Predictor::Fir(f) => fir_predict_state(&f.phi_v, y),
@@ -142,7 +142,7 @@ impl Predictor {
     /// One-step output predictions `y^_k = C^ x~_k` over data `y` (`T x m`).
     pub fn predict_outputs(&self, y: MatRef<'_, f64>) -> Result<Mat<f64>> {
         let x = self.predict_states(y)?;
-        Ok(x * self.c().transpose())
+        checked_predictions(x * self.c().transpose())
     }
 
     /// State predictions over outputs `y` (`T x m`) and the measured inputs `u` (`T x m_u`)
@@ -153,7 +153,7 @@ impl Predictor {
         crate::linalg::check_shape("u", u, y.nrows(), mu, "T x m_u (a row per row of y)")?;
         crate::linalg::check_finite("y", y)?;
         crate::linalg::check_finite("u", u)?;
-        Ok(match self {
+        checked_predictions(match self {
             Predictor::Static(s) => run_static_with_inputs(s, y, u),
             Predictor::Fir(f) => {
                 let mut x = fir_predict_state(&f.phi_v, y);
@@ -166,8 +166,31 @@ impl Predictor {
     /// One-step output predictions `y^_k = C^ x~_k + D^ u_k` over `y` and `u`.
     pub fn predict_outputs_with_inputs(&self, y: MatRef<'_, f64>, u: MatRef<'_, f64>) -> Result<Mat<f64>> {
         let x = self.predict_states_with_inputs(y, u)?;
-        Ok(x * self.c().transpose() + u * self.d().transpose())
+        checked_predictions(x * self.c().transpose() + u * self.d().transpose())
     }
+}
+
+/// Predictions from finite data can still leave the floating-point range (data near 1e308,
+/// or gains far from 1): an error naming the data, rather than infinities or NaN passed on
+/// as predictions.
+pub(crate) fn checked_predictions(p: Mat<f64>) -> Result<Mat<f64>> {
+    check_predictions(p.as_ref(), 0)?;
+    Ok(p)
+}
+
+/// [`checked_predictions`] on the rows of `p` from `first_row` on (the rows before are not
+/// predictions, as the first `k - 1` of `k`-step predictions).
+pub(crate) fn check_predictions(p: MatRef<'_, f64>, first_row: usize) -> Result<()> {
+    for i in first_row..p.nrows() {
+        if (0..p.ncols()).any(|j| !p[(i, j)].is_finite()) {
+            return Err(Error::invalid(
+                "y",
+                format!("data whose predictions leave the floating-point range (first at row {})", i + 1),
+                "data of smaller magnitude: the filter's sums of it must stay below about 1e308 (rescale it)",
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// `x~_{k+1} = (A - L C) x~_k + L y_k + (B - L D) u_k`, from `x~_0 = 0`, without allocating
@@ -320,6 +343,27 @@ mod tests {
     use super::*;
     use crate::test_systems::paper;
     use faer::mat;
+
+    #[test]
+    fn predictions_that_overflow_are_an_error_naming_the_data() {
+        // Finite data near the top of the floating-point range: the filter's sums overflow (a
+        // fuzzing find: the predictions were inf and NaN, returned as if valid).
+        let f = design_ce(&paper()).unwrap();
+        let y = Mat::from_fn(6, 1, |k, _| if k % 2 == 0 { 1.7e308 } else { -1.7e308 });
+        let predictor = Predictor::Static(f.predictor.clone());
+        for result in [predictor.predict_outputs(y.as_ref()), predictor.predict_states(y.as_ref())] {
+            match result {
+                Err(Error::InvalidOption { name, value, .. }) => {
+                    assert_eq!(name, "y");
+                    assert!(value.contains("floating-point range"), "{value}");
+                }
+                other => panic!("{other:?}"),
+            }
+        }
+        // Data of ordinary size pass.
+        let small = Mat::from_fn(6, 1, |k, _| if k % 2 == 0 { 1e100 } else { -1e100 });
+        assert!(predictor.predict_outputs(small.as_ref()).unwrap().is_all_finite());
+    }
 
     #[test]
     fn stable_model_gives_p_zero_and_l_equal_k() {

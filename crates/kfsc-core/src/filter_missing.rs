@@ -70,7 +70,7 @@ pub fn predict_states_missing(model: &InnovationsModel, predictor: &Predictor, y
         return predictor.predict_states(y);
     }
     let u = Mat::<f64>::zeros(y.nrows(), 0);
-    run_missing(model, predictor, y, u.as_ref())
+    crate::filter::checked_predictions(run_missing(model, predictor, y, u.as_ref())?)
 }
 
 /// State predictions over outputs `y` (`T x m`, NaN = missing) and the measured inputs `u`
@@ -92,7 +92,7 @@ pub fn predict_states_missing_with_inputs(
     if !has_missing(y) {
         return predictor.predict_states_with_inputs(y, u);
     }
-    run_missing(model, predictor, y, u)
+    crate::filter::checked_predictions(run_missing(model, predictor, y, u)?)
 }
 
 /// One-step output predictions `y^_k = C^ x~_k + D^ u_k` with missing outputs (NaN) in `y`.
@@ -103,7 +103,7 @@ pub fn predict_outputs_missing_with_inputs(
     u: MatRef<'_, f64>,
 ) -> Result<Mat<f64>> {
     let x = predict_states_missing_with_inputs(model, predictor, y, u)?;
-    Ok(x * predictor.c().transpose() + u * predictor.d().transpose())
+    crate::filter::checked_predictions(x * predictor.c().transpose() + u * predictor.d().transpose())
 }
 
 fn run_missing(

@@ -185,7 +185,8 @@ pub fn validate_with_inputs(
         }
     }
     let states = predict_states_missing_with_inputs(model, predictor, y, u)?;
-    let one_step = &states * predictor.c().transpose() + u * predictor.d().transpose();
+    let one_step =
+        crate::filter::checked_predictions(&states * predictor.c().transpose() + u * predictor.d().transpose())?;
     let k_step = if mu == 0 {
         k_step_predictions(model.a(), predictor.c(), states.as_ref(), options.horizon)
     } else {
@@ -199,6 +200,8 @@ pub fn validate_with_inputs(
             options.horizon,
         )
     };
+    // Its first k - 1 rows are NaN by definition (not predicted); the rest must be finite.
+    crate::filter::check_predictions(k_step.as_ref(), options.horizon - 1)?;
 
     let predicted = predicted_error(model, predictor)?;
     let s = predicted.output;
