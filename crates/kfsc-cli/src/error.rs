@@ -2,6 +2,10 @@
 //! message that names the file, key or value.
 
 use std::fmt;
+use std::path::Path;
+
+use plotters::drawing::DrawingAreaErrorKind;
+use plotters_backend::DrawingErrorKind;
 
 /// An error the CLI reports and exits with.
 #[derive(Debug)]
@@ -47,3 +51,15 @@ impl fmt::Display for CliError {
 
 /// Result alias of the CLI.
 pub type CliResult<T> = Result<T, CliError>;
+
+/// A drawing error of the figure at `path`: a file that cannot be written (a missing folder,
+/// a directory, no permission) is the user's input, exit 2; anything else is a failure of
+/// the drawing, exit 1.
+pub fn draw_error(path: &Path) -> impl Fn(DrawingAreaErrorKind<std::io::Error>) -> CliError + Copy + '_ {
+    move |e| match e {
+        DrawingAreaErrorKind::BackendError(DrawingErrorKind::DrawingError(io)) => {
+            CliError::input(format!("{}: cannot write the figure: {io}", path.display()))
+        }
+        other => CliError::Failure(format!("{}: cannot draw: {other}", path.display())),
+    }
+}

@@ -117,9 +117,7 @@ fn table(auto: &IdentifiedModel, criteria: &[OrderCriteria]) -> String {
 }
 
 fn figure(path: &Path, auto: &IdentifiedModel, criteria: &[OrderCriteria]) -> CliResult<()> {
-    let e = |err: DrawingAreaErrorKind<std::io::Error>| {
-        CliError::Failure(format!("{}: cannot draw: {err:?}", path.display()))
-    };
+    let e = crate::error::draw_error(path);
     let root = SVGBackend::new(path, (1000, 700)).into_drawing_area();
     root.fill(&WHITE).map_err(e)?;
     let (top, bottom) = root.split_vertically(360);

@@ -28,9 +28,7 @@ use crate::run::{read_rows, read_spec_json};
 const CE: RGBColor = RGBColor(200, 60, 40);
 const ROBUST: RGBColor = RGBColor(30, 90, 180);
 
-fn draw_err<E: std::fmt::Debug>(path: &Path) -> impl Fn(E) -> CliError + '_ {
-    move |e| CliError::Failure(format!("{}: cannot draw: {e:?}", path.display()))
-}
+use crate::error::draw_error as draw_err;
 
 /// `kfsc plot RUN_DIR`: recomputes the statistics from `trials.jsonl` and redraws.
 pub fn redraw(args: &PlotArgs) -> CliResult<()> {

@@ -9,7 +9,7 @@ use kfsc_core::validate::Validation;
 use kfsc_core::Forecast;
 use plotters::prelude::*;
 
-use crate::error::{CliError, CliResult};
+use crate::error::CliResult;
 
 const MEASURED: RGBColor = RGBColor(40, 40, 40);
 const PREDICTED: RGBColor = RGBColor(200, 60, 40);
@@ -18,9 +18,7 @@ const K_STEP: RGBColor = RGBColor(30, 90, 180);
 /// Steps shown by the prediction and forecast figures (the last ones of the data).
 const WINDOW: usize = 300;
 
-fn draw_err<E: std::fmt::Debug>(path: &Path) -> impl Fn(E) -> CliError + '_ {
-    move |e| CliError::Failure(format!("{}: cannot draw: {e:?}", path.display()))
-}
+use crate::error::draw_error as draw_err;
 
 fn range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
     let (lo, hi) =

@@ -131,6 +131,15 @@ fn forecast_csv_has_the_bands_and_bad_steps_are_input_errors() {
         let out = kfsc(&["forecast", &filter, &test, bad[0], bad[1]]);
         assert_eq!(out.status.code(), Some(2), "{bad:?}");
     }
+    // A figure path that cannot be written is bad input naming it (it was exit 1 with a
+    // debug dump of the drawing error).
+    let missing = dir.join("no-such-folder").join("fc.svg");
+    for path in [missing.to_str().unwrap(), dir.to_str().unwrap()] {
+        let out = kfsc(&["forecast", &filter, &test, "--steps", "3", "--figure", path]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{path}: {err}");
+        assert!(err.contains(path) && err.contains("cannot write the figure"), "{err}");
+    }
     for (args, needle) in
         [(vec!["--steps", "3", "--future-inputs", test.as_str()], "without inputs"), (vec![], "--steps: required")]
     {
