@@ -161,10 +161,16 @@ fn apply_flags(spec: &mut Spec, args: &RunArgs) -> CliResult<()> {
         spec.experiment.threads = t;
     }
     if let Some(d) = &args.data {
-        // Relative to where the command runs, not to the spec's folder.
-        let path = std::env::current_dir().map(|c| c.join(d)).unwrap_or_else(|_| d.clone());
-        let inputs =
-            args.inputs.as_ref().map(|u| std::env::current_dir().map(|c| c.join(u)).unwrap_or_else(|_| u.clone()));
+        // Relative to where the command runs, not to the spec's folder; `-` is standard input.
+        let here = |p: &PathBuf| {
+            if p.as_os_str() == "-" {
+                p.clone()
+            } else {
+                std::env::current_dir().map(|c| c.join(p)).unwrap_or_else(|_| p.clone())
+            }
+        };
+        let path = here(d);
+        let inputs = args.inputs.as_ref().map(here);
         // The recording replaces the simulated system and the input that drives it; the
         // spec's [data] input keys belong to its own recording.
         spec.system = None;
@@ -259,7 +265,11 @@ pub fn run(args: &RunArgs) -> CliResult<()> {
     // order and horizons belong to the paper's system, not to the recording.
     let mut loaded = match (&args.spec, &args.data) {
         (None, Some(d)) => {
-            let name = d.file_stem().map_or("data".into(), |s| s.to_string_lossy().into_owned());
+            let name = if d.as_os_str() == "-" {
+                "stdin".into()
+            } else {
+                d.file_stem().map_or("data".into(), |s| s.to_string_lossy().into_owned())
+            };
             load_or(None, "", &name)?
         }
         _ => load(args.spec.as_deref())?,
@@ -272,7 +282,11 @@ pub fn run(args: &RunArgs) -> CliResult<()> {
         ));
     }
     let shard = args.shard.as_deref().map(Shard::parse).transpose()?;
-    let origin = args.spec.as_ref().map_or("the embedded paper example".to_string(), |p| p.display().to_string());
+    let origin = match (&args.spec, &args.data) {
+        (Some(p), _) => p.display().to_string(),
+        (None, Some(d)) => format!("--data {}", d.display()),
+        (None, None) => "the embedded paper example".to_string(),
+    };
     loaded.spec.validate().map_err(|e| CliError::core(&origin, e))?;
     let default_out = match shard {
         Some(s) => format!("{}-shard-{}-of-{}", loaded.name, s.index, s.count),

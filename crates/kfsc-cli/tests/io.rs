@@ -92,6 +92,17 @@ fn npy_and_csv_give_the_same_data_and_the_same_model() {
     assert_eq!(ok(&kfsc(&["identify", csv, "--order", "3", "-o", "-"])), model);
     let simulated = ok(&kfsc(&["simulate", &paper_toml(), "--samples", "3000", "--seed", "5", "-o", "-"]));
     assert_eq!(simulated, text.as_bytes());
+    // `kfsc run --data -` reads standard input too (it looked for a file named `-`), and its
+    // report is the file's.
+    let report = |dir: &str| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(d.join(dir).join("report.json")).unwrap()).unwrap()
+    };
+    let (from_file, from_stdin) = (d.join("run-file"), d.join("run-stdin"));
+    ok(&kfsc(&["run", "--data", csv, "--order", "3", "-o", from_file.to_str().unwrap()]));
+    ok(&kfsc_stdin(&["run", "--data", "-", "--order", "3", "-o", from_stdin.to_str().unwrap()], text.as_bytes()));
+    let (a, b) = (report("run-file"), report("run-stdin"));
+    assert_eq!((&a["ce"], &a["robust"], &a["trace_R_hat"]), (&b["ce"], &b["robust"], &b["trace_R_hat"]));
+    assert_eq!(b["data"], "-");
 }
 
 #[test]

@@ -47,7 +47,14 @@ fn keyed(key: &str, e: CliError) -> CliError {
 /// Reads the recording of `data`, its relative paths resolved against `base` (the spec's
 /// folder).
 pub fn read(data: &DataSpec, base: &Path) -> CliResult<Recording> {
-    let path = base.join(&data.path);
+    // `-` is standard input (once), not a file named `-` in the spec's folder.
+    let resolve = |p: &str| if p == "-" { std::path::PathBuf::from("-") } else { base.join(p) };
+    if data.path == "-" && data.inputs.as_deref() == Some("-") {
+        return Err(CliError::input(
+            "data.path and data.inputs are both `-`: standard input can hold one of them; write the other to a file",
+        ));
+    }
+    let path = resolve(&data.path);
     let origin = path.display().to_string();
     if let Some(columns) = &data.input_columns {
         let key = "data.path / data.input_columns";
@@ -62,7 +69,7 @@ pub fn read(data: &DataSpec, base: &Path) -> CliResult<Recording> {
     let Some(file) = &data.inputs else {
         return Ok(Recording { y, u: None, path });
     };
-    let input_path = base.join(file);
+    let input_path = resolve(file);
     let u = read_csv(&input_path).map_err(|e| keyed("data.inputs", e))?;
     if u.nrows() != y.nrows() {
         return Err(CliError::input(format!(
