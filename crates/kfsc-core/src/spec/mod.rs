@@ -146,8 +146,7 @@ impl Spec {
                 return Err(Error::invalid("system", "missing", "a [system] table, or a [data] table with a recording"))
             }
             (Some(sys), None) => {
-                let model = sys.to_model()?;
-                let truth = model.to_innovations().map_err(|e| in_table("system", e))?;
+                let truth = sys.to_innovations()?;
                 assumption_1(&truth, sys.allow_unstable)?;
                 let opts = self.identification.to_options(Some(truth.n()))?;
                 self.identifiable(&opts, truth.m(), truth.inputs())?;

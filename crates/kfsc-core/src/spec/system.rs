@@ -111,6 +111,21 @@ fn one_sample() -> usize {
 }
 
 impl SystemSpec {
+    /// The validated model in innovations form (a noise form converted through (4)); errors
+    /// name the key. A noise form with an unstable mode its output does not see has no
+    /// Kalman filter: for a spec that is its input, so an invalid `system.C`, where the
+    /// conversion itself reports it as a failure of the Riccati equation.
+    pub fn to_innovations(&self) -> Result<InnovationsModel> {
+        self.to_model()?.to_innovations().map_err(|e| match e {
+            Error::NotDetectable { .. } => Error::invalid(
+                "system.C",
+                format!("an output matrix with which {e}"),
+                "(A, C) detectable: every mode of A with modulus >= 1 seen in the output",
+            ),
+            other => in_table("system", other),
+        })
+    }
+
     /// The validated model; errors name the key (`system.K`, ...).
     pub fn to_model(&self) -> Result<SystemModel> {
         let m = |name: &str, rows: &Rows| mat_from_rows(name, rows);

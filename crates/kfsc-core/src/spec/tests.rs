@@ -218,3 +218,30 @@ fn data_input_keys_and_the_feedthrough_and_detrend_keys() {
 fn toml_like(json: &str) -> Spec {
     serde_json::from_str(json).unwrap()
 }
+
+#[test]
+fn an_undetectable_noise_form_is_an_invalid_system_c() {
+    // rho(A) = 1.5 unseen by C: no Kalman filter. A spec's system is its input, so the key is
+    // named (a fuzzing find: check and inspect reported an algorithmic failure, exit 1).
+    let spec = Spec {
+        system: Some(SystemSpec {
+            a: vec![vec![1.5, 0.0], vec![0.0, 0.3]],
+            c: vec![vec![0.0, 1.0]],
+            k: None,
+            r: vec![vec![1.0]],
+            q: Some(vec![vec![1.0, 0.0], vec![0.0, 1.0]]),
+            s: None,
+            allow_unstable: true,
+            b: None,
+            d: None,
+        }),
+        ..Spec::default()
+    };
+    match spec.validate() {
+        Err(Error::InvalidOption { name, value, .. }) => {
+            assert_eq!(name, "system.C");
+            assert!(value.contains("not detectable"), "{value}");
+        }
+        other => panic!("{other:?}"),
+    }
+}
