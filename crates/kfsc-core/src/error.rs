@@ -74,7 +74,7 @@ pub enum Error {
     },
     /// The data are too short for the requested horizons.
     #[error(
-        "too few samples: {samples} outputs give N = {columns} regression columns for past = {past}, \
+        "too few samples: {samples} time steps give N = {columns} regression columns for past = {past}, \
          future = {future}, but at least {needed} columns (m * past) are needed; use at least {min_samples} samples \
          or shorter horizons"
     )]
