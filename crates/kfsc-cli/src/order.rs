@@ -48,7 +48,19 @@ pub fn run(args: &OrderArgs) -> CliResult<()> {
     let auto = identify(&[y.as_ref()], &opts).map_err(|e| CliError::core(&origin, e))?;
     let m = y.ncols();
     let allowed = (m * args.past).min(m * args.future.saturating_sub(1)).min(10);
-    let max_order = args.max_order.unwrap_or(allowed);
+    let horizons_allow = (m * args.past).min(m * args.future.saturating_sub(1));
+    let max_order = match args.max_order {
+        Some(0) => return Err(CliError::input("--max-order 0: expected a whole number >= 1")),
+        Some(n) if n > horizons_allow => {
+            return Err(CliError::input(format!(
+                "--max-order {n}: expected at most {horizons_allow}, the largest order past = {} and future = {} \
+                 allow with {m} output(s) (min(m past, m (future - 1))); use longer horizons for higher orders",
+                args.past, args.future
+            )))
+        }
+        Some(n) => n,
+        None => allowed,
+    };
     let criteria =
         information_criteria(y.as_ref(), &opts, max_order, args.past).map_err(|e| CliError::core(&origin, e))?;
     let doc = to_json(&auto, &criteria);

@@ -174,4 +174,9 @@ fn order_reports_the_rule_and_the_information_criteria() {
     assert!(table.contains("<- singular value rule"), "{table}");
     let bad = kfsc(&["order", y.to_str().unwrap(), "--max-order", "0"]);
     assert_eq!(bad.status.code(), Some(2));
+    // Above what the horizons allow: the flag is named (it was "order n = 5 is invalid").
+    let bad = kfsc(&["order", y.to_str().unwrap(), "--max-order", "100"]);
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert_eq!(bad.status.code(), Some(2), "{err}");
+    assert!(err.contains("--max-order 100") && err.contains("at most 4"), "{err}");
 }
