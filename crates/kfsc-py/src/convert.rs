@@ -224,6 +224,11 @@ impl TrajectoryView<'_> {
 
 /// See [`TrajectoryView`].
 pub(crate) fn trajectory_view<'py>(name: &str, obj: &Bound<'py, PyAny>) -> PyResult<TrajectoryView<'py>> {
+    // A numpy.ma.MaskedArray is an ndarray: read as one, its masked entries would be its
+    // hidden values. They are NaN: a missing output where missing values are allowed, an
+    // error naming the array elsewhere (inputs, for one).
+    let unmasked = crate::validate::unmask(obj)?;
+    let obj = &unmasked;
     if let Ok(array) = obj.cast::<PyArray2<f64>>() {
         if array.is_contiguous() {
             if let Ok(view) = array.try_readonly() {

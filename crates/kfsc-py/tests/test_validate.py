@@ -78,6 +78,30 @@ def test_masked_array_is_nan(paper: kfsc.InnovationsModel) -> None:
         kfsc.validate(f, np.where(mask, np.inf, y))
 
 
+def test_masked_inputs_are_missing_not_their_hidden_values() -> None:
+    # A masked entry of u is a missing input, an error naming u; its hidden value was used (a
+    # fuzzing find). A masked y inside a list of trajectories is a missing output, like NaN.
+    truth = kfsc.InnovationsModel([[0.8]], [[1.0]], [[0.5]], [[1.0]], B=[[1.0]], D=[[0.0]])
+    u = np.random.default_rng(1).standard_normal((800, 1))
+    y = truth.simulate(800, seed=1, u=u)
+    masked = np.ma.masked_array(u, mask=np.zeros_like(u, dtype=bool))
+    masked.mask[10, 0] = True
+    with pytest.raises(ValueError, match="`u`.*row 10"):
+        kfsc.identify(y, 1, u=masked)
+    f = kfsc.ce_filter(kfsc.identify(y, 1, u=u))
+    with pytest.raises(ValueError, match="`u`"):
+        f.predict(y, u=masked)
+    np.testing.assert_array_equal(kfsc.identify(y, 1, u=np.ma.masked_array(u)).A, kfsc.identify(y, 1, u=u).A)
+    ys = [y[:400].copy(), y[400:].copy()]
+    nan = [a.copy() for a in ys]
+    nan[0][100, 0] = np.nan
+    mask = np.zeros_like(ys[0], dtype=bool)
+    mask[100, 0] = True
+    both = [np.ma.masked_array(ys[0], mask=mask), ys[1]]
+    no_inputs = kfsc.identify(nan, 1, refine="none")
+    np.testing.assert_array_equal(kfsc.identify(both, 1, refine="none").A, no_inputs.A)
+
+
 def test_forecast_follows_the_model(paper: kfsc.InnovationsModel) -> None:
     y = paper.simulate(400, seed=1)
     f = kfsc.ce_filter(paper)
