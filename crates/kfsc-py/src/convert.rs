@@ -23,7 +23,7 @@ use numpy::{
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
-use pyo3::types::{PyBool, PyList, PyTuple};
+use pyo3::types::{PyBool, PyList, PyTuple, PyType};
 
 use kfsc_core::linalg::C64;
 
@@ -169,6 +169,19 @@ pub(crate) fn matrix_arg(name: &str, obj: &Bound<'_, PyAny>, expected: &str) -> 
     Ok(MatrixArg::from_view(view))
 }
 
+/// `obj` with the masked entries of a `numpy.ma.MaskedArray` as NaN (as float64); any
+/// other object unchanged.
+fn unmask<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+    // The class is looked up once per process, not on every call.
+    static MASKED_ARRAY: PyOnceLock<Py<PyType>> = PyOnceLock::new();
+    if obj.is_instance(MASKED_ARRAY.import(obj.py(), "numpy.ma", "MaskedArray")?)? {
+        let float = obj.call_method1("astype", ("float64",))?;
+        float.call_method1("filled", (f64::NAN,))
+    } else {
+        Ok(obj.clone())
+    }
+}
+
 /// An output trajectory: a `(T, m)` array, or a 1-D array read as `(T, 1)`, as an owned
 /// copy (for a caller that keeps it; the core's calls take [`trajectory_view`]).
 pub(crate) fn trajectory(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Mat<f64>> {
@@ -227,7 +240,7 @@ pub(crate) fn trajectory_view<'py>(name: &str, obj: &Bound<'py, PyAny>) -> PyRes
     // A numpy.ma.MaskedArray is an ndarray: read as one, its masked entries would be its
     // hidden values. They are NaN: a missing output where missing values are allowed, an
     // error naming the array elsewhere (inputs, for one).
-    let unmasked = crate::validate::unmask(obj)?;
+    let unmasked = unmask(obj)?;
     let obj = &unmasked;
     if let Ok(array) = obj.cast::<PyArray2<f64>>() {
         if array.is_contiguous() {

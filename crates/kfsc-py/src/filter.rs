@@ -260,9 +260,9 @@ impl PyFilter {
         u: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let m = self.predictor.outputs();
-        // NaN or a masked entry is a missing value (issue 15); a float64 array is borrowed.
-        let unmasked = crate::validate::unmask(y)?;
-        let y = trajectory_view("y", &unmasked)?;
+        // NaN or a masked entry is a missing value (issue 15; trajectory_view unmasks); a
+        // float64 array is borrowed.
+        let y = trajectory_view("y", y)?;
         if y.ncols() != m {
             return Err(PyValueError::new_err(format!(
                 "`y` must have shape (T, {m}) for this filter's m = {m} outputs, got ({}, {})",

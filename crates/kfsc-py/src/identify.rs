@@ -122,8 +122,8 @@ pub(crate) fn identify(
     detrend: &str,
     balance_outputs: bool,
 ) -> PyResult<PyIdentifiedModel> {
-    let unmasked = crate::validate::unmask(y)?;
-    let data = trajectory_views("y", &unmasked)?;
+    // Masked entries are NaN, missing values (trajectory_view unmasks).
+    let data = trajectory_views("y", y)?;
     let refine = match refine {
         Some(r) => r.parse().map_err(to_py)?,
         None => Refine::Auto,

@@ -5,8 +5,7 @@
 use faer::Mat;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
-use pyo3::sync::PyOnceLock;
-use pyo3::types::{PyDict, PyList, PyType};
+use pyo3::types::{PyDict, PyList};
 use serde_json::Value;
 
 use kfsc_core::validate::{report::to_json, validate_with_inputs, ValidateOptions};
@@ -18,7 +17,7 @@ use crate::filter::PyFilter;
 /// An output trajectory in which NaN means "not observed"; the masked entries of a
 /// `numpy.ma.MaskedArray` are read as NaN too. Checks the width against `m`.
 pub(crate) fn trajectory_with_gaps(name: &str, obj: &Bound<'_, PyAny>, m: usize) -> PyResult<Mat<f64>> {
-    let y = trajectory(name, &unmask(obj)?)?;
+    let y = trajectory(name, obj)?;
     if y.ncols() != m {
         return Err(PyValueError::new_err(format!(
             "`{name}` must have shape (T, {m}) for this filter's m = {m} outputs, got ({}, {})",
@@ -27,19 +26,6 @@ pub(crate) fn trajectory_with_gaps(name: &str, obj: &Bound<'_, PyAny>, m: usize)
         )));
     }
     Ok(y)
-}
-
-/// `obj` with the masked entries of a `numpy.ma.MaskedArray` as NaN (as float64); any
-/// other object unchanged.
-pub(crate) fn unmask<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
-    // The class is looked up once per process, not on every call.
-    static MASKED_ARRAY: PyOnceLock<Py<PyType>> = PyOnceLock::new();
-    if obj.is_instance(MASKED_ARRAY.import(obj.py(), "numpy.ma", "MaskedArray")?)? {
-        let float = obj.call_method1("astype", ("float64",))?;
-        float.call_method1("filled", (f64::NAN,))
-    } else {
-        Ok(obj.clone())
-    }
 }
 
 /// A JSON value as Python objects; the strings `"inf"`, `"-inf"` and `"nan"` (the JSON
