@@ -644,7 +644,7 @@ fn validate(
         samples += y.nrows();
         columns += y.nrows() + 1 - p - f;
     }
-    let needed = (m + mu) * p + mu * f;
+    let needed = super::regression_columns(m, mu, p, f);
     if columns < needed {
         return Err(Error::invalid(
             "samples",

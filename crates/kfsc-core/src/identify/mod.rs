@@ -350,25 +350,42 @@ fn validate(trajectories: &[MatRef<'_, f64>], opts: &IdentifyOptions, data: bool
                 columns: 0,
                 past: p,
                 future: f,
-                needed: m * p,
-                min_samples: m * p + p + f - 1,
+                needed: regression_columns(m, 0, p, f),
+                min_samples: min_samples(m, 0, p, f),
             });
         }
         samples += y.nrows();
         columns += y.nrows() + 1 - p - f;
     }
-    if columns < m * p {
+    if columns < regression_columns(m, 0, p, f) {
         return Err(Error::TooFewSamples {
             samples,
             columns,
             past: p,
             future: f,
-            needed: m * p,
-            min_samples: m * p + p + f - 1,
+            needed: regression_columns(m, 0, p, f),
+            min_samples: min_samples(m, 0, p, f),
         });
     }
     check_order(opts.order, m, p, f)?;
     Ok((m, samples, columns))
+}
+
+/// Regression columns identification needs for `m` outputs, `mu` measured inputs and
+/// horizons `p`, `f`: `m p` for the past covariance without inputs, `(m + m_u) p + m_u f`
+/// with them (the joint past and the future inputs); saturating.
+pub(crate) fn regression_columns(m: usize, mu: usize, p: usize, f: usize) -> usize {
+    if mu == 0 {
+        m.saturating_mul(p)
+    } else {
+        (m + mu).saturating_mul(p).saturating_add(mu.saturating_mul(f))
+    }
+}
+
+/// The shortest single trajectory that gives [`regression_columns`] (`T - p - f + 1` columns
+/// from `T` samples); saturating.
+pub(crate) fn min_samples(m: usize, mu: usize, p: usize, f: usize) -> usize {
+    regression_columns(m, mu, p, f).saturating_add(p).saturating_add(f).saturating_sub(1)
 }
 
 /// Checks `1 <= n <= min(m p, m f)` and `(f - 1) m >= n` (or that some order fits, for
@@ -527,9 +544,10 @@ impl Unrefined {
     }
 }
 
-/// The largest order the horizons determine: `min(m p, m f, m (f - 1))`.
+/// The largest order the horizons determine: `min(m p, m (f - 1))` (`m f` is never the
+/// smaller).
 fn max_order(m: usize, p: usize, f: usize) -> usize {
-    (m * p).min(m * f).min(m * (f - 1))
+    (m * p).min(m * (f - 1))
 }
 
 /// Prediction-error refinement of an identified model ([`pem::refine`]), from a stable

@@ -196,8 +196,8 @@ impl Spec {
                 format!("an order that past = {p} and future = {f} allow with {m} output(s): {reason}"),
             ));
         }
-        let columns = if mu == 0 { m.saturating_mul(p) } else { (m + mu).saturating_mul(p).saturating_add(mu * f) };
-        let min_samples = columns.saturating_add(p).saturating_add(f).saturating_sub(1);
+        let columns = crate::identify::regression_columns(m, mu, p, f);
+        let min_samples = crate::identify::min_samples(m, mu, p, f);
         if let Some(t) = self.experiment.samples.lengths().into_iter().find(|&t| t < min_samples) {
             return Err(Error::invalid(
                 "experiment.samples (--samples)",
