@@ -7,7 +7,7 @@
 //! shorter ones none. The segments then go to the multi-trajectory [`identify`] (method.md
 //! section 2: stacks within each trajectory, Gram matrices summed).
 //!
-//! The prediction-error refinement ([`Refine::Pem`], and [`Refine::Auto`] by the samples of
+//! The prediction-error refinement ([`Refine::Pem`](super::Refine::Pem), and [`Refine::Auto`](super::Refine::Auto) by the samples of
 //! those segments) runs only on the segments of at least
 //! [`PEM_MIN_SEGMENT`] windows, and not at all when there are none: its predictor restarts
 //! from `x~ = 0` with a burn-in of `p` steps on every segment, and on the short segments of
@@ -22,7 +22,7 @@ use std::ops::Range;
 
 use faer::MatRef;
 
-use super::{identify, IdentifiedModel, IdentifyOptions, Refine, Unrefined};
+use super::{identify, IdentifiedModel, IdentifyOptions, Unrefined};
 
 /// Segments shorter than this many windows (`p + f` rows each) are left out of the
 /// prediction-error refinement: its predictor restarts from `x~ = 0` at every gap.
@@ -116,9 +116,6 @@ pub fn identify_with_gaps(
         });
     }
     let stage = Unrefined::identify(&pieces, opts)?;
-    if opts.refine == Refine::None {
-        return Ok((stage.finish(&pieces, false, None, opts)?, report));
-    }
     let long: Vec<MatRef<'_, f64>> = pieces.iter().copied().filter(|p| p.nrows() >= PEM_MIN_SEGMENT * window).collect();
     let (refine, auto_refine) = stage.decide(opts, super::counted_residuals(&long, opts.past))?;
     let refine = refine && !long.is_empty();
