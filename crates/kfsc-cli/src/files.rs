@@ -79,7 +79,7 @@ pub fn read_system(path: &Path) -> CliResult<(Spec, kfsc_core::SystemModel, Inno
         CliError::input(format!("{}: missing [system] table (A, C, K, R or A, C, Q, R, S)", path.display()))
     })?;
     let model = sys.to_model().map_err(|e| CliError::core(path.display(), e))?;
-    let inn = sys.to_innovations().map_err(|e| CliError::core(path.display(), e))?;
+    let inn = kfsc_core::spec::SystemSpec::innovations(&model).map_err(|e| CliError::core(path.display(), e))?;
     Ok((spec, model, inn))
 }
 

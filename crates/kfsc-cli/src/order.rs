@@ -47,7 +47,6 @@ pub fn run(args: &OrderArgs) -> CliResult<()> {
     let opts = IdentifyOptions { past: args.past, future: args.future, ..IdentifyOptions::with_order(Order::Auto) };
     let auto = identify(&[y.as_ref()], &opts).map_err(|e| CliError::core(&origin, e))?;
     let m = y.ncols();
-    let allowed = (m * args.past).min(m * args.future.saturating_sub(1)).min(10);
     let horizons_allow = (m * args.past).min(m * args.future.saturating_sub(1));
     let max_order = match args.max_order {
         Some(0) => return Err(CliError::input("--max-order 0: expected a whole number >= 1")),
@@ -59,7 +58,7 @@ pub fn run(args: &OrderArgs) -> CliResult<()> {
             )))
         }
         Some(n) => n,
-        None => allowed,
+        None => horizons_allow.min(10),
     };
     let criteria =
         information_criteria(y.as_ref(), &opts, max_order, args.past).map_err(|e| CliError::core(&origin, e))?;

@@ -116,7 +116,12 @@ impl SystemSpec {
     /// Kalman filter: for a spec that is its input, so an invalid `system.C`, where the
     /// conversion itself reports it as a failure of the Riccati equation.
     pub fn to_innovations(&self) -> Result<InnovationsModel> {
-        self.to_model()?.to_innovations().map_err(|e| match e {
+        Self::innovations(&self.to_model()?)
+    }
+
+    /// [`SystemSpec::to_innovations`] of the model [`SystemSpec::to_model`] gave.
+    pub fn innovations(model: &SystemModel) -> Result<InnovationsModel> {
+        model.to_innovations().map_err(|e| match e {
             Error::NotDetectable { .. } => Error::invalid(
                 "system.C",
                 format!("an output matrix with which {e}"),
